@@ -1,0 +1,149 @@
+"""The one interface every algorithm implements, and the thin off-policy core they share.
+
+The core owns what is the same for all four algorithms (SPEC sec. 1): the replay buffer, the trial's
+random generators, Gaussian exploration noise clipped to the bounds, coupled L2 regularisation and
+save/load. An algorithm is its networks, its `update` and its action selection.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+from torch import nn
+
+from .buffer import ReplayBuffer
+from .config import positive, spec, unit_open_closed
+
+
+def _hidden_ok(v: list[int]) -> bool:
+    return len(v) >= 1 and all(h >= 1 for h in v)
+
+
+@dataclasses.dataclass(frozen=True)
+class CommonConfig:
+    """Hyperparameters every algorithm has (paper Sec. 4.1; SPEC sec. 2)."""
+
+    hidden: list[int] = spec("a list of widths >= 1, e.g. [256, 256]", _hidden_ok, "hidden layer widths")
+    gamma: float = spec("a number in [0, 1]", lambda v: 0 <= v <= 1, "discount factor")
+    tau: float = unit_open_closed("Polyak factor of the target networks")
+    actor_lr: float = positive(doc="actor Adam learning rate")
+    critic_lr: float = positive(doc="critic Adam learning rate")
+    expl_noise: float = spec("a number >= 0", lambda v: v >= 0, "exploration noise std, times max_action")
+    l2: float = spec("a number >= 0", lambda v: v >= 0, "coupled L2 coefficient: loss += l2 * sum ||w||^2")
+    batch_size: int = positive("a whole number >= 1", "minibatch size")
+    buffer_size: int = positive("a whole number >= 1", "replay capacity (transitions)")
+
+
+def adam(params, lr: float, l2: float) -> torch.optim.Adam:
+    """Adam on `loss + l2 * sum ||w||^2` (SPEC: coupled L2, as a Keras kernel regulariser, not AdamW).
+
+    The gradient of that term is `2 * l2 * w`, which is exactly what Adam's (coupled) `weight_decay`
+    adds to each gradient before the moment estimates; tests check the equivalence.
+    """
+    return torch.optim.Adam(params, lr=lr, weight_decay=2.0 * l2, foreach=True)
+
+
+class Agent:
+    """Interface: `begin_episode`, `act`, `store`, `update`, `state_dict` / `load_state_dict`."""
+
+    name: ClassVar[str]
+    Config: ClassVar[type]
+    n_masks: ClassVar[int] = 1  # bootstrap mask bits per transition (heads that train on subsets)
+
+    def __init__(self, obs_dim: int, act_dim: int, action_low: np.ndarray, action_high: np.ndarray,
+                 config: Any, seed: int, device: str | torch.device = "cpu"):
+        self.cfg, self.device = config, torch.device(device)
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        init_seq, sample_seq, noise_seq, host_seq = np.random.SeedSequence(seed).spawn(4)
+        self.init_gen = torch.Generator().manual_seed(int(init_seq.generate_state(1, np.uint64)[0]))
+        self.sample_gen = torch.Generator().manual_seed(int(sample_seq.generate_state(1, np.uint64)[0]))
+        self.noise_gen = torch.Generator(self.device).manual_seed(int(noise_seq.generate_state(1, np.uint64)[0]))
+        self.rng = np.random.default_rng(host_seq)  # exploration noise, bootstrap masks, Thompson head
+        self.action_low = torch.as_tensor(action_low, dtype=torch.float32, device=self.device)
+        self.action_high = torch.as_tensor(action_high, dtype=torch.float32, device=self.device)
+        self._low_np, self._high_np = np.asarray(action_low, np.float32), np.asarray(action_high, np.float32)
+        self._max_action_np = (self._high_np - self._low_np) / 2
+        self.buffer = ReplayBuffer(config.buffer_size, obs_dim, act_dim, self.n_masks, self.device)
+        self.updates = 0  # gradient steps taken (critic updates)
+
+    # --- to implement -----------------------------------------------------------------------------
+    def greedy_action(self, obs: torch.Tensor) -> torch.Tensor:
+        """Evaluation action for one state `[S] -> [A]`, no noise."""
+        raise NotImplementedError
+
+    def train_action(self, obs: torch.Tensor) -> torch.Tensor:
+        """Data-collection action before noise; by default the greedy one."""
+        return self.greedy_action(obs)
+
+    def update(self) -> dict[str, torch.Tensor]:
+        """One gradient step from a sampled minibatch; returns detached scalar metrics."""
+        raise NotImplementedError
+
+    def networks(self) -> dict[str, nn.Module]:
+        raise NotImplementedError
+
+    def optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        raise NotImplementedError
+
+    # --- shared behaviour -------------------------------------------------------------------------
+    def begin_episode(self) -> None:
+        """Called at every episode start (Multi-TD3 draws its Thompson head here)."""
+
+    def bootstrap_mask(self) -> np.ndarray:
+        """Mask bits for a new transition; non-bootstrapped algorithms use every transition."""
+        return np.ones(self.n_masks, np.float32)
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, explore: bool) -> np.ndarray:
+        """`explore=True`: training action + N(0, expl_noise * max_action), clipped to the bounds."""
+        obs_t = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
+        action = (self.train_action(obs_t) if explore else self.greedy_action(obs_t)).cpu().numpy()
+        if explore and self.cfg.expl_noise > 0:
+            action = action + self.rng.normal(0.0, self.cfg.expl_noise * self._max_action_np)
+            action = np.clip(action, self._low_np, self._high_np)
+        return action.astype(np.float32)
+
+    def random_action(self) -> np.ndarray:
+        """Uniform warm-up action from the agent's own generator."""
+        return self.rng.uniform(self._low_np, self._high_np).astype(np.float32)
+
+    def store(self, obs, action, reward: float, next_obs, terminated: bool) -> None:
+        self.buffer.add(obs, action, reward, next_obs, terminated, self.bootstrap_mask())
+
+    def state_dict(self) -> dict:
+        return {
+            "networks": {k: v.state_dict() for k, v in self.networks().items()},
+            "optimizers": {k: v.state_dict() for k, v in self.optimizers().items()},
+            "generators": {k: getattr(self, k).get_state() for k in ("init_gen", "sample_gen", "noise_gen")},
+            "rng": self.rng.bit_generator.state,
+            "buffer": self.buffer.state_dict(),
+            "extra": self.extra_state(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        for k, v in self.networks().items():
+            v.load_state_dict(state["networks"][k])
+        for k, v in self.optimizers().items():
+            v.load_state_dict(state["optimizers"][k])
+        for k, v in state["generators"].items():
+            getattr(self, k).set_state(v)
+        self.rng.bit_generator.state = state["rng"]
+        self.buffer.load_state_dict(state["buffer"])
+        self.load_extra_state(state["extra"])
+
+    def extra_state(self) -> dict:
+        return {"updates": self.updates}
+
+    def load_extra_state(self, state: dict) -> None:
+        self.updates = state["updates"]
+
+    def target_smoothing(self, target_actions: torch.Tensor) -> torch.Tensor:
+        """TD3's target policy smoothing: a' + clip(N(0, sigma), -c, c) * max_action, clipped to the bounds."""
+        cfg = self.cfg
+        noise = torch.randn(target_actions.shape, generator=self.noise_gen, device=self.device) * cfg.target_noise
+        max_action = (self.action_high - self.action_low) / 2
+        noise = noise.clamp(-cfg.target_noise_clip, cfg.target_noise_clip) * max_action
+        return torch.minimum(torch.maximum(target_actions + noise, self.action_low), self.action_high)

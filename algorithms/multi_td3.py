@@ -1,0 +1,97 @@
+"""Multi-TD3 (the paper, Sec. 3.2, Alg. 1): N bootstrapped actor heads on TD3's twin critics.
+
+Thompson sampling picks one head per training episode; evaluation acts greedily over heads (Eq. 4);
+the critic target maximises over the heads' smoothed target actions (Eq. 5); each head's Q-term uses
+only its bootstrap subset and a potential-field penalty repels the heads from each other (Eq. 6).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+
+from .config import ConfigError, positive, spec, unit_open_closed
+from .td3 import TD3, TD3Config
+
+
+@dataclasses.dataclass(frozen=True)
+class MultiTD3Config(TD3Config):
+    n_heads: int = positive("a whole number >= 1", "N, the number of actor heads")
+    mask_prob: float = unit_open_closed("p, the Bernoulli probability that a head trains on a transition")
+    beta: float = spec("a number >= 0", lambda v: v >= 0, "weight of the potential penalty, Eq. (6)")
+    penalty_delta: float = positive(doc="lower bound delta of the squared distance in the penalty")
+    shared_layers: int = spec("a whole number >= 0 (at most len(hidden))", lambda v: v >= 0, "hidden layers shared by all heads")
+    shared_grad_scale: float = unit_open_closed("gradient scale on the shared layers; 1 = Eq. (6) as written, 1/N = Bootstrapped DQN")
+
+    def __post_init__(self):
+        if self.shared_layers > len(self.hidden):
+            raise ConfigError(f"algo.shared_layers={self.shared_layers}: allowed is 0 to len(algo.hidden)={len(self.hidden)}")
+
+
+class MultiTD3(TD3):
+    name = "multi_td3"
+    Config = MultiTD3Config
+
+    def __init__(self, obs_dim, act_dim, action_low, action_high, config: MultiTD3Config, seed: int, device="cpu"):
+        self.n_masks = config.n_heads
+        super().__init__(obs_dim, act_dim, action_low, action_high, config, seed, device)
+        self.actor.shared_grad_scale = self.actor_target.shared_grad_scale = config.shared_grad_scale
+        self.thompson_head = 0
+
+    @staticmethod
+    def actor_layout(config):
+        return config.n_heads, config.shared_layers
+
+    def begin_episode(self):
+        """Thompson sampling: one head, drawn uniformly, acts for the whole episode."""
+        self.thompson_head = int(self.rng.integers(self.cfg.n_heads))
+
+    def bootstrap_mask(self):
+        """m ~ Bernoulli(p)^N, drawn when the transition is stored."""
+        return (self.rng.random(self.cfg.n_heads) < self.cfg.mask_prob).astype(np.float32)
+
+    def train_action(self, obs):
+        return self.actor(obs[None], head=self.thompson_head)[0, 0]
+
+    def greedy_heads(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Eq. (4) for a batch `[B, S]`: the head maximising Q1(s, pi_i(s)) and its action `[B, A]`."""
+        actions = self.actor(obs)  # [N, B, A]
+        q1 = self.critic(obs, actions, members=slice(0, 1))[0]  # [N, B]
+        best = q1.argmax(0)  # [B]
+        return best, actions[best, torch.arange(obs.shape[0], device=obs.device)]
+
+    def greedy_action(self, obs):
+        return self.greedy_heads(obs[None])[1][0]
+
+    def compute_target(self, batch):
+        """Eq. (5): y = r + gamma (1 - terminated) max_i min_j Q'_j(s', pi'_i(s') + eps_i)."""
+        with torch.no_grad():
+            next_actions = self.target_smoothing(self.actor_target(batch.next_obs))  # [N, B, A], own noise per head
+            next_q = self.critic_target(batch.next_obs, next_actions).min(0).values.max(0).values  # [2,N,B] -> [B]
+            return batch.reward + self.cfg.gamma * (1.0 - batch.terminated) * next_q
+
+    def actor_loss(self, batch):
+        """Eq. (6): per-head masked mean of -Q1 plus beta * sum_{i != j} mean_b 1 / max(||pi_i - pi_j||^2, delta)."""
+        actions = self.actor(batch.obs)  # [N, B, A]
+        q1 = self.critic(batch.obs, actions, members=slice(0, 1))[0]  # [N, B]
+        m = batch.mask.T  # [N, B]; a head with an empty subset gets no Q-term gradient
+        q_term = -((m * q1).sum(1) / m.sum(1).clamp(min=1.0)).sum()
+        if self.cfg.beta == 0 or self.cfg.n_heads == 1:
+            return q_term, {"penalty": torch.zeros(())}
+        sq_dist = (actions[:, None] - actions[None, :]).pow(2).sum(-1)  # [N, N, B]
+        inv = 1.0 / sq_dist.clamp(min=self.cfg.penalty_delta)
+        off_diagonal = 1.0 - torch.eye(self.cfg.n_heads, device=inv.device)
+        penalty = self.cfg.beta * (inv.mean(-1) * off_diagonal).sum()
+        return q_term + penalty, {"penalty": penalty.detach()}
+
+    def update(self):
+        return {**super().update(), "head": torch.tensor(float(self.thompson_head))}
+
+    def extra_state(self):
+        return {**super().extra_state(), "thompson_head": self.thompson_head}
+
+    def load_extra_state(self, state):
+        super().load_extra_state(state)
+        self.thompson_head = state["thompson_head"]

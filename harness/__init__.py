@@ -1,0 +1,1 @@
+"""Reproduction harness for Multi-TD3: configs, trials, runs on disk, reports."""

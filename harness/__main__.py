@@ -1,0 +1,62 @@
+"""Command line: `python -m harness train|reproduce|profile|bench ...` (see `--help` of each)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from algorithms.config import ConfigError
+
+TRAIN_HELP = """\
+Train one trial. Arguments are Hydra overrides (key=value):
+  algo=<ddpg|td3|dbddpg|multi_td3>   env=<alias or Gymnasium id>   budget=<smoke|ci|reduced|paper>
+  seed=<int>   run_dir=<path>   total_steps=  start_steps=  eval_every=  eval_episodes=
+  device=<cpu|cuda|auto>   threads=<int>   and any algo key, e.g. algo.n_heads=5 algo.beta=1e-6
+Env aliases: halfcheetah ant walker2d hopper (PyBullet *BulletEnv-v0), mujoco_<name> (MuJoCo -v5), pendulum.
+Example: python -m harness train algo=multi_td3 env=ant seed=0 budget=ci run_dir=runs/demo
+Show the resolved config without training: python -m harness train --cfg ... 
+"""
+
+
+def cmd_train(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="python -m harness train", description=TRAIN_HELP,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--cfg", action="store_true", help="print the resolved config and exit")
+    parser.add_argument("overrides", nargs="*", help="key=value overrides")
+    args = parser.parse_args(argv)
+    from omegaconf import OmegaConf
+
+    from . import config
+
+    cfg = config.load(args.overrides)
+    if args.cfg:
+        print(OmegaConf.to_yaml(cfg, resolve=True), end="")
+        return 0
+    from .train import run_trial
+
+    run_dir = run_trial(cfg)
+    print(f"run written to {run_dir}")
+    return 0
+
+
+COMMANDS = {"train": cmd_train}
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] in ("-h", "--help") or argv[0] not in COMMANDS:
+        print(__doc__.strip())
+        print(f"commands: {', '.join(COMMANDS)}; `python -m harness <command> --help` for each")
+        if argv and argv[0] not in ("-h", "--help"):
+            print(f"error: unknown command {argv[0]!r}; known are {', '.join(COMMANDS)}", file=sys.stderr)
+            return 2
+        return 0
+    try:
+        return COMMANDS[argv[0]](argv[1:])
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

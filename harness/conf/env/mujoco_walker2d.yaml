@@ -1,0 +1,5 @@
+# @package _global_
+# MuJoCo alternative env set
+env:
+  name: mujoco_walker2d
+  id: Walker2d-v5

@@ -1,0 +1,51 @@
+"""Gymnasium environments: the PyBullet set (`*BulletEnv-v0`), the MuJoCo `-v5` set, any registered id."""
+
+from __future__ import annotations
+
+import contextlib
+import difflib
+import os
+import sys
+
+import gymnasium as gym
+
+from algorithms.config import ConfigError
+
+
+@contextlib.contextmanager
+def quiet_stdout():
+    """PyBullet's C code prints to fd 1 ("argv[0]=", build time); keep the terminal and logs clean."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 1)
+            yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def _register_bullet() -> None:
+    if "HalfCheetahBulletEnv-v0" not in gym.registry:
+        with quiet_stdout():
+            import pybullet_envs_gymnasium  # noqa: F401  (registers the *BulletEnv-v0 ids)
+
+
+def check_env_id(env_id: str) -> None:
+    """Fail before any work when `env_id` is not a registered Gymnasium id."""
+    if "Bullet" in env_id:
+        _register_bullet()
+    if env_id not in gym.registry:
+        _register_bullet()
+        close = difflib.get_close_matches(env_id, list(gym.registry), n=3)
+        hint = f"; did you mean {', '.join(close)}?" if close else "; use an alias (halfcheetah, ant, walker2d, hopper, pendulum) or a registered Gymnasium id"
+        raise ConfigError(f"env={env_id!r}: not a registered Gymnasium id{hint}")
+
+
+def make_env(env_id: str) -> gym.Env:
+    """A fresh environment (with Gymnasium's TimeLimit, so truncation is reported apart from termination)."""
+    check_env_id(env_id)
+    with quiet_stdout():
+        return gym.make(env_id)

@@ -1,0 +1,258 @@
+"""One trial: a pure function of (config, seed) that leaves a self-describing run directory.
+
+Run directory (the unit of truth for every report):
+  config.yaml        fully resolved config
+  evaluations.csv    step,mean_return,std_return (first row at step 0, one row per evaluation)
+  metrics.csv        training losses, Q means, penalty, head, episode returns (every `log_every` steps)
+  meta.json          status, git commit, package versions, machine, device, wall time (error if failed)
+  checkpoint.pt      agent + optimisers + replay buffer + every generator, at episode boundaries
+
+Determinism across interruption: a checkpoint is taken only at an episode boundary, and the training
+env is rebuilt right after every checkpoint, in an uninterrupted run as in a resumed one; every episode
+is reset with a seed derived from (seed, episode index), so the env never carries hidden state across a
+checkpoint. Each evaluation builds a fresh env and replays the same seeded episodes (Fujimoto's seed+100
+convention, generalised), so evaluations are comparable along the curve.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import time
+from collections.abc import Mapping
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+from omegaconf import DictConfig, OmegaConf
+
+import algorithms
+
+from . import provenance
+from .config import ConfigError, validate
+from .envs import make_env
+from .io import atomic_write, atomic_write_json, atomic_write_text
+
+EVAL_COLUMNS = ("step", "mean_return", "std_return")
+
+
+class TrialFailed(RuntimeError):
+    """Training diverged (a non-finite loss or return)."""
+
+
+def episode_seed(seed: int, episode: int, stream: int) -> int:
+    """Seed of one env reset: stream 0 trains, stream 1 evaluates."""
+    return int(np.random.SeedSequence([seed, stream, episode]).generate_state(1)[0])
+
+
+def resolve_device(device: str) -> str:
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError(f"device={device!r}: no CUDA device is available here; use device=cpu")
+    return device
+
+
+def default_run_dir(cfg: Mapping) -> Path:
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    return Path("runs") / f"{cfg['env']['name']}__{cfg['algo']['name']}__{cfg['seed']}__{stamp}"
+
+
+def evaluate(agent: algorithms.Agent, env_id: str, seed: int, episodes: int) -> tuple[float, float]:
+    """Mean and std of the greedy policy's return over `episodes` seeded episodes on a fresh env."""
+    env = make_env(env_id)
+    returns = []
+    for ep in range(episodes):
+        obs, _ = env.reset(seed=episode_seed(seed, ep, stream=1))
+        total, done = 0.0, False
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(agent.act(obs, explore=False))
+            total += float(reward)
+            done = terminated or truncated
+        returns.append(total)
+    env.close()
+    return float(np.mean(returns)), float(np.std(returns))
+
+
+def _csv_text(rows: list[dict], columns: list[str]) -> str:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n", extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(rows)
+    return buf.getvalue()
+
+
+def _write_csv(path: Path, rows: list[dict], columns: list[str]) -> None:
+    atomic_write_text(path, _csv_text(rows, columns))
+
+
+def _metric_columns(rows: list[dict]) -> list[str]:
+    cols: dict[str, None] = {}
+    for row in rows:
+        cols.update(dict.fromkeys(row))
+    return list(cols)
+
+
+def read_meta(run_dir: Path) -> dict | None:
+    import json
+
+    path = Path(run_dir) / "meta.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+class Trial:
+    """The env loop of one run; `run()` trains to `total_steps`, resuming from a checkpoint if one exists."""
+
+    def __init__(self, cfg: Mapping, run_dir: Path, progress: bool):
+        self.cfg, self.run_dir, self.progress = cfg, Path(run_dir), progress
+        self.env_id, self.seed = cfg["env"]["id"], int(cfg["seed"])
+        self.device = resolve_device(cfg["device"])
+        torch.set_num_threads(int(cfg["threads"]))
+        self.env = make_env(self.env_id)
+        self.agent = algorithms.make(cfg["algo"]["name"], self.env.observation_space, self.env.action_space,
+                                     cfg["algo"], self.seed, self.device)
+        self.step, self.episode, self.wall = 0, 0, 0.0
+        self.evaluations: list[dict] = []
+        self.metrics: list[dict] = []
+        self.episode_returns: list[float] = []
+        self.last_checkpoint = 0
+
+    # --- checkpoints ------------------------------------------------------------------------------
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.run_dir / "checkpoint.pt"
+
+    def save_checkpoint(self) -> None:
+        state = {"agent": self.agent.state_dict(), "step": self.step, "episode": self.episode, "wall": self.wall,
+                 "evaluations": self.evaluations, "metrics": self.metrics, "episode_returns": self.episode_returns}
+        atomic_write(self.checkpoint_path, lambda tmp: torch.save(state, tmp))
+        self.last_checkpoint = self.step
+        self.env.close()
+        self.env = make_env(self.env_id)  # see the module docstring: no env state crosses a checkpoint
+
+    def load_checkpoint(self) -> None:
+        state = torch.load(self.checkpoint_path, map_location=self.device, weights_only=False)
+        self.agent.load_state_dict(state["agent"])
+        self.step, self.episode, self.wall = state["step"], state["episode"], state["wall"]
+        self.evaluations, self.metrics = state["evaluations"], state["metrics"]
+        self.episode_returns = state["episode_returns"]
+        self.last_checkpoint = self.step
+
+    # --- the loop ---------------------------------------------------------------------------------
+    def run(self) -> None:
+        cfg = self.cfg
+        total, start_steps, eval_every = int(cfg["total_steps"]), int(cfg["start_steps"]), int(cfg["eval_every"])
+        ckpt_every, log_every = int(cfg["checkpoint_every"]), int(cfg["log_every"])
+        if self.checkpoint_path.exists():
+            self.load_checkpoint()
+        bar = _progress_bar(total, self.step, f"{cfg['algo']['name']} {cfg['env']['name']} s{self.seed}", self.progress)
+        t0, obs, ep_return, last_metrics = time.perf_counter() - self.wall, None, 0.0, {}
+        while True:
+            due = self.step % eval_every == 0 or self.step == total
+            if due and (not self.evaluations or self.evaluations[-1]["step"] != self.step):
+                self.record_evaluation(bar)
+            if self.step >= total:
+                break
+            if obs is None:  # episode start
+                obs, _ = self.env.reset(seed=episode_seed(self.seed, self.episode, stream=0))
+                self.agent.begin_episode()
+                ep_return = 0.0
+            action = self.agent.random_action() if self.step < start_steps else self.agent.act(obs, explore=True)
+            next_obs, reward, terminated, truncated, _ = self.env.step(action)
+            self.agent.store(obs, action, float(reward), next_obs, bool(terminated))
+            self.step += 1
+            ep_return += float(reward)
+            if self.step > start_steps:
+                last_metrics.update(self.agent.update())
+            if self.step % log_every == 0:
+                self.record_metrics(last_metrics, time.perf_counter() - t0)
+            if terminated or truncated:
+                obs = None
+                self.episode += 1
+                self.episode_returns.append(ep_return)
+                if ckpt_every and self.step - self.last_checkpoint >= ckpt_every and self.step < total:
+                    self.wall = time.perf_counter() - t0
+                    self.save_checkpoint()
+            else:
+                obs = next_obs
+            bar.update(1)
+        self.wall = time.perf_counter() - t0
+        bar.close()
+        self.env.close()
+
+    def record_evaluation(self, bar) -> None:
+        mean, std = evaluate(self.agent, self.env_id, self.seed, int(self.cfg["eval_episodes"]))
+        if not math.isfinite(mean):
+            raise TrialFailed(f"non-finite evaluation return at step {self.step}")
+        self.evaluations.append({"step": self.step, "mean_return": mean, "std_return": std})
+        _write_csv(self.run_dir / "evaluations.csv", self.evaluations, list(EVAL_COLUMNS))
+        _write_csv(self.run_dir / "metrics.csv", self.metrics, _metric_columns(self.metrics) or ["step"])
+        bar.set_postfix(eval=f"{mean:.1f}", refresh=False)
+
+    def record_metrics(self, last: dict, elapsed: float) -> None:
+        row = {"step": self.step, "episodes": self.episode, "time_s": round(elapsed, 3),
+               "episode_return": self.episode_returns[-1] if self.episode_returns else float("nan")}
+        for key, value in last.items():
+            row[key] = float(value)
+            if key.endswith("loss") and not math.isfinite(row[key]):
+                raise TrialFailed(f"non-finite {key} ({row[key]}) at step {self.step}")
+        self.metrics.append(row)
+
+
+def _progress_bar(total: int, initial: int, desc: str, enabled: bool):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, initial=initial, desc=desc, unit="step", disable=not enabled, dynamic_ncols=True,
+                smoothing=0.05, mininterval=0.5)
+
+
+def run_trial(cfg: DictConfig | Mapping, progress: bool | None = None) -> Path:
+    """Train one trial to completion (or resume it) and return its run directory.
+
+    A finished run directory with the same config is left as it is; one with a different config is
+    refused rather than overwritten. A failure is recorded in `meta.json` and re-raised.
+    """
+    if isinstance(cfg, DictConfig):
+        validate(cfg)
+        cfg = OmegaConf.to_container(cfg, resolve=True)
+    run_dir = Path(cfg["run_dir"]) if cfg.get("run_dir") else default_run_dir(cfg)
+    cfg = {**cfg, "run_dir": str(run_dir)}
+    config_text = yaml.safe_dump(cfg, sort_keys=False)
+    existing = run_dir / "config.yaml"
+    if existing.exists():
+        old = yaml.safe_load(existing.read_text())
+        if _comparable(old) != _comparable(cfg):
+            raise ConfigError(f"run_dir={str(run_dir)!r}: holds a run with a different config; choose another run_dir or delete it")
+        meta = read_meta(run_dir)
+        if meta and meta.get("status") == "finished":
+            return run_dir
+    run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(existing, config_text)
+    device = resolve_device(cfg["device"])
+    meta = {"status": "running", "seed": cfg["seed"], "algo": cfg["algo"]["name"], "env": cfg["env"]["id"],
+            "commit": provenance.git_commit(), "versions": provenance.versions(), "machine": provenance.machine(device),
+            "threads": cfg["threads"], "started": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+    atomic_write_json(run_dir / "meta.json", meta)
+    trial = None
+    try:
+        trial = Trial(cfg, run_dir, cfg["progress"] if progress is None else progress)
+        trial.run()
+    except BaseException as e:
+        meta.update(status="failed" if not isinstance(e, KeyboardInterrupt) else "interrupted",
+                    error=f"{type(e).__name__}: {e}", failed_at_step=trial.step if trial else 0)
+        atomic_write_json(run_dir / "meta.json", meta)
+        raise
+    _write_csv(run_dir / "metrics.csv", trial.metrics, _metric_columns(trial.metrics) or ["step"])
+    meta.update(status="finished", wall_time_s=round(trial.wall, 3), steps=trial.step, episodes=trial.episode,
+                finished=datetime.now(timezone.utc).isoformat(timespec="seconds"))
+    atomic_write_json(run_dir / "meta.json", meta)
+    trial.checkpoint_path.unlink(missing_ok=True)  # the run is complete; its files are the record
+    return run_dir
+
+
+def _comparable(cfg: Mapping) -> dict:
+    """Config keys that change results (not where progress is shown)."""
+    return {k: v for k, v in cfg.items() if k not in ("progress",)}
