@@ -7,6 +7,7 @@ save/load. An algorithm is its networks, its `update` and its action selection.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from typing import Any, ClassVar
 
@@ -126,8 +127,8 @@ class Agent:
     def load_state_dict(self, state: dict) -> None:
         for k, v in self.networks().items():
             v.load_state_dict(state["networks"][k])
-        for k, v in self.optimizers().items():
-            v.load_state_dict(state["optimizers"][k])
+        for k, v in self.optimizers().items():  # deepcopy: Optimizer.load_state_dict would alias the tensors
+            v.load_state_dict(copy.deepcopy(state["optimizers"][k]))
         for k, v in state["generators"].items():
             getattr(self, k).set_state(v)
         self.rng.bit_generator.state = state["rng"]

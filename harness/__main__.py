@@ -14,7 +14,7 @@ Train one trial. Arguments are Hydra overrides (key=value):
   device=<cpu|cuda|auto>   threads=<int>   and any algo key, e.g. algo.n_heads=5 algo.beta=1e-6
 Env aliases: halfcheetah ant walker2d hopper (PyBullet *BulletEnv-v0), mujoco_<name> (MuJoCo -v5), pendulum.
 Example: python -m harness train algo=multi_td3 env=ant seed=0 budget=ci run_dir=runs/demo
-Show the resolved config without training: python -m harness train --cfg ... 
+Show the resolved config without training: python -m harness train --cfg ...
 """
 
 

@@ -40,7 +40,8 @@ def check_env_id(env_id: str) -> None:
     if env_id not in gym.registry:
         _register_bullet()
         close = difflib.get_close_matches(env_id, list(gym.registry), n=3)
-        hint = f"; did you mean {', '.join(close)}?" if close else "; use an alias (halfcheetah, ant, walker2d, hopper, pendulum) or a registered Gymnasium id"
+        hint = (f"; did you mean {', '.join(close)}?" if close
+                else "; use an alias (halfcheetah, ant, walker2d, hopper, pendulum) or a registered Gymnasium id")
         raise ConfigError(f"env={env_id!r}: not a registered Gymnasium id{hint}")
 
 

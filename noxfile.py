@@ -1,0 +1,40 @@
+"""The one place to find how to run things: `nox -l` lists the sessions.
+
+Every session installs torch from TORCH_SPEC (default `torch==2.13.0`, the CPU build on this project's
+machines); set TORCH_SPEC to bring another build, e.g. `TORCH_SPEC="torch==2.5.1" nox -s tests`.
+"""
+
+from __future__ import annotations
+
+import os
+
+import nox
+
+nox.options.sessions = ["lint", "tests"]
+nox.options.reuse_existing_virtualenvs = True
+TORCH = os.environ.get("TORCH_SPEC", "torch==2.13.0")
+
+
+def install(session: nox.Session, extras: str = "test") -> None:
+    session.install(TORCH, "-e", f".[{extras}]")
+
+
+@nox.session
+def tests(session: nox.Session) -> None:
+    """The test suite (the README's test command); posargs go to pytest, e.g. `nox -s tests -- -m 'not slow'`."""
+    install(session)
+    session.run("python", "-m", "pytest", "-q", *session.posargs)
+
+
+@nox.session
+def lint(session: nox.Session) -> None:
+    """ruff over the whole tree."""
+    session.install("ruff")
+    session.run("ruff", "check", ".")
+
+
+@nox.session
+def train(session: nox.Session) -> None:
+    """One trial: `nox -s train -- algo=multi_td3 env=ant budget=ci`."""
+    install(session)
+    session.run("python", "-m", "harness", "train", *session.posargs)

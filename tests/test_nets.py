@@ -1,0 +1,114 @@
+"""EnsembleLinear equals a loop of nn.Linear (forward, gradients, initialisation); actor head layout."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from torch import nn
+
+from algorithms.nets import EnsembleCritic, EnsembleLinear, LateActionCritic, MultiHeadActor
+
+
+def as_linears(layer: EnsembleLinear) -> list[nn.Linear]:
+    """One nn.Linear per member, with the member's parameters copied in."""
+    out = []
+    for e in range(layer.ensemble_size):
+        lin = nn.Linear(layer.in_features, layer.out_features)
+        with torch.no_grad():
+            lin.weight.copy_(layer.weight[e].T)
+            lin.bias.copy_(layer.bias[e, 0])
+        out.append(lin)
+    return out
+
+
+@pytest.mark.parametrize("shared_input", [False, True])
+def test_ensemble_linear_matches_loop_forward_and_grad(shared_input):
+    torch.manual_seed(0)
+    E, B, fin, fout = 4, 6, 5, 3
+    layer = EnsembleLinear(E, fin, fout, torch.Generator().manual_seed(1))
+    linears = as_linears(layer)
+    x = torch.randn(B, fin) if shared_input else torch.randn(E, B, fin)
+    y = layer(x)
+    assert y.shape == (E, B, fout)
+    loops = torch.stack([lin(x if shared_input else x[e]) for e, lin in enumerate(linears)])
+    torch.testing.assert_close(y, loops)
+    # gradients: a loss that weights members differently
+    w = torch.arange(1, E + 1, dtype=torch.float32)[:, None, None]
+    (w * y.pow(2)).sum().backward()
+    (w * loops.pow(2)).sum().backward()
+    for e, lin in enumerate(linears):
+        torch.testing.assert_close(layer.weight.grad[e], lin.weight.grad.T)
+        torch.testing.assert_close(layer.bias.grad[e, 0], lin.bias.grad)
+
+
+def test_ensemble_linear_member_slice():
+    layer = EnsembleLinear(3, 4, 2, torch.Generator().manual_seed(0))
+    x = torch.randn(5, 4)
+    torch.testing.assert_close(layer(x, slice(1, 2))[0], layer(x)[1])
+
+
+def test_ensemble_linear_init_matches_nn_linear_distribution():
+    """Same support U(-1/sqrt(in), 1/sqrt(in)) and variance as nn.Linear, weights and biases."""
+    fin, fout, E = 64, 64, 50
+    layer = EnsembleLinear(E, fin, fout, torch.Generator().manual_seed(0))
+    torch.manual_seed(0)
+    ref = [nn.Linear(fin, fout) for _ in range(E)]
+    bound = 1 / math.sqrt(fin)
+    for ours, theirs in ((layer.weight, torch.stack([r.weight for r in ref])), (layer.bias, torch.stack([r.bias for r in ref]))):
+        assert ours.abs().max() <= bound and theirs.abs().max() <= bound
+        assert ours.abs().max() > 0.95 * bound
+        torch.testing.assert_close(ours.var(), theirs.var(), rtol=0.05, atol=0)
+        torch.testing.assert_close(ours.var(), torch.tensor(bound**2 / 3), rtol=0.05, atol=0)
+
+
+def test_actor_shares_first_layer_and_head_slice_matches():
+    g = torch.Generator().manual_seed(0)
+    actor = MultiHeadActor(5, 2, [8, 8], n_heads=4, shared_layers=1, action_low=-torch.ones(2) * 3, action_high=torch.ones(2), generator=g)
+    assert [layer.ensemble_size for layer in actor.layers] == [1, 4, 4]
+    obs = torch.randn(7, 5)
+    all_heads = actor(obs)
+    assert all_heads.shape == (4, 7, 2)
+    assert (all_heads >= -3).all() and (all_heads <= 1).all()
+    for h in range(4):
+        torch.testing.assert_close(actor(obs, head=h)[0], all_heads[h])
+    # the shared layer receives the sum of every head's gradient
+    all_heads.sum().backward()
+    shared_grad = actor.layers[0].weight.grad.clone()
+    per_head = torch.zeros_like(shared_grad)
+    for h in range(4):
+        actor.zero_grad()
+        actor(obs)[h].sum().backward()
+        per_head += actor.layers[0].weight.grad
+    torch.testing.assert_close(shared_grad, per_head)
+
+
+def test_shared_grad_scale_scales_only_the_shared_gradient():
+    g = torch.Generator().manual_seed(0)
+    actor = MultiHeadActor(5, 2, [8, 8], 4, 1, -torch.ones(2), torch.ones(2), g)
+    obs = torch.randn(7, 5)
+    actor(obs).sum().backward()
+    full_shared, full_head = actor.layers[0].weight.grad.clone(), actor.layers[1].weight.grad.clone()
+    actor.zero_grad()
+    actor.shared_grad_scale = 0.25
+    out = actor(obs)
+    out.sum().backward()
+    torch.testing.assert_close(actor.layers[0].weight.grad, 0.25 * full_shared)
+    torch.testing.assert_close(actor.layers[1].weight.grad, full_head)
+
+
+def test_critics_fold_leading_dims():
+    g = torch.Generator().manual_seed(0)
+    critic = EnsembleCritic(5, 2, [8, 8], 2, g)
+    obs, act = torch.randn(6, 5), torch.randn(3, 6, 2)  # three action sets for one batch of states
+    q = critic(obs, act)
+    assert q.shape == (2, 3, 6)
+    for m in range(3):
+        torch.testing.assert_close(q[:, m], critic(obs, act[m]))
+    late = LateActionCritic(5, 2, [8, 8], 4, g)
+    cross = late(obs, torch.randn(4, 6, 2))
+    assert cross.shape == (4, 4, 6)
+    proposals = torch.randn(4, 6, 2)
+    paired, cross = late(obs, proposals, paired=True), late(obs, proposals)
+    torch.testing.assert_close(paired, torch.stack([cross[k, k] for k in range(4)]))
