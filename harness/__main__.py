@@ -39,7 +39,37 @@ def cmd_train(argv: list[str]) -> int:
     return 0
 
 
-COMMANDS = {"train": cmd_train}
+REPRODUCE_HELP = """\
+Regenerate the paper's figures and table as reports/<name>.md with PNG figures.
+  fig2    return curves of DDPG, TD3, DBDDPG, Multi-TD3 (SPEC sec. 3)
+  fig3    Multi-TD3's N ablation and beta curve on Ant
+  table1  training and inference time, normalised by Multi-TD3 N=5
+  all     all of the above
+Trials run one process each (joblib); rerunning the same command skips finished trials and resumes
+unfinished ones from their last checkpoint. Budgets: smoke, ci (default), reduced, paper.
+"""
+
+
+def cmd_reproduce(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="python -m harness reproduce", description=REPRODUCE_HELP,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("target", choices=["fig2", "fig3", "table1", "all"])
+    parser.add_argument("--budget", default="ci", help="smoke | ci | reduced | paper (default: ci)")
+    parser.add_argument("--jobs", type=int, default=None, help="parallel trials (default: number of cores)")
+    parser.add_argument("--out", default="reports", help="output folder for reports, figures and runs/ (default: reports)")
+    parser.add_argument("--backend", default="loky", choices=["loky", "dask"], help="joblib backend (default: loky, local processes)")
+    parser.add_argument("--scheduler", default=None, help="Dask scheduler address (with --backend dask; default: a local cluster)")
+    parser.add_argument("--seeds", type=int, default=None, help="trials per variant (default: the budget's)")
+    parser.add_argument("--dry-run", action="store_true", help="list the trials and an estimate of the wall time, run nothing")
+    parser.add_argument("--report-only", action="store_true", help="rewrite the reports from the runs on disk, train nothing")
+    parser.add_argument("overrides", nargs="*", help="extra key=value overrides for every trial (e.g. device=cuda)")
+    args = parser.parse_args(argv)
+    from .reproduce import reproduce
+
+    return reproduce(args)
+
+
+COMMANDS = {"train": cmd_train, "reproduce": cmd_reproduce}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -48,5 +48,7 @@ def check_env_id(env_id: str) -> None:
 def make_env(env_id: str) -> gym.Env:
     """A fresh environment (with Gymnasium's TimeLimit, so truncation is reported apart from termination)."""
     check_env_id(env_id)
-    with quiet_stdout():
-        return gym.make(env_id)
+    with quiet_stdout():  # PyBullet connects (and prints) at the first reset; results use explicitly seeded resets only
+        env = gym.make(env_id)
+        env.reset(seed=0)
+    return env

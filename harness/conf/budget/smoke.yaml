@@ -6,3 +6,14 @@ eval_every: 100
 eval_episodes: 1
 checkpoint_every: 200
 log_every: 50
+reproduce:                 # what `python -m harness reproduce` runs at this budget
+  trials: 1                  # seeds per algorithm (or grid point)
+  fig2_envs: [pendulum]
+  fig3_env: pendulum
+  fig3_n_variants:
+    Multi-TD3 (N=2): [algo=multi_td3, algo.n_heads=2]
+    DBDDPG (K=5): [algo=dbddpg, algo.n_heads=5]
+  fig3_beta_grid: [0.0, 1.0e-6]
+  table1_env: halfcheetah
+  table1_iterations: 50      # paper: 10,000
+  table1_actions: 100         # paper: 10,000

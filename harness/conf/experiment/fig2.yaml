@@ -1,0 +1,9 @@
+# Fig. 2: return over training of the four algorithms on the PyBullet locomotion envs (paper Sec. 4.2).
+name: fig2
+title: "Fig. 2: return over training"
+variants:                      # label: overrides of that variant's trials
+  DDPG: [algo=ddpg]
+  TD3: [algo=td3]
+  DBDDPG (K=5): [algo=dbddpg, algo.n_heads=5]
+  Multi-TD3 (N=10): [algo=multi_td3, algo.n_heads=10]
+envs: ${budget.reproduce.fig2_envs}

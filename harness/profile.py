@@ -1,0 +1,63 @@
+"""Table 1 protocol: per-iteration training time and per-action inference time (paper Sec. 4.3).
+
+Training: one env interaction plus one optimisation step, `iterations` times, no evaluation, after a
+warm-up that fills the buffer (not timed). Inference: `actions` greedy actions on random states drawn
+beforehand (sampling excluded from the timing). One process per variant, one torch thread.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+import torch
+
+import algorithms
+
+from .envs import make_env
+
+
+def profile_config(cfg: dict, iterations: int, actions: int, warmup: int = 1000) -> dict:
+    """Time one configuration; returns mean/std/median in milliseconds for training and inference."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    torch.set_num_threads(int(cfg["threads"]))
+    env = make_env(cfg["env"]["id"])
+    agent = algorithms.make(cfg["algo"]["name"], env.observation_space, env.action_space, cfg["algo"], int(cfg["seed"]), cfg["device"])
+    obs, _ = env.reset(seed=int(cfg["seed"]))
+    agent.begin_episode()
+
+    def interact(random: bool):
+        nonlocal obs
+        action = agent.random_action() if random else agent.act(obs, explore=True)
+        next_obs, reward, terminated, truncated, _ = env.step(action)
+        agent.store(obs, action, float(reward), next_obs, bool(terminated))
+        obs = next_obs
+        if terminated or truncated:
+            obs, _ = env.reset()
+            agent.begin_episode()
+
+    for _ in range(max(warmup, agent.cfg.batch_size)):
+        interact(random=True)
+    for _ in range(20):  # untimed: first-call allocations
+        interact(random=False)
+        agent.update()
+    train = np.empty(iterations)
+    for i in range(iterations):
+        t = time.perf_counter()
+        interact(random=False)
+        agent.update()
+        train[i] = time.perf_counter() - t
+    rng = np.random.default_rng(0)
+    low = np.maximum(env.observation_space.low, -1.0)
+    high = np.minimum(env.observation_space.high, 1.0)
+    states = rng.uniform(low, high, (actions, env.observation_space.shape[0])).astype(np.float32)
+    infer = np.empty(actions)
+    for i in range(actions):
+        t = time.perf_counter()
+        agent.act(states[i], explore=False)
+        infer[i] = time.perf_counter() - t
+    env.close()
+    ms = lambda a: {"mean": float(a.mean() * 1e3), "std": float(a.std() * 1e3), "median": float(np.median(a) * 1e3)}  # noqa: E731
+    return {"training_ms": ms(train), "inference_ms": ms(infer), "iterations": iterations, "actions": actions,
+            "threads": int(cfg["threads"]), "device": cfg["device"]}

@@ -1,0 +1,87 @@
+"""Matplotlib figures of the reports (Agg backend: no display needed)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from ..io import atomic_write  # noqa: E402
+from .stats import bootstrap_ci  # noqa: E402
+
+
+def _save(fig, path: Path) -> Path:
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight"))
+    plt.close(fig)
+    return path
+
+
+def curves(df: pd.DataFrame, envs: list[str], path: Path, title: str) -> Path:
+    """Per env: mean return over trials with a 95% bootstrap CI band; the best trial (by final return) dashed."""
+    fig, axes = plt.subplots(1, len(envs), figsize=(4.6 * len(envs), 3.6), squeeze=False)
+    variants = list(dict.fromkeys(df["variant"])) if len(df) else []
+    colors = {v: f"C{i}" for i, v in enumerate(variants)}
+    for ax, env in zip(axes[0], envs):
+        sub = df[df.env == env]
+        for variant in variants:
+            g = sub[sub.variant == variant]
+            if g.empty:
+                continue
+            wide = g.pivot_table(index="step", columns="seed", values="mean_return")
+            mean = wide.mean(1)
+            ci = np.array([bootstrap_ci(row.dropna().to_numpy()) for _, row in wide.iterrows()])
+            ax.plot(mean.index, mean.values, color=colors[variant], label=f"{variant} (n={wide.shape[1]})")
+            if np.isfinite(ci).any():
+                ax.fill_between(mean.index, ci[:, 0], ci[:, 1], color=colors[variant], alpha=0.2, linewidth=0)
+            best_seed = wide.ffill().iloc[-1].idxmax()
+            ax.plot(wide.index, wide[best_seed].values, color=colors[variant], linestyle="--", linewidth=0.8)
+        ax.set_title(env)
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel("evaluation return")
+        ax.grid(alpha=0.3)
+    if variants:
+        axes[0][0].legend(fontsize=7, loc="best")
+    fig.suptitle(title, fontsize=10)
+    return _save(fig, path)
+
+
+def beta_curve(summary: pd.DataFrame, path: Path) -> Path:
+    """Objective against beta on a symmetric-log axis (so that beta = 0 has a place), 1e-6 marked."""
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    s = summary.dropna(subset=["mean"])
+    positive = s.beta[s.beta > 0]
+    linthresh = float(positive.min()) / 10 if len(positive) else 1e-9
+    yerr = np.array([s["mean"] - s.ci_low, s.ci_high - s["mean"]])
+    ax.errorbar(s.beta, s["mean"], yerr=np.where(np.isfinite(yerr), yerr, 0), marker="o", capsize=3)
+    ax.set_xscale("symlog", linthresh=linthresh)
+    ax.axvline(1e-6, color="gray", linestyle=":", label="paper: 1e-6 is a good start")
+    ax.set_xlabel("beta (symlog axis; 0 at the left)")
+    ax.set_ylabel("mean of last 5 evaluations")
+    ax.set_title("Fig. 3 (right): Multi-TD3, N = 5", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def timing_bars(results: dict, order: list[str], ref: str, paper_train: dict, paper_infer: dict, path: Path) -> Path:
+    """Normalised training and inference time, ours beside the paper's."""
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    names = [v for v in order if v in results]
+    x = np.arange(len(names))
+    for ax, key, paper, label in ((axes[0], "training_ms", paper_train, "training"), (axes[1], "inference_ms", paper_infer, "inference")):
+        base = results[ref][key]["mean"] if ref in results else np.nan
+        ours = [results[v][key]["mean"] / base for v in names]
+        theirs = [paper.get(v, np.nan) for v in names]
+        ax.bar(x - 0.2, ours, 0.4, label="this harness")
+        ax.bar(x + 0.2, theirs, 0.4, label="paper")
+        ax.set_xticks(x, names, rotation=20, fontsize=7)
+        ax.set_ylabel(f"{label} time / {ref}")
+        ax.grid(axis="y", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("Table 1: normalised time per training iteration and per action", fontsize=10)
+    return _save(fig, path)

@@ -1,0 +1,122 @@
+"""`python -m harness reproduce`: expand, (dry-)run, profile, report. Validation happens before any work."""
+
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import sys
+import time
+from pathlib import Path
+
+from . import report
+from .config import ConfigError
+from .io import atomic_write_json
+from .runner import TARGETS, expand, load_experiment, run_trials, status_of
+
+
+def _table1_specs(budget: str, out: Path, extra: list[str]) -> dict[str, dict]:
+    from . import config as harness_config
+
+    exp = load_experiment("table1", budget)
+    specs = {}
+    for variant, overrides in exp.variants.items():
+        cfg = harness_config.load([*overrides, f"env={exp.env}", f"budget={budget}", "seed=0", "progress=false", "threads=1",
+                                   f"run_dir={out / 'runs' / 'table1' / report_slug(variant)}", *extra])
+        specs[variant] = harness_config.to_container(cfg)
+    return specs
+
+
+def report_slug(variant: str) -> str:
+    from .runner import slug
+
+    return slug(variant)
+
+
+def _profile_job(cfg: dict, iterations: int, actions: int) -> dict:
+    from . import provenance
+    from .profile import profile_config
+
+    result = profile_config(cfg, iterations, actions)
+    result.update(config=cfg, commit=provenance.git_commit(), versions=provenance.versions(), machine=provenance.machine(cfg["device"]))
+    return result
+
+
+def run_table1(budget: str, out: Path, extra: list[str], report_only: bool) -> dict[str, dict]:
+    """Profile each variant in its own process, one after another (timings are not shared with other work)."""
+    from joblib import Parallel, delayed
+
+    exp = load_experiment("table1", budget)
+    specs = _table1_specs(budget, out, extra)
+    results = {}
+    for variant, cfg in specs.items():
+        path = Path(cfg["run_dir"]) / "profile.json"
+        if not path.exists() and not report_only:
+            print(f"table1: profiling {variant} ({exp.iterations} iterations, {exp.actions} actions)", flush=True)
+            (res,) = Parallel(n_jobs=1, backend="loky")([delayed(_profile_job)(cfg, int(exp.iterations), int(exp.actions))])
+            atomic_write_json(path, res)
+        if path.exists():
+            results[variant] = json.loads(path.read_text())
+    return results
+
+
+def estimate_seconds(specs, probe_iterations: int = 40) -> dict[tuple[str, str], float]:
+    """Measured ms per training iteration for each distinct (variant, env), from a short probe."""
+    from .profile import profile_config
+
+    costs: dict[tuple[str, str], float] = {}
+    for s in specs:
+        key = (s.variant, s.env)
+        if key not in costs:
+            cfg = {**s.config, "algo": {**s.config["algo"], "buffer_size": 5000}}
+            costs[key] = profile_config(cfg, probe_iterations, 1, warmup=300)["training_ms"]["median"] / 1e3
+    return costs
+
+
+def reproduce(args) -> int:
+    if args.jobs is not None and args.jobs < 1:
+        raise ConfigError(f"--jobs={args.jobs}: allowed is a whole number >= 1")
+    if args.seeds is not None and args.seeds < 1:
+        raise ConfigError(f"--seeds={args.seeds}: allowed is a whole number >= 1")
+    out, jobs = Path(args.out), args.jobs or os.cpu_count() or 1
+    targets = [args.target]
+    specs = expand(targets, args.budget, out, args.seeds, args.overrides)  # composes and validates every trial
+    do_table1 = args.target in ("table1", "all")
+    if do_table1:
+        _table1_specs(args.budget, out, args.overrides)  # validate before any work
+    if args.dry_run:
+        costs = estimate_seconds(specs)
+        total = 0.0
+        print(f"{len(specs)} trials at budget {args.budget}, {jobs} parallel jobs:")
+        for s in specs:
+            sec = costs[(s.variant, s.env)] * int(s.config["total_steps"])
+            total += 0 if status_of(s) == "finished" else sec
+            print(f"  {s.trial_id:60s} {status_of(s):10s} ~{sec / 60:6.1f} min")
+        if do_table1:
+            print("  + table1 profiles (sequential)")
+        print(f"estimated wall time: ~{total / jobs / 60:.1f} min for the trials (measured per-iteration cost x steps / jobs)")
+        return 0
+
+    t0 = time.perf_counter()
+    results = [] if args.report_only else run_trials(specs, jobs, args.backend, args.scheduler)
+    profiles = run_table1(args.budget, out, args.overrides, args.report_only) if do_table1 else {}
+    info_path = out / "reproduce.json"
+    previous = json.loads(info_path.read_text()) if info_path.exists() else {}
+    run_info = previous if args.report_only else {
+        "budget": args.budget, "jobs": jobs, "backend": args.backend, "device": specs[0].config["device"] if specs else "cpu",
+        "wall_time_s": time.perf_counter() - t0, "command": "python -m harness " + shlex.join(sys.argv[1:]) if sys.argv[1:] else "reproduce"}
+    if not args.report_only:
+        atomic_write_json(info_path, run_info)
+    written = []
+    by_exp = {name: [s for s in specs if s.experiment == name] for name in TARGETS["all"]}
+    if by_exp["fig2"]:
+        written.append(report.fig2_report(by_exp["fig2"], args.budget, out, run_info))
+    if by_exp["fig3_n"] or by_exp["fig3_beta"]:
+        written.append(report.fig3_report(by_exp["fig3_n"], by_exp["fig3_beta"], args.budget, out, run_info))
+    if do_table1:
+        written.append(report.table1_report(profiles, args.budget, out, run_info))
+    failed = [r for r in results if r["status"] != "finished"]
+    for r in failed:
+        print(f"FAILED {r['trial_id']}: {r['error']}", file=sys.stderr)
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 1 if failed else 0

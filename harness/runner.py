@@ -1,0 +1,146 @@
+"""Experiment -> trials -> joblib (one process per trial; loky here, Dask across machines), resumable.
+
+A trial is identified by its place in the experiment (`<experiment>/<env>/<variant>/seed<k>`) and runs in
+`<out>/runs/<that id>`. Rerunning the same command skips finished trials (their `meta.json` says so and
+their config is unchanged) and resumes unfinished ones from their last checkpoint. A failed trial is
+recorded in its `meta.json` with its error; the others finish.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from . import config as harness_config
+from .config import ConfigError
+
+EXPERIMENTS = ("fig2", "fig3_n", "fig3_beta")
+TARGETS = {"fig2": ("fig2",), "fig3": ("fig3_n", "fig3_beta"), "table1": (), "all": EXPERIMENTS}
+
+
+@dataclass
+class TrialSpec:
+    trial_id: str
+    experiment: str
+    variant: str
+    env: str
+    seed: int
+    config: dict = field(repr=False)
+
+    @property
+    def run_dir(self) -> Path:
+        return Path(self.config["run_dir"])
+
+
+def slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9.]+", "_", text).strip("_").lower()
+
+
+def load_experiment(name: str, budget: str) -> DictConfig:
+    """`conf/experiment/<name>.yaml` resolved against `conf/budget/<budget>.yaml`."""
+    exp = OmegaConf.load(harness_config.CONF_DIR / "experiment" / f"{name}.yaml")
+    bud = OmegaConf.load(harness_config.CONF_DIR / "budget" / f"{budget}.yaml")
+    merged = OmegaConf.merge({"budget": bud}, {"experiment": exp})
+    exp = merged.experiment
+    OmegaConf.resolve(merged)
+    if "beta_grid" in exp:  # one variant per grid point
+        exp.variants = {f"beta={b:g}": [*exp.base, f"algo.beta={b}"] for b in exp.beta_grid}
+    return exp
+
+
+def expand(targets: list[str], budget: str, out: Path, seeds: int | None = None, extra: list[str] = ()) -> list[TrialSpec]:
+    """Every trial of the experiments behind `targets`, with its fully composed and validated config."""
+    if budget not in harness_config.group_options("budget"):
+        raise ConfigError(f"--budget={budget!r}: unknown budget; known are {', '.join(harness_config.group_options('budget'))}")
+    specs: list[TrialSpec] = []
+    for target in targets:
+        for name in TARGETS[target]:
+            exp = load_experiment(name, budget)
+            n_seeds = seeds or int(OmegaConf.load(harness_config.CONF_DIR / "budget" / f"{budget}.yaml").reproduce.trials)
+            for env in exp.envs:
+                for variant, overrides in exp.variants.items():
+                    for seed in range(n_seeds):
+                        trial_id = f"{name}/{env}/{slug(variant)}/seed{seed}"
+                        cfg = harness_config.load([*overrides, f"env={env}", f"budget={budget}", f"seed={seed}",
+                                                   f"run_dir={out / 'runs' / trial_id}", "progress=false", "threads=1", *extra])
+                        specs.append(TrialSpec(trial_id, name, variant, env, seed, harness_config.to_container(cfg)))
+    return specs
+
+
+def _run_one(spec: TrialSpec) -> dict:
+    """Worker body: one trial in its own process, one torch thread; never raises."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    from .train import read_meta, run_trial
+
+    t0 = time.perf_counter()
+    try:
+        run_trial(spec.config, progress=False)
+        status, error = "finished", None
+    except Exception as e:  # recorded in meta.json by run_trial; reported, not raised
+        status, error = "failed", f"{type(e).__name__}: {e}"
+    meta = read_meta(spec.run_dir) or {}
+    return {"trial_id": spec.trial_id, "status": meta.get("status", status), "error": meta.get("error", error),
+            "seconds": round(time.perf_counter() - t0, 1)}
+
+
+def status_of(spec: TrialSpec) -> str:
+    from .train import read_meta
+
+    meta = read_meta(spec.run_dir)
+    if meta is None:
+        return "new"
+    if meta.get("status") == "finished":
+        return "finished"
+    return "resumable" if (spec.run_dir / "checkpoint.pt").exists() else "restart"
+
+
+@contextlib.contextmanager
+def backend_context(backend: str, jobs: int, scheduler: str | None) -> Iterator[None]:
+    """loky: local processes. dask: joblib's Dask backend on an existing cluster (or a local one)."""
+    import joblib
+
+    if backend == "loky":
+        with joblib.parallel_config(backend="loky", n_jobs=jobs, inner_max_num_threads=1):
+            yield
+        return
+    if backend != "dask":
+        raise ConfigError(f"--backend={backend!r}: allowed are loky, dask")
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError:
+        raise ConfigError("--backend=dask: needs dask[distributed]; pip install -e '.[dask]'") from None
+    cluster = None if scheduler else LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None)
+    client = Client(scheduler or cluster)
+    try:
+        with joblib.parallel_config(backend="dask", n_jobs=jobs):
+            yield
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", scheduler: str | None = None, progress: bool = True) -> list[dict]:
+    """Run every trial that is not finished; returns one result row per trial (finished ones included)."""
+    from joblib import Parallel, delayed
+    from tqdm.auto import tqdm
+
+    todo = [s for s in specs if status_of(s) != "finished"]
+    results = [{"trial_id": s.trial_id, "status": "finished", "error": None, "seconds": 0.0} for s in specs if s not in todo]
+    if not todo:
+        return results
+    steps = {s.trial_id: int(s.config["total_steps"]) for s in todo}
+    with tqdm(total=sum(steps.values()), unit="step", desc=f"{len(todo)} trials", disable=not progress, dynamic_ncols=True) as bar:
+        with backend_context(backend, jobs, scheduler):
+            for row in Parallel(return_as="generator_unordered")(delayed(_run_one)(s) for s in todo):
+                results.append(row)
+                bar.update(steps[row["trial_id"]])
+                bar.set_postfix(last=row["trial_id"], status=row["status"], refresh=True)
+    return results
