@@ -63,7 +63,7 @@ def cmd_reproduce(argv: list[str]) -> int:
     parser.add_argument("--dry-run", action="store_true", help="list the trials and an estimate of the wall time, run nothing")
     parser.add_argument("--report-only", action="store_true", help="rewrite the reports from the runs on disk, train nothing")
     parser.add_argument("overrides", nargs="*", help="extra key=value overrides for every trial (e.g. device=cuda)")
-    args = parser.parse_args(argv)
+    args = parser.parse_intermixed_args(argv)
     from .reproduce import reproduce
 
     return reproduce(args)

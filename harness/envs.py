@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import difflib
+import importlib
 import os
 import sys
 
@@ -34,7 +35,14 @@ def _register_bullet() -> None:
 
 
 def check_env_id(env_id: str) -> None:
-    """Fail before any work when `env_id` is not a registered Gymnasium id."""
+    """Fail before any work when `env_id` is not a registered Gymnasium id (`module:Id` imports `module` first)."""
+    if ":" in env_id:
+        module, _, bare = env_id.partition(":")
+        try:
+            importlib.import_module(module)
+        except ImportError as e:
+            raise ConfigError(f"env={env_id!r}: cannot import module {module!r} ({e})") from None
+        env_id = bare
     if "Bullet" in env_id:
         _register_bullet()
     if env_id not in gym.registry:
@@ -48,6 +56,7 @@ def check_env_id(env_id: str) -> None:
 def make_env(env_id: str) -> gym.Env:
     """A fresh environment (with Gymnasium's TimeLimit, so truncation is reported apart from termination)."""
     check_env_id(env_id)
+    env_id = env_id.rpartition(":")[2] if ":" in env_id else env_id
     with quiet_stdout():  # PyBullet connects (and prints) at the first reset; results use explicitly seeded resets only
         env = gym.make(env_id)
         env.reset(seed=0)

@@ -17,6 +17,7 @@ convention, generalised), so evaluations are comparable along the curve.
 from __future__ import annotations
 
 import csv
+import fcntl
 import io
 import math
 import time
@@ -220,6 +221,13 @@ def run_trial(cfg: DictConfig | Mapping, progress: bool | None = None) -> Path:
         cfg = OmegaConf.to_container(cfg, resolve=True)
     run_dir = Path(cfg["run_dir"]) if cfg.get("run_dir") else default_run_dir(cfg)
     cfg = {**cfg, "run_dir": str(run_dir)}
+    run_dir.mkdir(parents=True, exist_ok=True)
+    with open(run_dir / ".lock", "w") as lock:  # one writer per run directory: a rerun waits for an orphaned worker
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        return _run_trial_locked(cfg, run_dir, progress)
+
+
+def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None) -> Path:
     config_text = yaml.safe_dump(cfg, sort_keys=False)
     existing = run_dir / "config.yaml"
     if existing.exists():
@@ -229,7 +237,6 @@ def run_trial(cfg: DictConfig | Mapping, progress: bool | None = None) -> Path:
         meta = read_meta(run_dir)
         if meta and meta.get("status") == "finished":
             return run_dir
-    run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(existing, config_text)
     device = resolve_device(cfg["device"])
     meta = {"status": "running", "seed": cfg["seed"], "algo": cfg["algo"]["name"], "env": cfg["env"]["id"],

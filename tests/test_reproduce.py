@@ -1,0 +1,170 @@
+"""Runner and reports: kill-and-resume, atomic files, failures recorded, Dask = loky, report numbers."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from harness import config as harness_config
+from harness import report
+from harness.io import atomic_write_text
+from harness.report.stats import bootstrap_ci, iqm
+from harness.runner import TrialSpec, expand, run_trials
+
+REPO = Path(__file__).resolve().parent.parent
+SMALL = ["algo.hidden=[32,32]", "algo.buffer_size=5000", "progress=false", "eval_episodes=1"]
+
+
+def _cli(*args: str, **kw) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen([sys.executable, "-m", "harness", *args], cwd=REPO, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def _wait_for(predicate, timeout: float, proc: subprocess.Popen) -> None:
+    end = time.time() + timeout
+    while time.time() < end:
+        if predicate():
+            return
+        if proc.poll() is not None:
+            raise AssertionError(f"process ended before the condition held: {proc.stderr.read()}")
+        time.sleep(0.05)
+    raise AssertionError("timed out")
+
+
+@pytest.mark.parametrize("env,steps", [("pendulum", ["total_steps=1400", "start_steps=200", "eval_every=200", "checkpoint_every=400"]),
+                                       ("hopper", ["total_steps=900", "start_steps=150", "eval_every=150", "checkpoint_every=200"])])
+def test_sigkill_after_checkpoint_then_resume_is_bit_identical(tmp_path, env, steps):
+    args = ["train", "algo=multi_td3", "algo.n_heads=3", f"env={env}", "seed=5", *steps, *SMALL]
+    ref = _cli(*args, f"run_dir={tmp_path / 'ref'}")
+    killed_dir = tmp_path / "killed"
+    victim = _cli(*args, f"run_dir={killed_dir}")
+    _wait_for(lambda: (killed_dir / "checkpoint.pt").exists(), 240, victim)
+    time.sleep(0.3)  # let it get past the checkpoint, mid-episode
+    victim.send_signal(signal.SIGKILL)
+    victim.wait()
+    meta = json.loads((killed_dir / "meta.json").read_text())
+    assert meta["status"] == "running"  # killed: no chance to write anything else
+    resumed = _cli(*args, f"run_dir={killed_dir}")
+    assert resumed.wait(timeout=600) == 0, resumed.stderr.read()
+    assert ref.wait(timeout=600) == 0, ref.stderr.read()
+    assert (killed_dir / "evaluations.csv").read_bytes() == (tmp_path / "ref" / "evaluations.csv").read_bytes()
+    assert json.loads((killed_dir / "meta.json").read_text())["status"] == "finished"
+
+
+def test_killed_multi_trial_job_rerun_loses_and_duplicates_nothing(tmp_path):
+    out = tmp_path / "out"
+    args = ["reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--jobs", "2", "algo.hidden=[32,32]", "algo.buffer_size=1000"]
+    first = _cli(*args)
+    finished = lambda: any(json.loads(p.read_text()).get("status") == "finished" for p in out.glob("runs/**/meta.json"))  # noqa: E731
+    _wait_for(finished, 300, first)
+    first.send_signal(signal.SIGKILL)
+    first.wait()
+    time.sleep(1.0)  # orphaned workers notice their parent is gone
+    second = _cli(*args)
+    assert second.wait(timeout=600) == 0, second.stderr.read()
+    metas = sorted(out.glob("runs/fig2/*/*/*/meta.json"))
+    assert len(metas) == 4  # four algorithms x one seed, each exactly once
+    assert all(json.loads(p.read_text())["status"] == "finished" for p in metas)
+    for p in metas:
+        steps = pd.read_csv(p.parent / "evaluations.csv").step.tolist()
+        assert steps == [0, 100, 200, 300]  # no row lost or repeated
+    assert (out / "fig2.md").exists() and (out / "figures" / "fig2.png").exists()
+
+
+def test_atomic_write_keeps_old_file_when_writer_fails(tmp_path):
+    target = tmp_path / "result.csv"
+    atomic_write_text(target, "old\n")
+
+    def broken(tmp: Path):
+        tmp.write_text("half a fi")
+        raise OSError("disk full")
+
+    with pytest.raises(OSError):
+        from harness.io import atomic_write
+
+        atomic_write(target, broken)
+    assert target.read_text() == "old\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["result.csv"]  # no temporary left behind
+
+
+def _spec(tmp_path: Path, name: str, env: str, *extra: str) -> TrialSpec:
+    cfg = harness_config.load(["algo=td3", f"env={env}", "total_steps=400", "start_steps=100", "eval_every=100", "eval_episodes=1",
+                               "checkpoint_every=0", "log_every=20", "progress=false", f"run_dir={tmp_path / name}", *SMALL, *extra])
+    return TrialSpec(name, "test", name, env, 0, harness_config.to_container(cfg))
+
+
+def test_failing_trials_are_recorded_while_others_finish(tmp_path):
+    specs = [_spec(tmp_path, "nan", "tests.faulty_envs:NaNReward-v0"), _spec(tmp_path, "raises", "tests.faulty_envs:Raises-v0"),
+             _spec(tmp_path, "good", "pendulum")]
+    results = {r["trial_id"]: r for r in run_trials(specs, jobs=2, progress=False)}
+    assert results["good"]["status"] == "finished"
+    assert results["nan"]["status"] == "failed" and "non-finite critic_loss" in results["nan"]["error"]
+    assert results["raises"]["status"] == "failed" and "injected failure" in results["raises"]["error"]
+    _, trials = report.load_trials(specs)
+    section = report.failures_section(trials)
+    assert "injected failure" in section and "non-finite critic_loss" in section and "good" not in section
+    # the report's exit code: reproduce returns non-zero when a trial failed
+    out = tmp_path / "rep"
+    proc = subprocess.run([sys.executable, "-m", "harness", "reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--jobs", "2",
+                           "env=tests.faulty_envs:Raises-v0", "algo.hidden=[16,16]"], cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 1, proc.stderr
+    assert "FAILED fig2/pendulum" in proc.stderr
+    assert "## Failed or missing trials" in (out / "fig2.md").read_text()
+
+
+def test_dask_backend_gives_the_same_results_as_loky(tmp_path):
+    pytest.importorskip("dask.distributed")
+    by_backend = {}
+    for backend in ("loky", "dask"):
+        specs = [_spec(tmp_path / backend, f"s{seed}", "pendulum", f"seed={seed}") for seed in (0, 1)]
+        results = run_trials(specs, jobs=2, backend=backend, progress=False)
+        assert all(r["status"] == "finished" for r in results), results
+        by_backend[backend] = [(s.run_dir / "evaluations.csv").read_bytes() for s in specs]
+    assert by_backend["loky"] == by_backend["dask"]
+    assert by_backend["loky"][0] != by_backend["loky"][1]
+
+
+def test_report_numbers_equal_an_independent_computation(tmp_path):
+    """Synthetic run directories with known returns -> the fig2 table shows exactly their statistics."""
+    specs = expand(["fig2"], "smoke", tmp_path, seeds=4)
+    rng = np.random.default_rng(0)
+    finals = {}
+    for s in specs:
+        s.run_dir.mkdir(parents=True)
+        returns = rng.normal(-500, 200, 4)
+        pd.DataFrame({"step": [0, 100, 200, 300], "mean_return": returns, "std_return": 0.0}).to_csv(s.run_dir / "evaluations.csv", index=False)
+        (s.run_dir / "meta.json").write_text(json.dumps({"status": "finished", "wall_time_s": 1.0, "commit": "abc"}))
+        finals.setdefault(s.variant, []).append(returns[-1])
+    path = report.fig2_report(specs, "smoke", tmp_path, {"jobs": 2, "wall_time_s": 60.0})
+    text = path.read_text()
+    for variant, values in finals.items():
+        v = np.array(values)
+        row = next(line for line in text.splitlines() if line.startswith(f"| pendulum | {variant} |"))
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert cells[2] == "4 / 0"
+        assert float(cells[3]) == pytest.approx(round(v.mean(), 1), abs=0.051)
+        lo, hi = (float(x) for x in re.findall(r"-?\d+\.\d", cells[4]))
+        assert lo <= v.mean() <= hi and v.min() <= lo and hi <= v.max()
+        assert float(cells[5]) == pytest.approx(np.sort(v)[1:3].mean(), abs=0.051)  # IQM of 4 = mean of the middle two
+        assert float(cells[6]) == pytest.approx(v.max(), abs=0.051)
+    assert (tmp_path / "figures" / "fig2.png").stat().st_size > 1000
+    assert text.startswith("# Fig. 2") and "**Budget: `smoke`.**" in text and "DBDDPG is a reconstruction" in text
+
+
+def test_stats_helpers():
+    assert iqm([1, 2, 3, 100]) == 2.5
+    assert iqm([5]) == 5
+    lo, hi = bootstrap_ci([1.0, 2.0, 3.0, 4.0])
+    assert 1.0 <= lo < 2.5 < hi <= 4.0
+    assert np.isnan(bootstrap_ci([1.0])[0])
