@@ -69,7 +69,29 @@ def cmd_reproduce(argv: list[str]) -> int:
     return reproduce(args)
 
 
-COMMANDS = {"train": cmd_train, "reproduce": cmd_reproduce}
+def cmd_profile(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="python -m harness profile",
+                                     description="Table 1 protocol for one configuration: ms per training iteration "
+                                                 "(env step + update) and per greedy action, mean / std / median.")
+    parser.add_argument("--iterations", type=int, default=10000, help="timed training iterations (paper: 10,000)")
+    parser.add_argument("--actions", type=int, default=10000, help="timed greedy actions on random states (paper: 10,000)")
+    parser.add_argument("overrides", nargs="*", help="key=value overrides, e.g. algo=multi_td3 algo.n_heads=5 env=halfcheetah")
+    args = parser.parse_intermixed_args(argv)
+    if args.iterations < 1 or args.actions < 1:
+        raise ConfigError(f"--iterations={args.iterations} --actions={args.actions}: both must be whole numbers >= 1")
+    from . import config
+    from .profile import profile_config
+
+    cfg = config.to_container(config.load(args.overrides))
+    res = profile_config(cfg, args.iterations, args.actions)
+    t, i = res["training_ms"], res["inference_ms"]
+    print(f"{cfg['algo']['name']} on {cfg['env']['id']} ({res['threads']} thread(s), {res['device']}): "
+          f"training {t['mean']:.3f} +- {t['std']:.3f} ms/iter (median {t['median']:.3f}); "
+          f"inference {i['mean']:.4f} +- {i['std']:.4f} ms/action (median {i['median']:.4f})")
+    return 0
+
+
+COMMANDS = {"train": cmd_train, "reproduce": cmd_reproduce, "profile": cmd_profile}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -99,3 +99,11 @@ def test_existing_run_with_other_config_is_refused_not_overwritten(tmp_path, cap
     assert main(["train", *TINY, f"run_dir={run}", "algo=td3", "seed=9"]) == 2
     assert "holds a run with a different config" in capsys.readouterr().err
     assert (run / "evaluations.csv").read_bytes() == before
+
+
+def test_profile_command_prints_both_timings(capsys):
+    assert main(["profile", "--iterations", "30", "--actions", "50", "algo=multi_td3", "algo.n_heads=3", "env=pendulum",
+                 "algo.hidden=[16,16]"]) == 0
+    out = capsys.readouterr().out
+    assert "ms/iter" in out and "ms/action" in out and "multi_td3 on Pendulum-v1" in out
+    assert main(["profile", "--iterations", "0"]) == 2

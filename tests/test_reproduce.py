@@ -119,7 +119,7 @@ def test_failing_trials_are_recorded_while_others_finish(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "harness", "reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--jobs", "2",
                            "env=tests.faulty_envs:Raises-v0", "algo.hidden=[16,16]"], cwd=REPO, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 1, proc.stderr
-    assert "FAILED fig2/pendulum" in proc.stderr
+    assert "FAILED fig2/hopper" in proc.stderr
     assert "## Failed or missing trials" in (out / "fig2.md").read_text()
 
 
@@ -150,7 +150,7 @@ def test_report_numbers_equal_an_independent_computation(tmp_path):
     text = path.read_text()
     for variant, values in finals.items():
         v = np.array(values)
-        row = next(line for line in text.splitlines() if line.startswith(f"| pendulum | {variant} |"))
+        row = next(line for line in text.splitlines() if line.startswith(f"| hopper | {variant} |"))
         cells = [c.strip() for c in row.strip("|").split("|")]
         assert cells[2] == "4 / 0"
         assert float(cells[3]) == pytest.approx(round(v.mean(), 1), abs=0.051)

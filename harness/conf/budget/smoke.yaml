@@ -8,8 +8,8 @@ checkpoint_every: 200
 log_every: 50
 reproduce:                 # what `python -m harness reproduce` runs at this budget
   trials: 1                  # seeds per algorithm (or grid point)
-  fig2_envs: [pendulum]
-  fig3_env: pendulum
+  fig2_envs: [hopper]
+  fig3_env: hopper
   fig3_n_variants:
     Multi-TD3 (N=2): [algo=multi_td3, algo.n_heads=2]
     DBDDPG (K=5): [algo=dbddpg, algo.n_heads=5]
