@@ -12,7 +12,7 @@ from pathlib import Path
 from . import report
 from .config import ConfigError
 from .io import atomic_write_json
-from .runner import TARGETS, expand, load_experiment, run_trials, status_of
+from .runner import TARGETS, expand, load_experiment, refuse_stale, run_trials, slug, status_of
 
 
 def _table1_specs(budget: str, out: Path, extra: list[str]) -> dict[str, dict]:
@@ -22,15 +22,9 @@ def _table1_specs(budget: str, out: Path, extra: list[str]) -> dict[str, dict]:
     specs = {}
     for variant, overrides in exp.variants.items():
         cfg = harness_config.load([*overrides, f"env={exp.env}", f"budget={budget}", "seed=0", "progress=false", "threads=1",
-                                   f"run_dir={out / 'runs' / 'table1' / report_slug(variant)}", *extra])
+                                   f"run_dir={out / 'runs' / 'table1' / slug(variant)}", *extra])
         specs[variant] = harness_config.to_container(cfg)
     return specs
-
-
-def report_slug(variant: str) -> str:
-    from .runner import slug
-
-    return slug(variant)
 
 
 def _profile_job(cfg: dict, iterations: int, actions: int) -> dict:
@@ -51,6 +45,8 @@ def run_table1(budget: str, out: Path, extra: list[str], report_only: bool) -> d
     results = {}
     for variant, cfg in specs.items():
         path = Path(cfg["run_dir"]) / "profile.json"
+        if path.exists() and json.loads(path.read_text()).get("config") != cfg:
+            raise ConfigError(f"run_dir={cfg['run_dir']!r}: holds a profile with a different config; choose another --out or delete it")
         if not path.exists() and not report_only:
             print(f"table1: profiling {variant} ({exp.iterations} iterations, {exp.actions} actions)", flush=True)
             (res,) = Parallel(n_jobs=1, backend="loky")([delayed(_profile_job)(cfg, int(exp.iterations), int(exp.actions))])
@@ -97,6 +93,10 @@ def reproduce(args) -> int:
         print(f"estimated wall time: ~{total / jobs / 60:.1f} min for the trials (measured per-iteration cost x steps / jobs)")
         return 0
 
+    if not args.report_only:  # before any work: never mix in, or overwrite, runs of another config
+        refuse_stale(specs)
+        if do_table1:
+            run_table1(args.budget, out, args.overrides, report_only=True)
     t0 = time.perf_counter()
     results = [] if args.report_only else run_trials(specs, jobs, args.backend, args.scheduler)
     profiles = run_table1(args.budget, out, args.overrides, args.report_only) if do_table1 else {}

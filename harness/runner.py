@@ -91,14 +91,28 @@ def _run_one(spec: TrialSpec) -> dict:
 
 
 def status_of(spec: TrialSpec) -> str:
-    from .train import read_meta
+    """new | finished | resumable | restart | stale (the run directory holds a run with another config)."""
+    import yaml
+
+    from .train import _comparable, read_meta
 
     meta = read_meta(spec.run_dir)
     if meta is None:
         return "new"
+    stored = spec.run_dir / "config.yaml"
+    if stored.exists() and _comparable(yaml.safe_load(stored.read_text())) != _comparable(spec.config):
+        return "stale"
     if meta.get("status") == "finished":
         return "finished"
     return "resumable" if (spec.run_dir / "checkpoint.pt").exists() else "restart"
+
+
+def refuse_stale(specs: list[TrialSpec]) -> None:
+    """Never mix runs of another config (say, another budget) into a report, and never overwrite them."""
+    stale = [s for s in specs if status_of(s) == "stale"]
+    if stale:
+        raise ConfigError(f"run_dir={str(stale[0].run_dir)!r}: holds a run with a different config ({len(stale)} of {len(specs)} trials do); "
+                          "choose another --out or delete those runs")
 
 
 @contextlib.contextmanager
@@ -132,6 +146,7 @@ def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", schedul
     from joblib import Parallel, delayed
     from tqdm.auto import tqdm
 
+    refuse_stale(specs)
     todo = [s for s in specs if status_of(s) != "finished"]
     results = [{"trial_id": s.trial_id, "status": "finished", "error": None, "seconds": 0.0} for s in specs if s not in todo]
     if not todo:

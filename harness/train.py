@@ -261,5 +261,6 @@ def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None) -> Path:
 
 
 def _comparable(cfg: Mapping) -> dict:
-    """Config keys that change results (not where progress is shown)."""
-    return {k: v for k, v in cfg.items() if k not in ("progress",)}
+    """Config keys that change results: not where progress is shown or where the run lives, nor the budget block (its values that
+    matter are already resolved into the top-level keys; its `reproduce`/`sweep` plans do not touch a trial)."""
+    return {k: v for k, v in cfg.items() if k not in ("progress", "run_dir", "budget")}

@@ -1,11 +1,12 @@
-# About one to two hours on 2 cores for `reproduce all`. Early training only: NOT paper-scale evidence.
+# About an hour on 2 cores for `reproduce all`, half an hour per sweep. Early training only (1% of the
+# paper's steps): NOT paper-scale evidence.
 name: reduced
-total_steps: 20000
-start_steps: 5000
-eval_every: 2500
-eval_episodes: 3
-checkpoint_every: 5000
-log_every: 1000
+total_steps: 10000
+start_steps: 2500
+eval_every: 1000
+eval_episodes: 2
+checkpoint_every: 2500
+log_every: 500
 reproduce:                 # what `python -m harness reproduce` runs at this budget
   trials: 2                  # seeds per algorithm (or grid point)
   fig2_envs: [halfcheetah, ant, walker2d, hopper]
@@ -20,3 +21,7 @@ reproduce:                 # what `python -m harness reproduce` runs at this bud
   table1_env: halfcheetah
   table1_iterations: 2000      # paper: 10,000
   table1_actions: 10000         # paper: 10,000
+sweep:                     # what `python -m sweeps` runs at this budget (Optuna; objective = Fig. 3 metric)
+  env: ant
+  seeds: 2                   # seeds per Optuna trial; the objective is their mean
+  trials: {beta: 6, n: 5}    # Optuna trials per sweep (n: 5 = the whole grid)
