@@ -38,3 +38,30 @@ def train(session: nox.Session) -> None:
     """One trial: `nox -s train -- algo=multi_td3 env=ant budget=ci`."""
     install(session)
     session.run("python", "-m", "harness", "train", *session.posargs)
+
+
+@nox.session
+def reproduce(session: nox.Session) -> None:
+    """The paper's figures and table: `nox -s reproduce -- all --budget reduced` (default: `all --budget ci`)."""
+    install(session, "dask")
+    session.run("python", "-m", "harness", "reproduce", *(session.posargs or ["all", "--budget", "ci"]))
+
+
+def _sweep(session: nox.Session, name: str) -> None:
+    install(session)
+    args = list(session.posargs)
+    if "--budget" not in args:
+        args = ["--budget", "reduced", *args]
+    session.run("python", "-m", "sweeps", name, *args)
+
+
+@nox.session
+def sweep_beta(session: nox.Session) -> None:
+    """Optuna sweep of beta (Multi-TD3 N=5): posargs `--budget --env --trials --storage --workers ...` (default: reduced, Ant)."""
+    _sweep(session, "beta")
+
+
+@nox.session
+def sweep_n(session: nox.Session) -> None:
+    """Optuna grid over N in {1, 2, 5, 10, 20}: posargs `--budget --env --trials --storage --workers ...` (default: reduced, Ant)."""
+    _sweep(session, "n")

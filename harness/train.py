@@ -44,6 +44,10 @@ class TrialFailed(RuntimeError):
     """Training diverged (a non-finite loss or return)."""
 
 
+class TrialStopped(Exception):
+    """The `on_evaluation` callback asked to stop (an Optuna pruner, say); the run dir says `stopped`."""
+
+
 def episode_seed(seed: int, episode: int, stream: int) -> int:
     """Seed of one env reset: stream 0 trains, stream 1 evaluates."""
     return int(np.random.SeedSequence([seed, stream, episode]).generate_state(1)[0])
@@ -107,8 +111,9 @@ def read_meta(run_dir: Path) -> dict | None:
 class Trial:
     """The env loop of one run; `run()` trains to `total_steps`, resuming from a checkpoint if one exists."""
 
-    def __init__(self, cfg: Mapping, run_dir: Path, progress: bool):
+    def __init__(self, cfg: Mapping, run_dir: Path, progress: bool, on_evaluation=None):
         self.cfg, self.run_dir, self.progress = cfg, Path(run_dir), progress
+        self.on_evaluation = on_evaluation  # (step, evaluations so far) -> True to stop
         self.env_id, self.seed = cfg["env"]["id"], int(cfg["seed"])
         self.device = resolve_device(cfg["device"])
         torch.set_num_threads(int(cfg["threads"]))
@@ -192,6 +197,8 @@ class Trial:
         _write_csv(self.run_dir / "evaluations.csv", self.evaluations, list(EVAL_COLUMNS))
         _write_csv(self.run_dir / "metrics.csv", self.metrics, _metric_columns(self.metrics) or ["step"])
         bar.set_postfix(eval=f"{mean:.1f}", refresh=False)
+        if self.on_evaluation is not None and self.on_evaluation(self.step, list(self.evaluations)):
+            raise TrialStopped(f"stopped by the evaluation callback at step {self.step}")
 
     def record_metrics(self, last: dict, elapsed: float) -> None:
         row = {"step": self.step, "episodes": self.episode, "time_s": round(elapsed, 3),
@@ -210,8 +217,11 @@ def _progress_bar(total: int, initial: int, desc: str, enabled: bool):
                 smoothing=0.05, mininterval=0.5)
 
 
-def run_trial(cfg: DictConfig | Mapping, progress: bool | None = None) -> Path:
+def run_trial(cfg: DictConfig | Mapping, progress: bool | None = None, on_evaluation=None) -> Path:
     """Train one trial to completion (or resume it) and return its run directory.
+
+    `on_evaluation(step, evaluations)` is called after each evaluation; returning True stops the trial
+    with `TrialStopped` (how a sweep prunes).
 
     A finished run directory with the same config is left as it is; one with a different config is
     refused rather than overwritten. A failure is recorded in `meta.json` and re-raised.
@@ -224,10 +234,10 @@ def run_trial(cfg: DictConfig | Mapping, progress: bool | None = None) -> Path:
     run_dir.mkdir(parents=True, exist_ok=True)
     with open(run_dir / ".lock", "w") as lock:  # one writer per run directory: a rerun waits for an orphaned worker
         fcntl.flock(lock, fcntl.LOCK_EX)
-        return _run_trial_locked(cfg, run_dir, progress)
+        return _run_trial_locked(cfg, run_dir, progress, on_evaluation)
 
 
-def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None) -> Path:
+def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None, on_evaluation) -> Path:
     config_text = yaml.safe_dump(cfg, sort_keys=False)
     existing = run_dir / "config.yaml"
     if existing.exists():
@@ -245,10 +255,11 @@ def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None) -> Path:
     atomic_write_json(run_dir / "meta.json", meta)
     trial = None
     try:
-        trial = Trial(cfg, run_dir, cfg["progress"] if progress is None else progress)
+        trial = Trial(cfg, run_dir, cfg["progress"] if progress is None else progress, on_evaluation)
         trial.run()
     except BaseException as e:
-        meta.update(status="failed" if not isinstance(e, KeyboardInterrupt) else "interrupted",
+        status = {KeyboardInterrupt: "interrupted", TrialStopped: "stopped"}.get(type(e), "failed")
+        meta.update(status=status,
                     error=f"{type(e).__name__}: {e}", failed_at_step=trial.step if trial else 0)
         atomic_write_json(run_dir / "meta.json", meta)
         raise

@@ -18,3 +18,7 @@ reproduce:                 # what `python -m harness reproduce` runs at this bud
   table1_env: halfcheetah
   table1_iterations: 300      # paper: 10,000
   table1_actions: 1000         # paper: 10,000
+sweep:                     # what `python -m sweeps` runs at this budget
+  env: hopper
+  seeds: 2                   # seeds per Optuna trial; the objective is their mean
+  trials: {beta: 4, n: 3}    # Optuna trials per sweep

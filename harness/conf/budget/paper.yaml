@@ -20,3 +20,7 @@ reproduce:                 # what `python -m harness reproduce` runs at this bud
   table1_env: halfcheetah
   table1_iterations: 10000      # paper: 10,000
   table1_actions: 10000         # paper: 10,000
+sweep:                     # what `python -m sweeps` runs at this budget
+  env: ant
+  seeds: 4                   # seeds per Optuna trial; the objective is their mean
+  trials: {beta: 30, n: 5}   # Optuna trials per sweep (n: 5 = the whole grid)

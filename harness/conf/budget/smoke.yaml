@@ -17,3 +17,7 @@ reproduce:                 # what `python -m harness reproduce` runs at this bud
   table1_env: halfcheetah
   table1_iterations: 50      # paper: 10,000
   table1_actions: 100         # paper: 10,000
+sweep:                     # what `python -m sweeps` runs at this budget
+  env: hopper
+  seeds: 1                   # seeds per Optuna trial; the objective is their mean
+  trials: {beta: 3, n: 2}    # Optuna trials per sweep

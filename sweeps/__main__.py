@@ -1,0 +1,127 @@
+"""`python -m sweeps beta|n`: an Optuna study of Multi-TD3's beta or N, resumable, on one or many workers."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import time
+from pathlib import Path
+
+from algorithms.config import ConfigError
+
+HELP = """\
+Optuna sweeps of the paper's two new hyperparameters (objective: the Fig. 3 metric, the mean of the last
+five evaluations, averaged over the budget's seeds; every trial uses the same seeds).
+
+  beta  Multi-TD3 N=5, beta log-uniform over --beta-range (default 1e-9 1e-2); beta = 0 is tried first.
+        TPE sampler (seeded), median pruner on the periodic evaluations (--pruner none to switch off).
+  n     Multi-TD3, N over the grid {1, 2, 5, 10, 20}, each point once, no pruning.
+
+Storage: SQLite at <studies>/<study>.db by default; --storage takes any RDB URL (postgresql://user@host/db)
+for many workers on many machines. Rerunning the same command continues the study; trials of a killed
+sweep are retried from their checkpoints. --workers K runs K processes on the same storage.
+
+Examples:
+  python -m sweeps beta --budget smoke
+  python -m sweeps n --budget reduced --workers 2
+  python -m sweeps beta --storage postgresql://me@db/sweeps --workers 4   # on each of several machines
+  optuna-dashboard sqlite:///sweeps/studies/beta-ant-reduced.db          # watch it
+"""
+
+
+def parse(argv: list[str]) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m sweeps", description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("sweep", help="beta | n")
+    p.add_argument("--budget", default="reduced", help="smoke | ci | reduced | paper (default: reduced)")
+    p.add_argument("--env", default=None, help="env alias or id (default: the budget's sweep env, Ant)")
+    p.add_argument("--trials", type=int, default=None, help="finished Optuna trials to reach (default: the budget's)")
+    p.add_argument("--seeds", type=int, default=None, help="seeds per trial (default: the budget's)")
+    p.add_argument("--workers", type=int, default=1, help="worker processes on this machine (default: 1)")
+    p.add_argument("--storage", default=None, help="RDB URL (default: sqlite:///<studies>/<study>.db)")
+    p.add_argument("--studies", default="sweeps/studies", help="folder of SQLite studies and their trial runs (default: sweeps/studies)")
+    p.add_argument("--study-name", default=None, help="default: <sweep>-<env>-<budget>")
+    p.add_argument("--pruner", default=None, help="median | none (default: median for beta, none for the n grid)")
+    p.add_argument("--beta-range", nargs=2, type=float, default=None, metavar=("LOW", "HIGH"), help="beta sweep only (default: 1e-9 1e-2)")
+    p.add_argument("--sampler-seed", type=int, default=0, help="seed of the TPE sampler (each worker launch draws from (seed, worker, trials so far))")
+    p.add_argument("--heartbeat", type=int, default=10, help="seconds between trial heartbeats; a trial silent for twice this is retried")
+    p.add_argument("--out", default="reports", help="folder of the report sweep_<name>.md, figures/ and sweeps/<study>.csv (default: reports)")
+    p.add_argument("--report-only", action="store_true", help="rewrite the report from the stored study, run nothing")
+    p.add_argument("overrides", nargs="*", help="extra key=value overrides for every run (e.g. device=cuda)")
+    return p.parse_intermixed_args(argv)
+
+
+def settings_from(args: argparse.Namespace):
+    """Every input checked, nothing touched: the sweep's settings."""
+    from omegaconf import OmegaConf
+
+    from harness import config as harness_config
+
+    from .spaces import SPACES, get_space
+    from .study import SweepSettings
+
+    if args.sweep not in SPACES:
+        raise ConfigError(f"sweep={args.sweep!r}: unknown sweep; known are {', '.join(SPACES)}")
+    space = get_space(args.sweep, tuple(args.beta_range) if args.beta_range else None)
+    if args.budget not in harness_config.group_options("budget"):
+        raise ConfigError(f"--budget={args.budget!r}: unknown budget; known are {', '.join(harness_config.group_options('budget'))}")
+    plan = OmegaConf.load(harness_config.CONF_DIR / "budget" / f"{args.budget}.yaml").get("sweep")
+    if plan is None:
+        raise ConfigError(f"--budget={args.budget!r}: this budget has no `sweep` block")
+    for key in ("trials", "seeds", "workers", "heartbeat"):
+        value = getattr(args, key)
+        if value is not None and value < 1:
+            raise ConfigError(f"--{key}={value}: allowed is a whole number >= 1")
+    trials = args.trials or int(plan.trials[args.sweep])
+    if space.grid is not None and trials > len(space.grid):
+        raise ConfigError(f"--trials={trials}: the {args.sweep} sweep is a grid of {len(space.grid)} points; allowed is 1..{len(space.grid)}")
+    pruner = args.pruner or space.default_pruner
+    if pruner not in ("median", "none"):
+        raise ConfigError(f"--pruner={pruner!r}: allowed are median, none")
+    env = args.env or str(plan.env)
+    harness_config.load([*space.base, f"env={env}", f"budget={args.budget}", *args.overrides])  # checks env and overrides
+    name = args.study_name or f"{args.sweep}-{env}-{args.budget}"
+    storage = args.storage or f"sqlite:///{Path(args.studies) / (name + '.db')}"
+    return SweepSettings(sweep=args.sweep, budget=args.budget, env=env, trials=trials, seeds=args.seeds or int(plan.seeds),
+                         storage=storage, study_name=name, studies_dir=args.studies, workers=args.workers, pruner=pruner,
+                         sampler_seed=args.sampler_seed, heartbeat=args.heartbeat, beta_range=space.options.get("beta_range"),
+                         overrides=tuple(args.overrides))
+
+
+def run(args: argparse.Namespace) -> int:
+    from .report import write_report
+    from .study import check_storage_reachable, open_study, prepare_study, wait_for_stale, worker
+
+    settings = settings_from(args)
+    check_storage_reachable(settings.storage)
+    t0 = time.perf_counter()
+    if args.report_only:
+        study = open_study(settings, create=False)
+    else:
+        study = prepare_study(settings)
+        wait_for_stale(study, settings)
+        print(f"sweep {settings.sweep}: study {settings.study_name!r} at {settings.storage}; {settings.trials} trials x "
+              f"{settings.seeds} seed(s) on {settings.env} ({settings.budget} budget), {settings.workers} worker(s)", flush=True)
+        from joblib import Parallel, delayed
+
+        Parallel(n_jobs=settings.workers, backend="loky")(delayed(worker)(settings, k) for k in range(settings.workers))
+    run_info = {"device": "cpu", "jobs": settings.workers, "wall_time_s": time.perf_counter() - t0,
+                "command": "python -m sweeps " + shlex.join(sys.argv[1:])}
+    if args.report_only:
+        run_info["wall_time_s"] = float("nan")
+    path = write_report(study, settings, Path(args.out), run_info)
+    failed = [t.number for t in study.get_trials(deepcopy=False) if t.state.name == "FAIL" and "error" in t.user_attrs]
+    print(f"wrote {path}" + (f"; failed trials: {failed}" if failed else ""))
+    return 1 if failed else 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        return run(parse(sys.argv[1:] if argv is None else argv))
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
