@@ -65,3 +65,10 @@ def sweep_beta(session: nox.Session) -> None:
 def sweep_n(session: nox.Session) -> None:
     """Optuna grid over N in {1, 2, 5, 10, 20}: posargs `--budget --env --trials --storage --workers ...` (default: reduced, Ant)."""
     _sweep(session, "n")
+
+
+@nox.session
+def bench(session: nox.Session) -> None:
+    """Speed table beside Stable-Baselines3 (`python -m harness bench`); posargs go to it, e.g. `-- --threads 2`."""
+    install(session, "bench")
+    session.run("python", "-m", "harness", "bench", *session.posargs)

@@ -35,11 +35,20 @@ def make_config(name: str, config: Mapping[str, Any] | Any):
     return config if isinstance(config, cls.Config) else from_mapping(cls.Config, config)
 
 
-def make(name: str, observation_space, action_space, config: Mapping[str, Any] | Any, seed: int, device: str = "cpu") -> Agent:
-    """Build algorithm `name` for Gymnasium Box spaces from its config mapping and the trial's seed."""
+PRECISIONS = ("fp32", "bf16")
+
+
+def make(name: str, observation_space, action_space, config: Mapping[str, Any] | Any, seed: int, device: str = "cpu",
+         precision: str = "fp32") -> Agent:
+    """Build algorithm `name` for Gymnasium Box spaces from its config mapping and the trial's seed.
+    `precision="bf16"` runs the networks under bfloat16 autocast (see `Agent.autocast`)."""
+    if precision not in PRECISIONS:
+        raise ConfigError(f"precision={precision!r}: allowed are {', '.join(PRECISIONS)}")
     cls, typed = get(name), make_config(name, config)
     if len(observation_space.shape) != 1 or len(action_space.shape) != 1:
         raise ConfigError(f"env: need flat Box observation and action spaces, got {observation_space} and {action_space}")
     if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
         raise ConfigError(f"env: action bounds must be finite, got {action_space}")
-    return cls(observation_space.shape[0], action_space.shape[0], action_space.low, action_space.high, typed, int(seed), device)
+    agent = cls(observation_space.shape[0], action_space.shape[0], action_space.low, action_space.high, typed, int(seed), device)
+    agent.precision = precision
+    return agent

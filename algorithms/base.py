@@ -44,7 +44,7 @@ def adam(params, lr: float, l2: float) -> torch.optim.Adam:
     The gradient of that term is `2 * l2 * w`, which is exactly what Adam's (coupled) `weight_decay`
     adds to each gradient before the moment estimates; tests check the equivalence.
     """
-    return torch.optim.Adam(params, lr=lr, weight_decay=2.0 * l2, foreach=True)
+    return torch.optim.Adam(params, lr=lr, weight_decay=2.0 * l2, fused=True)
 
 
 class Agent:
@@ -69,6 +69,7 @@ class Agent:
         self._max_action_np = (self._high_np - self._low_np) / 2
         self.buffer = ReplayBuffer(config.buffer_size, obs_dim, act_dim, self.n_masks, self.device)
         self.updates = 0  # gradient steps taken (critic updates)
+        self.precision = "fp32"  # or "bf16"; set by `algorithms.make`
 
     # --- to implement -----------------------------------------------------------------------------
     def greedy_action(self, obs: torch.Tensor) -> torch.Tensor:
@@ -79,7 +80,7 @@ class Agent:
         """Data-collection action before noise; by default the greedy one."""
         return self.greedy_action(obs)
 
-    def update(self) -> dict[str, torch.Tensor]:
+    def train_step(self) -> dict[str, torch.Tensor]:
         """One gradient step from a sampled minibatch; returns detached scalar metrics."""
         raise NotImplementedError
 
@@ -96,6 +97,16 @@ class Agent:
     def bootstrap_mask(self) -> np.ndarray:
         """Mask bits for a new transition; non-bootstrapped algorithms use every transition."""
         return np.ones(self.n_masks, np.float32)
+
+    def autocast(self):
+        """`precision = bf16`: the updates' matmuls in bfloat16 (AMX CPUs, GPUs); weights, optimiser state and
+        losses stay fp32. Acting stays fp32: for one state per call, casting the weights costs more than it saves."""
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16")
+
+    def update(self) -> dict[str, torch.Tensor]:
+        """One gradient step (`train_step`) at the agent's precision."""
+        with self.autocast():
+            return self.train_step()
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, explore: bool) -> np.ndarray:
@@ -140,6 +151,17 @@ class Agent:
 
     def load_extra_state(self, state: dict) -> None:
         self.updates = state["updates"]
+
+    @staticmethod
+    def step_on(loss: torch.Tensor, module: nn.Module, optimizer: torch.optim.Optimizer) -> None:
+        """One optimiser step on `loss` w.r.t. `module`'s parameters only. Autograd then skips the weight
+        gradients of every other network on the path (the critic under an actor loss), which a plain
+        `loss.backward()` would compute and throw away."""
+        params = [p for p in module.parameters() if p.requires_grad]
+        grads = torch.autograd.grad(loss, params, allow_unused=True)
+        for p, g in zip(params, grads):
+            p.grad = g
+        optimizer.step()
 
     def target_smoothing(self, target_actions: torch.Tensor) -> torch.Tensor:
         """TD3's target policy smoothing: a' + clip(N(0, sigma), -c, c) * max_action, clipped to the bounds."""

@@ -58,7 +58,7 @@ class DDPG(Agent):
             next_q = self.critic_target(batch.next_obs, self.actor_target(batch.next_obs), paired=True)  # [K, B]
             return batch.reward + self.cfg.gamma * (1.0 - batch.terminated) * next_q
 
-    def update(self):
+    def train_step(self):
         self.updates += 1
         batch = self.buffer.sample(self.cfg.batch_size, self.sample_gen)
         y = self.compute_target(batch)
@@ -70,9 +70,7 @@ class DDPG(Agent):
 
         q_pi = self.critic(batch.obs, self.actor(batch.obs), paired=True)  # [K, B]: actor k through critic k
         actor_loss = -masked_mean(q_pi, batch.mask).sum()
-        self.actor_opt.zero_grad(set_to_none=True)
-        actor_loss.backward()
-        self.actor_opt.step()
+        self.step_on(actor_loss, self.actor, self.actor_opt)
         polyak_update(self.actor_target, self.actor, self.cfg.tau)
         polyak_update(self.critic_target, self.critic, self.cfg.tau)
         self.after_update(td_loss.detach())

@@ -86,8 +86,8 @@ class MultiTD3(TD3):
         penalty = self.cfg.beta * (inv.mean(-1) * off_diagonal).sum()
         return q_term + penalty, {"penalty": penalty.detach()}
 
-    def update(self):
-        return {**super().update(), "head": torch.tensor(float(self.thompson_head))}
+    def train_step(self):
+        return {**super().train_step(), "head": torch.tensor(float(self.thompson_head))}
 
     def extra_state(self):
         return {**super().extra_state(), "thompson_head": self.thompson_head}

@@ -33,7 +33,12 @@ class EnsembleLinear(nn.Module):
     def forward(self, x: torch.Tensor, members: slice | None = None) -> torch.Tensor:
         """`members` selects a contiguous subset of the ensemble (e.g. `slice(0, 1)` for Q1 only)."""
         weight, bias = (self.weight, self.bias) if members is None else (self.weight[members], self.bias[members])
-        if x.dim() == 3 and x.shape[0] == weight.shape[0]:
+        members_n = weight.shape[0]
+        if x.dim() == 2 and members_n == 1:  # one member, one batch: a plain GEMM
+            return torch.addmm(bias[0], x, weight[0]).unsqueeze(0)
+        if x.dim() == 2 or (x.dim() == 3 and x.shape[0] == 1):  # a batch shared by all members: stride-0 expand, no copy
+            x = x.expand(members_n, *x.shape[-2:])
+        if x.dim() == 3 and x.shape[0] == members_n:
             return torch.baddbmm(bias, x, weight)  # [E, B, out], bias add fused
         return torch.matmul(x, weight) + bias  # broadcast [B, in] or [1, B, in] against [E, in, out]
 
@@ -77,11 +82,11 @@ class MultiHeadActor(nn.Module):
         h = obs
         for layer in self.layers[:-1]:
             members = None if layer.ensemble_size == 1 or head is None else slice(head, head + 1)
-            h = torch.relu(layer(h, members))
+            h = torch.relu_(layer(h, members))  # in place: a linear's backward never needs its output
             if layer.ensemble_size == 1 and self.shared_grad_scale != 1.0 and h.requires_grad:
                 h = h * self.shared_grad_scale + h.detach() * (1.0 - self.shared_grad_scale)  # scales grad only
         last = self.layers[-1]
-        out = last(h, None if head is None else slice(head, head + 1))  # the output layer is never shared
+        out = last(h, None if head is None else slice(head, head + 1)).float()  # never shared; fp32 under bf16 autocast
         return self.action_center + self.action_scale * torch.tanh(out)
 
 
@@ -102,8 +107,8 @@ class EnsembleCritic(nn.Module):
         lead = torch.broadcast_shapes(obs.shape[:-1], act.shape[:-1])
         x = torch.cat([obs.expand(*lead, obs.shape[-1]), act.expand(*lead, act.shape[-1])], dim=-1).reshape(-1, obs.shape[-1] + act.shape[-1])
         for layer in self.layers[:-1]:
-            x = torch.relu(layer(x, members))
-        return self.layers[-1](x, members).reshape(-1, *lead)  # [E, *lead]
+            x = torch.relu_(layer(x, members))
+        return self.layers[-1](x, members).float().reshape(-1, *lead)  # [E, *lead], fp32 under bf16 autocast
 
 
 class LateActionCritic(nn.Module):
@@ -126,7 +131,7 @@ class LateActionCritic(nn.Module):
         self.head_layers = nn.ModuleList(EnsembleLinear(n_heads, widths[i], widths[i + 1], generator) for i in range(len(widths) - 1))
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor, paired: bool = False) -> torch.Tensor:
-        feat = torch.relu(self.state_layer(obs))[0]  # [B, H0]
+        feat = torch.relu_(self.state_layer(obs))[0]  # [B, H0]
         if paired:  # act [K, B, A]: head k on its own proposal
             x = torch.cat([feat.expand(act.shape[0], *feat.shape), act], dim=-1)  # [K, B, H0 + A]
             lead = act.shape[1:-1]
@@ -134,8 +139,8 @@ class LateActionCritic(nn.Module):
             lead = act.shape[:-1]
             x = torch.cat([feat.expand(*lead, feat.shape[-1]), act], dim=-1).reshape(-1, feat.shape[-1] + act.shape[-1])
         for layer in self.head_layers[:-1]:
-            x = torch.relu(layer(x))
-        return self.head_layers[-1](x).reshape(self.n_heads, *lead)
+            x = torch.relu_(layer(x))
+        return self.head_layers[-1](x).float().reshape(self.n_heads, *lead)
 
 
 def polyak_update(target: nn.Module, source: nn.Module, tau: float) -> None:

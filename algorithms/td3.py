@@ -63,7 +63,7 @@ class TD3(Agent):
         """Deterministic policy gradient through Q1: -mean_b Q1(s, pi(s))."""
         return -self.critic(batch.obs, self.actor(batch.obs)[0], members=slice(0, 1)).mean(), {}
 
-    def update(self):
+    def train_step(self):
         self.updates += 1
         batch = self.buffer.sample(self.cfg.batch_size, self.sample_gen)
         y = self.compute_target(batch)
@@ -76,9 +76,7 @@ class TD3(Agent):
 
         if self.updates % self.cfg.policy_delay == 0:  # delayed policy updates
             actor_loss, actor_metrics = self.actor_loss(batch)
-            self.actor_opt.zero_grad(set_to_none=True)
-            actor_loss.backward()
-            self.actor_opt.step()
+            self.step_on(actor_loss, self.actor, self.actor_opt)
             self.update_targets()
             metrics.update(actor_loss=actor_loss.detach(), **actor_metrics)
         return metrics

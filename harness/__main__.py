@@ -91,7 +91,29 @@ def cmd_profile(argv: list[str]) -> int:
     return 0
 
 
-COMMANDS = {"train": cmd_train, "reproduce": cmd_reproduce, "profile": cmd_profile}
+def cmd_bench(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="python -m harness bench", description=(
+        "Training-iteration and inference time of every algorithm, of Multi-TD3 and DBDDPG over N, in fp32 and bf16, "
+        "beside Stable-Baselines3's TD3 and DDPG when it is installed (pip install -e '.[bench]'). "
+        "Prints the table and the goal ratios; writes <out>/bench.md, bench.json and figures/bench_scaling.png."))
+    parser.add_argument("--env", default="halfcheetah", help="env alias or id (default: halfcheetah, HalfCheetahBulletEnv-v0)")
+    parser.add_argument("--iterations", type=int, default=150, help="timed training iterations per block (default: 150)")
+    parser.add_argument("--actions", type=int, default=1000, help="timed greedy actions per block (default: 1000)")
+    parser.add_argument("--repeats", type=int, default=3, help="blocks per case; the figure is their median (default: 3)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1, as in every trial)")
+    parser.add_argument("--n", default="1,2,5,10,20", help="N (and K) values of the scaling curves (default: 1,2,5,10,20)")
+    parser.add_argument("--precision", default="fp32,bf16", help="fp32, bf16 or fp32,bf16 (default: both)")
+    parser.add_argument("--device", default="cpu", help="cpu | cuda | cuda:N (default: cpu)")
+    parser.add_argument("--no-sb3", action="store_true", help="skip Stable-Baselines3 even when installed")
+    parser.add_argument("--out", default="reports", help="folder of bench.md, bench.json, figures/ (default: reports)")
+    parser.add_argument("overrides", nargs="*", help="extra key=value overrides for every case")
+    args = parser.parse_intermixed_args(argv)
+    from .bench import run_bench
+
+    return run_bench(args)
+
+
+COMMANDS = {"train": cmd_train, "reproduce": cmd_reproduce, "profile": cmd_profile, "bench": cmd_bench}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -35,6 +35,7 @@ class RunConfig:
     checkpoint_every: int = spec("a whole number >= 0 (0 = off)", lambda v: v >= 0)
     log_every: int = positive("a whole number >= 1")
     device: str = spec("cpu, cuda, cuda:<index> or auto", lambda v: re.fullmatch(r"cpu|auto|cuda(:\d+)?", v) is not None)
+    precision: str = spec("fp32 or bf16", lambda v: v in ("fp32", "bf16"))
     threads: int = positive("a whole number >= 1")
     progress: bool = spec("true or false")
 

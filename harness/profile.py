@@ -18,12 +18,13 @@ import algorithms
 from .envs import make_env
 
 
-def profile_config(cfg: dict, iterations: int, actions: int, warmup: int = 1000) -> dict:
-    """Time one configuration; returns mean/std/median in milliseconds for training and inference."""
+def profile_config(cfg: dict, iterations: int, actions: int, warmup: int = 1000, raw: bool = False) -> dict:
+    """Time one configuration; returns mean/std/median in milliseconds for training and inference
+    (and, with `raw`, every sample in seconds as `train_s` / `infer_s`)."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     torch.set_num_threads(int(cfg["threads"]))
     env = make_env(cfg["env"]["id"])
-    agent = algorithms.make(cfg["algo"]["name"], env.observation_space, env.action_space, cfg["algo"], int(cfg["seed"]), cfg["device"])
+    agent = algorithms.make(cfg["algo"]["name"], env.observation_space, env.action_space, cfg["algo"], int(cfg["seed"]), cfg["device"], cfg["precision"])
     obs, _ = env.reset(seed=int(cfg["seed"]))
     agent.begin_episode()
 
@@ -37,6 +38,8 @@ def profile_config(cfg: dict, iterations: int, actions: int, warmup: int = 1000)
             obs, _ = env.reset()
             agent.begin_episode()
 
+    sync = torch.cuda.synchronize if str(cfg["device"]).startswith("cuda") else (lambda: None)  # time the work, not its launch
+
     for _ in range(max(warmup, agent.cfg.batch_size)):
         interact(random=True)
     for _ in range(20):  # untimed: first-call allocations
@@ -47,6 +50,7 @@ def profile_config(cfg: dict, iterations: int, actions: int, warmup: int = 1000)
         t = time.perf_counter()
         interact(random=False)
         agent.update()
+        sync()
         train[i] = time.perf_counter() - t
     rng = np.random.default_rng(0)
     low = np.maximum(env.observation_space.low, -1.0)
@@ -55,9 +59,12 @@ def profile_config(cfg: dict, iterations: int, actions: int, warmup: int = 1000)
     infer = np.empty(actions)
     for i in range(actions):
         t = time.perf_counter()
-        agent.act(states[i], explore=False)
+        agent.act(states[i], explore=False)  # returns a host array: includes the device-to-host copy
         infer[i] = time.perf_counter() - t
     env.close()
     ms = lambda a: {"mean": float(a.mean() * 1e3), "std": float(a.std() * 1e3), "median": float(np.median(a) * 1e3)}  # noqa: E731
-    return {"training_ms": ms(train), "inference_ms": ms(infer), "iterations": iterations, "actions": actions,
-            "threads": int(cfg["threads"]), "device": cfg["device"]}
+    result = {"training_ms": ms(train), "inference_ms": ms(infer), "iterations": iterations, "actions": actions,
+              "threads": int(cfg["threads"]), "device": cfg["device"], "precision": cfg.get("precision", "fp32")}
+    if raw:
+        result.update(train_s=train, infer_s=infer)
+    return result

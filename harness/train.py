@@ -119,7 +119,7 @@ class Trial:
         torch.set_num_threads(int(cfg["threads"]))
         self.env = make_env(self.env_id)
         self.agent = algorithms.make(cfg["algo"]["name"], self.env.observation_space, self.env.action_space,
-                                     cfg["algo"], self.seed, self.device)
+                                     cfg["algo"], self.seed, self.device, cfg["precision"])
         self.step, self.episode, self.wall = 0, 0, 0.0
         self.evaluations: list[dict] = []
         self.metrics: list[dict] = []

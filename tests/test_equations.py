@@ -292,3 +292,28 @@ def test_state_dict_round_trip_continues_identically(name):
 
 def test_batch_fields():
     assert Batch._fields == ("obs", "action", "reward", "next_obs", "terminated", "mask")
+
+
+@pytest.mark.parametrize("name", ["td3", "multi_td3", "ddpg", "dbddpg"])
+def test_bf16_autocast_updates_keep_fp32_weights_and_finite_losses(name):
+    """precision=bf16 changes the matmuls only: parameters and optimiser state stay fp32, actions are fp32,
+    and the update moves the weights by about what the fp32 update does."""
+    extra = {"n_heads": 3} if name in ("multi_td3", "dbddpg") else {}
+    agents = {}
+    for precision in ("fp32", "bf16"):
+        agent = make_agent(name, seed=3, hidden=[64, 64], batch_size=32, **extra)
+        agent.precision = precision
+        fill(agent, 128)
+        before = [p.detach().clone() for p in agent.actor.parameters()] + [p.detach().clone() for p in agent.critic.parameters()]
+        for _ in range(4):
+            metrics = agent.update()
+        assert all(torch.isfinite(v).all() for v in metrics.values())
+        params = list(agent.actor.parameters()) + list(agent.critic.parameters())
+        assert all(p.dtype == torch.float32 for p in params)
+        assert all(s.dtype == torch.float32 for st in agent.critic_opt.state.values() for s in st.values() if torch.is_tensor(s) and s.dim())
+        agents[precision] = [p.detach() - b for p, b in zip(params, before)]
+        assert agent.act(np.zeros(agent.obs_dim, np.float32), explore=False).dtype == np.float32
+    step32 = torch.cat([d.flatten() for d in agents["fp32"]])
+    step16 = torch.cat([d.flatten() for d in agents["bf16"]])
+    assert not torch.equal(step32, step16)  # autocast really ran in bf16
+    assert torch.nn.functional.cosine_similarity(step32, step16, dim=0) > 0.9  # and computed the same update

@@ -168,3 +168,17 @@ def test_stats_helpers():
     lo, hi = bootstrap_ci([1.0, 2.0, 3.0, 4.0])
     assert 1.0 <= lo < 2.5 < hi <= 4.0
     assert np.isnan(bootstrap_ci([1.0])[0])
+
+
+def test_run_dirs_of_another_budget_are_refused_before_any_work(tmp_path):
+    """A reduced-budget reproduce must never count (or overwrite) ci-budget runs in the same --out."""
+    from harness.__main__ import main
+
+    out = tmp_path / "out"
+    specs = expand(["fig2"], "smoke", out, extra=SMALL)[:1]
+    run_trials(specs, jobs=1, progress=False)
+    before = (specs[0].run_dir / "evaluations.csv").read_bytes()
+    code = main(["reproduce", "fig2", "--budget", "smoke", "--out", str(out), "total_steps=200", *SMALL])
+    assert code == 2
+    assert (specs[0].run_dir / "evaluations.csv").read_bytes() == before
+    assert not (out / "fig2.md").exists()

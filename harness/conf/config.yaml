@@ -15,5 +15,6 @@ eval_episodes: ${budget.eval_episodes}
 checkpoint_every: ${budget.checkpoint_every}
 log_every: ${budget.log_every}
 device: cpu              # cpu | cuda | cuda:N | auto
+precision: fp32          # fp32 | bf16 (bfloat16 autocast in updates; weights, optimisers, losses and acting stay fp32)
 threads: 1               # torch intra-op threads per trial
 progress: true           # progress bar on the terminal

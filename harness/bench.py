@@ -1,0 +1,142 @@
+"""`python -m harness bench`: training-iteration and inference cost per algorithm, N and precision, beside SB3.
+
+Each case runs in its own process (joblib loky, one at a time, so cases never share a core), with the
+Table 1 protocol of `harness.profile`: `repeats` blocks of `iterations` training iterations (one env
+step + one update) and of `actions` greedy actions on random states. A case's figure is the median
+of its block means; the spread is the min and max block mean. When `stable-baselines3` is installed
+its TD3 and DDPG are timed the same way in the same run (`learn` for the iterations, `predict` for the
+actions), so the ratios below compare numbers taken minutes apart on the same machine.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .config import ConfigError
+
+SB3_NETS = {"td3": {"net_arch": [256, 256], "batch_size": 256, "policy_delay": 2},  # set B, as our TD3
+            "ddpg": {"net_arch": [512, 256], "batch_size": 128}}  # set A widths; SB3's critic concatenates (s, a) at the input
+
+
+def _blocks(samples: np.ndarray, repeats: int) -> dict:
+    means = np.array([b.mean() for b in np.array_split(samples, repeats)]) * 1e3
+    return {"median": float(np.median(means)), "min": float(means.min()), "max": float(means.max())}
+
+
+def bench_case(cfg: dict, iterations: int, actions: int, repeats: int) -> dict:
+    from .profile import profile_config
+
+    res = profile_config(cfg, iterations * repeats, actions * repeats, raw=True)
+    return {"training_ms": _blocks(res["train_s"], repeats), "inference_ms": _blocks(res["infer_s"], repeats)}
+
+
+def bench_sb3(algo: str, env_id: str, iterations: int, actions: int, repeats: int, threads: int, seed: int = 0) -> dict:
+    os.environ.setdefault("OMP_NUM_THREADS", str(threads))
+    import stable_baselines3 as sb3
+    import torch
+
+    from .envs import make_env
+
+    torch.set_num_threads(threads)
+    env = make_env(env_id)
+    opts = dict(SB3_NETS[algo])
+    net_arch = opts.pop("net_arch")
+    cls = {"td3": sb3.TD3, "ddpg": sb3.DDPG}[algo]
+    model = cls("MlpPolicy", env, policy_kwargs={"net_arch": net_arch}, learning_starts=1000, train_freq=1, gradient_steps=1,
+                buffer_size=100_000, seed=seed, device="cpu", verbose=0, **opts)
+    model.learn(1000 + 20)  # warm-up: 1000 random steps, then 20 untimed updates
+    train = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        model.learn(iterations, reset_num_timesteps=False)
+        train.append((time.perf_counter() - t) / iterations)
+    rng = np.random.default_rng(0)
+    low, high = np.maximum(env.observation_space.low, -1.0), np.minimum(env.observation_space.high, 1.0)
+    states = rng.uniform(low, high, (actions, env.observation_space.shape[0])).astype(np.float32)
+    infer = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        for s in states:
+            model.predict(s, deterministic=True)
+        infer.append((time.perf_counter() - t) / actions)
+    env.close()
+    ms = lambda v: {"median": float(np.median(v) * 1e3), "min": float(np.min(v) * 1e3), "max": float(np.max(v) * 1e3)}  # noqa: E731
+    return {"training_ms": ms(train), "inference_ms": ms(infer), "version": sb3.__version__}
+
+
+def cases(n_values: list[int], precisions: list[str]) -> list[tuple[str, list[str]]]:
+    """(label, overrides) of every case: the four algorithms, Multi-TD3 and DBDDPG over N, bf16 where asked."""
+    out = [("TD3", ["algo=td3"]), ("DDPG", ["algo=ddpg"])]
+    out += [(f"Multi-TD3 N={n}", ["algo=multi_td3", f"algo.n_heads={n}"]) for n in n_values]
+    out += [(f"DBDDPG K={n}", ["algo=dbddpg", f"algo.n_heads={n}"]) for n in n_values]
+    if "bf16" in precisions:
+        bf = [("TD3", ["algo=td3"]), ("Multi-TD3 N=10", ["algo=multi_td3", "algo.n_heads=10"]), ("DBDDPG K=5", ["algo=dbddpg", "algo.n_heads=5"])]
+        out += [(f"{label} bf16", [*ov, "precision=bf16"]) for label, ov in bf]
+    if "fp32" not in precisions:
+        out = [c for c in out if c[0].endswith("bf16")]
+    return out
+
+
+def run_bench(args) -> int:
+    from joblib import Parallel, delayed
+
+    from . import config as harness_config
+    from . import provenance
+    from .io import atomic_write_json
+
+    for key in ("iterations", "actions", "repeats", "threads"):
+        if getattr(args, key) < 1:
+            raise ConfigError(f"--{key}={getattr(args, key)}: allowed is a whole number >= 1")
+    try:
+        n_values = sorted({int(v) for v in args.n.split(",")})
+    except ValueError:
+        raise ConfigError(f"--n={args.n!r}: allowed is a comma-separated list of whole numbers >= 1, e.g. 1,2,5,10,20") from None
+    if not n_values or n_values[0] < 1:
+        raise ConfigError(f"--n={args.n!r}: allowed is a comma-separated list of whole numbers >= 1")
+    precisions = args.precision.split(",")
+    if not precisions or any(p not in ("fp32", "bf16") for p in precisions):
+        raise ConfigError(f"--precision={args.precision!r}: allowed are fp32, bf16 or fp32,bf16")
+    todo = cases(n_values, precisions)
+    base = [f"env={args.env}", f"threads={args.threads}", f"device={args.device}", "seed=0", *args.overrides]
+    configs = [(label, harness_config.to_container(harness_config.load([*ov, *base]))) for label, ov in todo]  # all checked first
+    env_id = configs[0][1]["env"]["id"]
+    sb3 = None
+    if not args.no_sb3:
+        try:
+            import stable_baselines3
+
+            sb3 = stable_baselines3.__version__
+        except ImportError:
+            print("stable-baselines3 is not installed (pip install -e '.[bench]'): SB3 columns skipped")
+    rows = []
+    t0 = time.perf_counter()
+    from tqdm.auto import tqdm
+
+    jobs = [(label, "ours", cfg) for label, cfg in configs]
+    if sb3 and "fp32" in precisions:
+        jobs = [("SB3 TD3", "sb3", "td3"), ("SB3 DDPG", "sb3", "ddpg"), *jobs]
+    for label, kind, cfg in tqdm(jobs, desc="bench", unit="case"):
+        if kind == "sb3":
+            fn = delayed(bench_sb3)(cfg, env_id, args.iterations, args.actions, args.repeats, args.threads)
+        else:
+            fn = delayed(bench_case)(cfg, args.iterations, args.actions, args.repeats)
+        (res,) = Parallel(n_jobs=1, backend="loky", inner_max_num_threads=args.threads)([fn])
+        rows.append({"case": label, "kind": kind, **res})
+        tqdm.write(f"  {label:22s} train {res['training_ms']['median']:8.3f} ms/iter   infer {res['inference_ms']['median']:7.4f} ms/action")
+    result = {"rows": rows, "env": env_id, "iterations": args.iterations, "actions": args.actions, "repeats": args.repeats,
+              "threads": args.threads, "device": args.device, "sb3": sb3, "commit": provenance.git_commit(),
+              "versions": provenance.versions(), "machine": provenance.machine(args.device), "cpu": provenance.cpu_model(),
+              "wall_time_s": time.perf_counter() - t0}
+    out = Path(args.out)
+    atomic_write_json(out / "bench.json", result)
+    from .report.bench import bench_report, ratio_lines
+
+    print("\n".join(ratio_lines(result)))
+    path = bench_report(result, out)
+    print(f"wrote {path}")
+    return 0
+

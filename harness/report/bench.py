@@ -1,0 +1,135 @@
+"""`reports/bench.md` and `figures/bench_scaling.png` from one `python -m harness bench` result."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..io import atomic_write_text
+
+# (description, numerator case, denominator case or None for an absolute ms bound, bound, which time)
+GOALS = [
+    ("TD3 training iteration / SB3 TD3", "TD3", "SB3 TD3", 0.75, "training_ms"),
+    ("Multi-TD3 N=10 training iteration / SB3 TD3 (fp32)", "Multi-TD3 N=10", "SB3 TD3", 3.5, "training_ms"),
+    ("Multi-TD3 N=10 training iteration / SB3 TD3 (bf16)", "Multi-TD3 N=10 bf16", "SB3 TD3", 2.5, "training_ms"),
+    ("Multi-TD3 N=10 inference / our TD3 inference", "Multi-TD3 N=10", "TD3", 5.0, "inference_ms"),
+    ("Multi-TD3 N=10 inference (ms per action)", "Multi-TD3 N=10", None, 0.25, "inference_ms"),
+]
+
+
+def _by_case(result: dict) -> dict[str, dict]:
+    return {r["case"]: r for r in result["rows"]}
+
+
+def goal_rows(result: dict) -> list[tuple[str, float, float, str]]:
+    rows = _by_case(result)
+    out = []
+    for desc, num, den, bound, key in GOALS:
+        if num not in rows or (den is not None and den not in rows):
+            out.append((desc, np.nan, bound, "not measured in this run"))
+            continue
+        value = rows[num][key]["median"] / (rows[den][key]["median"] if den else 1.0)
+        out.append((desc, value, bound, "met" if value <= bound else "NOT met"))
+    return out
+
+
+def ratio_lines(result: dict) -> list[str]:
+    lines = ["", "goal                                                  measured   bound   verdict"]
+    for desc, value, bound, verdict in goal_rows(result):
+        lines.append(f"{desc:52s} {value:9.3f} {bound:7.2f}   {verdict}")
+    return lines
+
+
+def _series(result: dict, prefix: str, key: str) -> tuple[list[int], list[float]]:
+    pts = sorted((int(r["case"].split("=")[1]), r[key]["median"]) for r in result["rows"]
+                 if r["case"].startswith(prefix) and not r["case"].endswith("bf16"))
+    return [p[0] for p in pts], [p[1] for p in pts]
+
+
+def _fit(ns: list[int], ys: list[float], degree: int) -> tuple[np.ndarray, float]:
+    """Least-squares polynomial in N and its R^2."""
+    coef = np.polyfit(ns, ys, degree)
+    pred = np.polyval(coef, ns)
+    ss_res, ss_tot = float(np.sum((np.array(ys) - pred) ** 2)), float(np.sum((np.array(ys) - np.mean(ys)) ** 2))
+    return coef, 1.0 - ss_res / ss_tot if ss_tot > 0 else 1.0
+
+
+def scaling_lines(result: dict) -> list[str]:
+    lines = []
+    for prefix, name in (("Multi-TD3 N=", "Multi-TD3"), ("DBDDPG K=", "DBDDPG")):
+        for key, what in (("training_ms", "training"), ("inference_ms", "inference")):
+            ns, ys = _series(result, prefix, key)
+            if len(ns) < 3:
+                continue
+            (b, a), r2_lin = _fit(ns, ys, 1)
+            (c2, _, _), r2_quad = _fit(ns, ys, 2)
+            lines.append(f"| {name} | {what} | {a:.3f} + {b:.3f} N | {r2_lin:.4f} | {c2:+.5f} | {r2_quad:.4f} |")
+    if not lines:
+        return []
+    return ["| algorithm | time | linear fit (ms) | R^2 linear | N^2 coefficient of a quadratic fit | R^2 quadratic |",
+            "|---|---|---|---|---|---|", *lines]
+
+
+def figure(result: dict, path: Path) -> Path:
+    from .figures import _save, plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    for ax, key, title in ((axes[0], "training_ms", "training: ms per iteration"), (axes[1], "inference_ms", "inference: ms per action")):
+        for prefix, label, color in (("Multi-TD3 N=", "Multi-TD3 (N heads)", "C0"), ("DBDDPG K=", "DBDDPG (K heads)", "C1")):
+            ns, ys = _series(result, prefix, key)
+            if ns:
+                ax.plot(ns, ys, "o-", color=color, label=label)
+        rows = _by_case(result)
+        for case, style in (("TD3", "--"), ("SB3 TD3", ":")):
+            if case in rows:
+                ax.axhline(rows[case][key]["median"], color="0.4", linestyle=style, label=case)
+        ax.set_xlabel("N (Multi-TD3) or K (DBDDPG)")
+        ax.set_title(title, fontsize=9)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"{result['env']}, {result['threads']} thread(s), {result['device']}: median of {result['repeats']} blocks", fontsize=9)
+    return _save(fig, path)
+
+
+def bench_report(result: dict, out: Path) -> Path:
+    out = Path(out)
+    fig = figure(result, out / "figures" / "bench_scaling.png")
+    v = result["versions"]
+    rows = _by_case(result)
+    sb3_td3 = rows.get("SB3 TD3", {}).get("training_ms", {}).get("median")
+    lines = ["# Speed: training and inference cost per algorithm, beside Stable-Baselines3", "",
+             f"- command: `python -m harness bench` ({result['iterations']} iterations x {result['repeats']} blocks, "
+             f"{result['actions']} actions x {result['repeats']} blocks per case; each case in its own process, one at a time)",
+             f"- env `{result['env']}`; {result['threads']} torch thread(s); device `{result['device']}`",
+             f"- machine: {result['cpu']}, {result['machine']['cores']} cores",
+             f"- commit `{result['commit']}`; torch {v.get('torch')}, numpy {v.get('numpy')}; stable-baselines3 {result['sb3'] or 'not installed'}",
+             f"- bench wall time: {result['wall_time_s'] / 60:.1f} min", "",
+             "Training = one env step + one update (the Table 1 protocol); inference = one greedy action for one state "
+             "(Multi-TD3: Eq. 4 over all heads; DBDDPG: the K x K selection). Figures are the median of the block means; "
+             "the range is the min and max block mean. The machine is shared, so compare ratios within this run only.", "",
+             "| case | training ms/iter | range | x SB3 TD3 | inference ms/action | range |", "|---|---|---|---|---|---|"]
+    for r in result["rows"]:
+        t, i = r["training_ms"], r["inference_ms"]
+        ratio = f"{t['median'] / sb3_td3:.2f}" if sb3_td3 else "n/a"
+        lines.append(f"| {r['case']} | {t['median']:.3f} | {t['min']:.3f}-{t['max']:.3f} | {ratio} | {i['median']:.4f} | {i['min']:.4f}-{i['max']:.4f} |")
+    lines += ["", "## Goals (ratios from this run)", "", "| goal | measured | bound | verdict |", "|---|---|---|---|"]
+    for desc, value, bound, verdict in goal_rows(result):
+        lines.append(f"| {desc} | {'n/a' if not np.isfinite(value) else f'{value:.3f}'} | {bound:g} | {verdict} |")
+    bf = [(c, f"{c} bf16") for c in ("TD3", "Multi-TD3 N=10", "DBDDPG K=5") if c in rows and f"{c} bf16" in rows]
+    if bf:
+        lines += ["", "## bf16 autocast speed-up (training)", "", "| case | fp32 ms | bf16 ms | speed-up |", "|---|---|---|---|"]
+        for a, b in bf:
+            fa, fb = rows[a]["training_ms"]["median"], rows[b]["training_ms"]["median"]
+            lines.append(f"| {a} | {fa:.3f} | {fb:.3f} | {fa / fb:.2f}x |")
+    scale = scaling_lines(result)
+    if scale:
+        lines += ["", "## Scaling with the number of heads", "",
+                  "Multi-TD3 should grow linearly in N (training and inference); DBDDPG's inference scores K x K "
+                  "(proposal, critic head) pairs, so it should grow quadratically in K.", "", *scale]
+    lines += ["", f"![scaling](figures/{fig.name})", "",
+              "SB3 is timed with `learn()` (its env step, action, buffer and one gradient step per iteration) and "
+              "`predict(deterministic=True)`, with the same widths and batch as ours (TD3: 256-256, batch 256; DDPG: "
+              "512-256, batch 128; SB3's DDPG critic takes the action at the input, ours at the second layer).", ""]
+    path = out / "bench.md"
+    atomic_write_text(path, "\n".join(lines))
+    return path
