@@ -108,7 +108,7 @@ class Agent:
         with self.autocast():
             return self.train_step()
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def act(self, obs: np.ndarray, explore: bool) -> np.ndarray:
         """`explore=True`: training action + N(0, expl_noise * max_action), clipped to the bounds."""
         obs_t = torch.as_tensor(obs, dtype=torch.float32, device=self.device)

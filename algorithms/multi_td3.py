@@ -63,7 +63,10 @@ class MultiTD3(TD3):
         return best, actions[best, torch.arange(obs.shape[0], device=obs.device)]
 
     def greedy_action(self, obs):
-        return self.greedy_heads(obs[None])[1][0]
+        """Eq. (4) for one state, without the batched gather (a Python int picks the head)."""
+        actions = self.actor(obs[None])  # [N, 1, A]
+        q1 = self.critic(obs[None], actions, members=slice(0, 1))[0, :, 0]  # [N]
+        return actions[int(q1.argmax()), 0]
 
     def compute_target(self, batch):
         """Eq. (5): y = r + gamma (1 - terminated) max_i min_j Q'_j(s', pi'_i(s') + eps_i)."""

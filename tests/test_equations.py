@@ -148,8 +148,8 @@ def test_multi_td3_greedy_eq4():
         k = int(torch.stack(q).argmax())
         assert best[b] == k
         torch.testing.assert_close(actions[b], actor_head(agent.actor, k, obs[b]))
-    single = agent.act(obs[3].numpy(), explore=False)
-    np.testing.assert_allclose(single, actions[3].detach().numpy(), rtol=1e-6)
+        single = agent.act(obs[b].numpy(), explore=False)  # the one-state path of evaluation
+        np.testing.assert_allclose(single, actor_head(agent.actor, k, obs[b]).detach().numpy(), rtol=1e-6)
 
 
 def test_multi_td3_with_one_head_equals_td3():
