@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import os
 import re
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -152,10 +153,38 @@ def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", schedul
     if not todo:
         return results
     steps = {s.trial_id: int(s.config["total_steps"]) for s in todo}
-    with tqdm(total=sum(steps.values()), unit="step", desc=f"{len(todo)} trials", disable=not progress, dynamic_ncols=True) as bar:
-        with backend_context(backend, jobs, scheduler):
-            for row in Parallel(return_as="generator_unordered")(delayed(_run_one)(s) for s in todo):
-                results.append(row)
-                bar.update(steps[row["trial_id"]])
-                bar.set_postfix(last=row["trial_id"], status=row["status"], refresh=True)
+    done: set[str] = set()
+    lock, stop = threading.Lock(), threading.Event()
+
+    def poll() -> None:  # steps of running trials, from their `progress` files (works for any backend sharing the disk)
+        with lock:
+            bar.n = sum(steps[s.trial_id] if s.trial_id in done else min(_progress(s.run_dir), steps[s.trial_id]) for s in todo)
+            bar.refresh()
+
+    def poller() -> None:
+        while not stop.wait(2.0):
+            poll()
+
+    with tqdm(total=sum(steps.values()), unit="step", desc=f"{len(todo)} trials", disable=not progress, dynamic_ncols=True,
+              smoothing=0.05) as bar:
+        thread = threading.Thread(target=poller, daemon=True)
+        thread.start()
+        try:
+            with backend_context(backend, jobs, scheduler):
+                for row in Parallel(return_as="generator_unordered")(delayed(_run_one)(s) for s in todo):
+                    results.append(row)
+                    done.add(row["trial_id"])
+                    with lock:
+                        bar.set_postfix(last=row["trial_id"], status=row["status"], refresh=False)
+                    poll()
+        finally:
+            stop.set()
+            thread.join()
     return results
+
+
+def _progress(run_dir: Path) -> int:
+    try:
+        return int((run_dir / "progress").read_text())
+    except (OSError, ValueError):
+        return 0

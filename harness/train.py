@@ -6,6 +6,7 @@ Run directory (the unit of truth for every report):
   metrics.csv        training losses, Q means, penalty, head, episode returns (every `log_every` steps)
   meta.json          status, git commit, package versions, machine, device, wall time (error if failed)
   checkpoint.pt      agent + optimisers + replay buffer + every generator, at episode boundaries
+  progress           the latest step (every `log_every` steps), for progress bars of other processes
 
 Determinism across interruption: a checkpoint is taken only at an episode boundary, and the training
 env is rebuilt right after every checkpoint, in an uninterrupted run as in a resumed one; every episode
@@ -175,6 +176,7 @@ class Trial:
                 last_metrics.update(self.agent.update())
             if self.step % log_every == 0:
                 self.record_metrics(last_metrics, time.perf_counter() - t0)
+                atomic_write_text(self.run_dir / "progress", f"{self.step}\n")  # read by the runner's progress bar
             if terminated or truncated:
                 obs = None
                 self.episode += 1

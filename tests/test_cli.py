@@ -48,6 +48,10 @@ def test_run_directory_records_config_metrics_and_provenance(tmp_path):
     header = (run / "metrics.csv").read_text().splitlines()[0].split(",")
     assert {"step", "critic_loss", "actor_loss", "q_mean", "penalty", "head"} <= set(header)
     assert not (run / "checkpoint.pt").exists()
+    from harness.runner import _progress
+
+    assert _progress(run) == 300  # what the runner's progress bar reads while a trial runs elsewhere
+    assert _progress(tmp_path / "nowhere") == 0
 
 
 def test_cli_config_print_and_env_ids(capsys):
