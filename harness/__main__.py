@@ -53,7 +53,8 @@ unfinished ones from their last checkpoint. Budgets: smoke, ci (default), reduce
 def cmd_reproduce(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="python -m harness reproduce", description=REPRODUCE_HELP,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("target", choices=["fig2", "fig3", "table1", "all"])
+    parser.add_argument("target", choices=["fig2", "fig3", "table1", "all", "precision"],
+                        help="all = fig2 + fig3 + table1; precision = bf16 against fp32 returns (not in all)")
     parser.add_argument("--budget", default="ci", help="smoke | ci | reduced | paper (default: ci)")
     parser.add_argument("--jobs", type=int, default=None, help="parallel trials (default: number of cores)")
     parser.add_argument("--out", default="reports", help="output folder for reports, figures and runs/ (default: reports)")

@@ -115,6 +115,9 @@ def reproduce(args) -> int:
         written.append(report.fig3_report(by_exp["fig3_n"], by_exp["fig3_beta"], args.budget, out, run_info))
     if do_table1:
         written.append(report.table1_report(profiles, args.budget, out, run_info))
+    precision_specs = [s for s in specs if s.experiment == "precision"]
+    if precision_specs:
+        written.append(report.precision_report(precision_specs, args.budget, out, run_info))
     failed = [r for r in results if r["status"] != "finished"]
     for r in failed:
         print(f"FAILED {r['trial_id']}: {r['error']}", file=sys.stderr)

@@ -23,7 +23,7 @@ from . import config as harness_config
 from .config import ConfigError
 
 EXPERIMENTS = ("fig2", "fig3_n", "fig3_beta")
-TARGETS = {"fig2": ("fig2",), "fig3": ("fig3_n", "fig3_beta"), "table1": (), "all": EXPERIMENTS}
+TARGETS = {"fig2": ("fig2",), "fig3": ("fig3_n", "fig3_beta"), "table1": (), "all": EXPERIMENTS, "precision": ("precision",)}
 
 
 @dataclass
@@ -64,7 +64,7 @@ def expand(targets: list[str], budget: str, out: Path, seeds: int | None = None,
     for target in targets:
         for name in TARGETS[target]:
             exp = load_experiment(name, budget)
-            n_seeds = seeds or int(OmegaConf.load(harness_config.CONF_DIR / "budget" / f"{budget}.yaml").reproduce.trials)
+            n_seeds = seeds or int(exp.get("seeds") or OmegaConf.load(harness_config.CONF_DIR / "budget" / f"{budget}.yaml").reproduce.trials)
             for env in exp.envs:
                 for variant, overrides in exp.variants.items():
                     for seed in range(n_seeds):

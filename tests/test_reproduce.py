@@ -182,3 +182,21 @@ def test_run_dirs_of_another_budget_are_refused_before_any_work(tmp_path):
     assert code == 2
     assert (specs[0].run_dir / "evaluations.csv").read_bytes() == before
     assert not (out / "fig2.md").exists()
+
+
+def test_precision_report_judges_bf16_against_the_fp32_spread(tmp_path):
+    """Synthetic runs: TD3 bf16 inside its fp32 twin's range, Multi-TD3 bf16 far outside it."""
+    specs = expand(["precision"], "smoke", tmp_path, seeds=3)
+    level = {"TD3 fp32": [10.0, 20.0, 30.0], "TD3 bf16": [18.0, 22.0, 20.0],
+             "Multi-TD3 (N=5) fp32": [10.0, 11.0, 12.0], "Multi-TD3 (N=5) bf16": [50.0, 52.0, 54.0]}
+    for s in specs:
+        s.run_dir.mkdir(parents=True)
+        v = level[s.variant][s.seed]
+        pd.DataFrame({"step": range(0, 700, 100), "mean_return": [0.0, 0.0, v, v, v, v, v], "std_return": 0.0}).to_csv(
+            s.run_dir / "evaluations.csv", index=False)
+        (s.run_dir / "meta.json").write_text(json.dumps({"status": "finished", "wall_time_s": 1.0, "commit": "abc"}))
+    text = report.precision_report(specs, "smoke", tmp_path, {"jobs": 1, "wall_time_s": 1.0}).read_text()
+    td3 = next(line for line in text.splitlines() if line.startswith("| hopper: TD3 bf16 vs TD3 fp32"))
+    mt = next(line for line in text.splitlines() if line.startswith("| hopper: Multi-TD3 (N=5) bf16"))
+    assert "10.0 .. 30.0 | 20.0 | yes (3 fp32, 3 bf16 trials)" in td3  # last five evaluations are all v
+    assert "10.0 .. 12.0 | 52.0 | no" in mt

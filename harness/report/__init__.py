@@ -224,6 +224,36 @@ def table1_report(results: dict, budget: str, out: Path, run_info: dict) -> Path
     return _write(out / "table1.md", parts)
 
 
+def precision_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dict) -> Path:
+    """bf16 against fp32: each bf16 variant's mean return beside its fp32 twin's trial-to-trial spread."""
+    from . import figures
+
+    curves, trials = load_trials(specs)
+    summary = summarise(trials, "last5_return")
+    envs = list(dict.fromkeys(s.env for s in specs))
+    fig = figures.curves(curves, envs, out / "figures" / "precision.png", "fp32 and bf16 autocast: evaluation return (mean, 95% CI)")
+    parts = [provenance_block("bf16 autocast against fp32: returns", budget, trials, run_info),
+             f"Objective per trial: the mean of the last {LAST_K} evaluations. The question: does a bf16 variant's mean lie "
+             "within the range of its fp32 twin's trials (the fp32 trial-to-trial spread)? Speed-ups are in `bench.md`.", "",
+             f"![fp32 vs bf16]({fig.relative_to(out)})", "",
+             summary_table(summary, f"return (mean of the last {LAST_K} evaluations)"), "",
+             "| pair | fp32 trials (min .. max) | bf16 mean | within the fp32 spread? |", "|---|---|---|---|"]
+    for env in envs:
+        for bf in [v for v in summary.variant.unique() if v.endswith(" bf16")]:
+            fp = bf[: -len(" bf16")] + " fp32"
+            f32 = trials[(trials.env == env) & (trials.variant == fp) & (trials.status == "finished")].last5_return.dropna()
+            b16 = trials[(trials.env == env) & (trials.variant == bf) & (trials.status == "finished")].last5_return.dropna()
+            if f32.empty or b16.empty:
+                parts.append(f"| {env}: {bf} vs {fp} | n/a | n/a | no finished trials |")
+                continue
+            inside = f32.min() <= b16.mean() <= f32.max()
+            parts.append(f"| {env}: {bf} vs {fp} | {_fmt(f32.min())} .. {_fmt(f32.max())} | {_fmt(b16.mean())} | "
+                         f"{'yes' if inside else 'no'} ({len(f32)} fp32, {len(b16)} bf16 trials) |")
+    parts += ["", "With this few trials, \"within the spread\" means bf16 shows no effect this budget can detect; "
+              "it does not prove bf16 is harmless at the paper's scale.", "", failures_section(trials)]
+    return _write(out / "precision.md", parts)
+
+
 def _write(path: Path, parts: list[str]) -> Path:
     atomic_write_text(path, "\n".join(parts).rstrip() + "\n")
     return path

@@ -21,6 +21,8 @@ reproduce:                 # what `python -m harness reproduce` runs at this bud
   table1_env: halfcheetah
   table1_iterations: 2000      # paper: 10,000
   table1_actions: 10000         # paper: 10,000
+  precision_env: pendulum          # `reproduce precision`: bf16 against fp32 returns
+  precision_seeds: 3
 sweep:                     # what `python -m sweeps` runs at this budget (Optuna; objective = Fig. 3 metric)
   env: ant
   seeds: 2                   # seeds per Optuna trial; the objective is their mean

@@ -17,6 +17,8 @@ reproduce:                 # what `python -m harness reproduce` runs at this bud
   table1_env: halfcheetah
   table1_iterations: 50      # paper: 10,000
   table1_actions: 100         # paper: 10,000
+  precision_env: hopper          # `reproduce precision`: bf16 against fp32 returns
+  precision_seeds: 2
 sweep:                     # what `python -m sweeps` runs at this budget
   env: hopper
   seeds: 1                   # seeds per Optuna trial; the objective is their mean
