@@ -1,4 +1,4 @@
-# About an hour on 2 cores for `reproduce all`, half an hour per sweep. Early training only (1% of the
+# About an hour on 2 cores for `reproduce all`, twenty minutes per sweep. Early training only (1% of the
 # paper's steps): NOT paper-scale evidence.
 name: reduced
 total_steps: 10000
@@ -17,7 +17,7 @@ reproduce:                 # what `python -m harness reproduce` runs at this bud
     Multi-TD3 (N=10): [algo=multi_td3, algo.n_heads=10]
     Multi-TD3 (N=20): [algo=multi_td3, algo.n_heads=20]
     DBDDPG (K=5): [algo=dbddpg, algo.n_heads=5]
-  fig3_beta_grid: [0.0, 1.0e-8, 1.0e-6, 1.0e-4, 1.0e-2]
+  fig3_beta_grid: [0.0, 1.0e-6, 1.0e-2]   # the beta sweep fills in between
   table1_env: halfcheetah
   table1_iterations: 2000      # paper: 10,000
   table1_actions: 10000         # paper: 10,000
@@ -26,4 +26,4 @@ reproduce:                 # what `python -m harness reproduce` runs at this bud
 sweep:                     # what `python -m sweeps` runs at this budget (Optuna; objective = Fig. 3 metric)
   env: ant
   seeds: 2                   # seeds per Optuna trial; the objective is their mean
-  trials: {beta: 6, n: 5}    # Optuna trials per sweep (n: 5 = the whole grid)
+  trials: {beta: 5, n: 4}    # Optuna trials per sweep (n: the grid's first four, N = 1..10; fig3 has N = 20)
