@@ -22,7 +22,7 @@ def trials_frame(study, settings: SweepSettings) -> pd.DataFrame:
     for t in study.get_trials(deepcopy=False):
         note = t.user_attrs.get("error", "")
         if t.user_attrs.get("surplus"):
-            note = "surplus: another worker started the last needed trial"
+            note = "surplus: beyond the requested trial count, not run"
         elif t.state.name == "FAIL" and not note:
             note = "stale (its worker died); queued again"
         if "failed_trial" in t.system_attrs:

@@ -222,6 +222,9 @@ def objective(trial, settings: SweepSettings) -> float:
         raise SurplusTrial(f"the study already has {settings.trials} trials")
     space = settings.space
     value, overrides = space.suggest(trial)
+    if space.grid is not None and value not in space.grid[: settings.trials]:  # queued when the study asked for more points
+        trial.set_user_attr("surplus", True)
+        raise SurplusTrial(f"{space.param}={value} is beyond the {settings.trials} grid points now requested")
     key = value_key(space, value)
     per_seed: list[float] = []
     run_dirs: list[str] = []

@@ -111,6 +111,10 @@ def test_two_workers_share_one_storage(tmp_path):
     assert len(done) == 3
     assert "| 5 |" in (tmp_path / "out" / "sweep_n.md").read_text().split("## All trials")[1]
 
+    res = run_sweep(tmp_path, "n", "--trials", "2")  # fewer than done: nothing runs, nothing is lost
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert sorted(t.params["n_heads"] for t in load(tmp_path, "n-hopper-smoke").trials if t.state.name == "COMPLETE") == [1, 2, 5]
+
 
 @pytest.mark.parametrize("args, key", [
     (("beta", "--trials", "0"), "--trials=0"),
