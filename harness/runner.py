@@ -150,6 +150,9 @@ def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", schedul
     refuse_stale(specs)
     todo = [s for s in specs if status_of(s) != "finished"]
     results = [{"trial_id": s.trial_id, "status": "finished", "error": None, "seconds": 0.0} for s in specs if s not in todo]
+    todo, twins = _dedupe(specs, todo)  # the same config in two experiments (fig2 Ant N=10 = fig3 N=10) trains once
+    for s in [t for t in twins if status_of(twins[t][0]) == "finished"]:
+        results.append(_copy_twin(*twins.pop(s)))
     if not todo:
         return results
     steps = {s.trial_id: int(s.config["total_steps"]) for s in todo}
@@ -174,6 +177,9 @@ def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", schedul
                 for row in Parallel(return_as="generator_unordered")(delayed(_run_one)(s) for s in todo):
                     results.append(row)
                     done.add(row["trial_id"])
+                    for t in [t for t in twins if twins[t][0].trial_id == row["trial_id"]]:
+                        if row["status"] == "finished":
+                            results.append(_copy_twin(*twins.pop(t)))
                     with lock:
                         bar.set_postfix(last=row["trial_id"], status=row["status"], refresh=False)
                     poll()
@@ -181,6 +187,48 @@ def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", schedul
             stop.set()
             thread.join()
     return results
+
+
+def _config_key(spec: TrialSpec) -> str:
+    import json
+
+    from .train import _comparable
+
+    return json.dumps(_comparable(spec.config), sort_keys=True, default=str)
+
+
+def _dedupe(specs: list[TrialSpec], todo: list[TrialSpec]) -> tuple[list[TrialSpec], dict[str, tuple[TrialSpec, TrialSpec]]]:
+    """(trials to run, {twin id: (source, twin)}): a trial whose config equals an earlier one's becomes that one's twin."""
+    first: dict[str, TrialSpec] = {}
+    for s in specs:
+        first.setdefault(_config_key(s), s)
+    run, twins = [], {}
+    for s in todo:
+        source = first[_config_key(s)]
+        if source is s:
+            run.append(s)
+        else:
+            twins[s.trial_id] = (source, s)
+    return run, twins
+
+
+def _copy_twin(source: TrialSpec, twin: TrialSpec) -> dict:
+    """Give `twin` the files of `source` (an identical config elsewhere), its own config.yaml, and a note."""
+    import json
+
+    import yaml
+
+    from .io import atomic_write_text
+
+    twin.run_dir.mkdir(parents=True, exist_ok=True)
+    (twin.run_dir / "checkpoint.pt").unlink(missing_ok=True)
+    for name in ("evaluations.csv", "metrics.csv"):
+        atomic_write_text(twin.run_dir / name, (source.run_dir / name).read_text())
+    atomic_write_text(twin.run_dir / "config.yaml", yaml.safe_dump(twin.config, sort_keys=False))
+    meta = json.loads((source.run_dir / "meta.json").read_text())
+    meta["copied_from"] = str(source.run_dir)  # same config, same seed: the same run, trained once
+    atomic_write_text(twin.run_dir / "meta.json", json.dumps(meta, indent=2, sort_keys=True) + "\n")
+    return {"trial_id": twin.trial_id, "status": "finished", "error": None, "seconds": 0.0}
 
 
 def _progress(run_dir: Path) -> int:

@@ -200,3 +200,17 @@ def test_precision_report_judges_bf16_against_the_fp32_spread(tmp_path):
     mt = next(line for line in text.splitlines() if line.startswith("| hopper: Multi-TD3 (N=5) bf16"))
     assert "10.0 .. 30.0 | 20.0 | yes (3 fp32, 3 bf16 trials)" in td3  # last five evaluations are all v
     assert "10.0 .. 12.0 | 52.0 | no" in mt
+
+
+def test_identical_configs_in_two_experiments_train_once(tmp_path):
+    """fig2 and fig3 share DBDDPG (K=5) on the same env: one run, copied to the twin, with a note."""
+    specs = [s for s in expand(["all"], "smoke", tmp_path / "out", extra=SMALL) if s.variant == "DBDDPG (K=5)"]
+    assert [s.experiment for s in specs] == ["fig2", "fig3_n"]
+    rows = run_trials(specs, jobs=1, progress=False)
+    assert sorted(r["status"] for r in rows) == ["finished", "finished"]
+    src, twin = (s.run_dir for s in specs)
+    assert (src / "evaluations.csv").read_bytes() == (twin / "evaluations.csv").read_bytes()
+    meta = json.loads((twin / "meta.json").read_text())
+    assert meta["copied_from"] == str(src) and "copied_from" not in json.loads((src / "meta.json").read_text())
+    assert harness_config.load([]) is not None and str(twin) in (twin / "config.yaml").read_text()
+    assert run_trials(specs, jobs=1, progress=False)[0]["seconds"] == 0.0  # both finished now: nothing reruns

@@ -9,7 +9,7 @@ checkpoint_every: 2500
 log_every: 500
 reproduce:                 # what `python -m harness reproduce` runs at this budget
   trials: 2                  # seeds per algorithm (or grid point)
-  fig2_envs: [halfcheetah, ant, walker2d, hopper]
+  fig2_envs: [halfcheetah, ant, hopper]   # Walker2D left to the paper budget (time on 2 cores)
   fig3_env: ant
   fig3_n_variants:
     Multi-TD3 (N=2): [algo=multi_td3, algo.n_heads=2]
@@ -26,4 +26,4 @@ reproduce:                 # what `python -m harness reproduce` runs at this bud
 sweep:                     # what `python -m sweeps` runs at this budget (Optuna; objective = Fig. 3 metric)
   env: ant
   seeds: 2                   # seeds per Optuna trial; the objective is their mean
-  trials: {beta: 5, n: 4}    # Optuna trials per sweep (n: the grid's first four, N = 1..10; fig3 has N = 20)
+  trials: {beta: 4, n: 4}    # Optuna trials per sweep (n: the grid's first four, N = 1..10; fig3 has N = 20)
