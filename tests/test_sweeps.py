@@ -131,3 +131,13 @@ def test_bad_input_one_line_exit_2_no_study(tmp_path, args, key):
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and key in lines[0], res.stderr
     assert not (tmp_path / "studies").exists() and not (tmp_path / "out").exists()
+
+
+def test_failing_trials_are_marked_failed_with_their_error_and_the_study_goes_on(tmp_path):
+    res = run_sweep(tmp_path, "beta", "--trials", "2", "--env", "tests.faulty_envs:Raises-v0", "total_steps=200", "algo.hidden=[16,16]")
+    assert res.returncode == 1, res.stderr[-2000:]  # failures make the exit code non-zero, after the study is done
+    study = load(tmp_path, "beta-tests.faulty_envs:Raises-v0-smoke")
+    assert states(study) == ["FAIL", "FAIL"]  # both requested trials ran; the first failure did not stop the study
+    assert all("injected failure" in t.user_attrs["error"] for t in study.trials)
+    report = (tmp_path / "out" / "sweep_beta.md").read_text()
+    assert report.count("injected failure") == 2 and "No trial completed." in report
