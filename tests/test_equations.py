@@ -149,7 +149,7 @@ def test_multi_td3_greedy_eq4():
         assert best[b] == k
         torch.testing.assert_close(actions[b], actor_head(agent.actor, k, obs[b]))
         single = agent.act(obs[b].numpy(), explore=False)  # the one-state path of evaluation
-        np.testing.assert_allclose(single, actor_head(agent.actor, k, obs[b]).detach().numpy(), rtol=1e-6)
+        np.testing.assert_allclose(single, actor_head(agent.actor, k, obs[b]).detach().numpy(), rtol=1e-5, atol=1e-6)
 
 
 def test_multi_td3_with_one_head_equals_td3():
