@@ -42,6 +42,7 @@ def bench_sb3(algo: str, env_id: str, iterations: int, actions: int, repeats: in
     from .envs import make_env
 
     torch.set_num_threads(threads)
+    torch.set_flush_denormal(True)  # the same floating-point mode as our cases
     env = make_env(env_id)
     opts = dict(SB3_NETS[algo])
     net_arch = opts.pop("net_arch")

@@ -23,6 +23,7 @@ def profile_config(cfg: dict, iterations: int, actions: int, warmup: int = 1000,
     (and, with `raw`, every sample in seconds as `train_s` / `infer_s`)."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     torch.set_num_threads(int(cfg["threads"]))
+    torch.set_flush_denormal(True)  # as every trial does (harness.train.FLUSH_DENORMAL_NOTE)
     env = make_env(cfg["env"]["id"])
     agent = algorithms.make(cfg["algo"]["name"], env.observation_space, env.action_space, cfg["algo"], int(cfg["seed"]), cfg["device"], cfg["precision"])
     obs, _ = env.reset(seed=int(cfg["seed"]))

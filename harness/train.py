@@ -41,6 +41,12 @@ from .io import atomic_write, atomic_write_json, atomic_write_text
 EVAL_COLUMNS = ("step", "mean_return", "std_return")
 
 
+FLUSH_DENORMAL_NOTE = (
+    "Every trial flushes denormal floats to zero (torch.set_flush_denormal). Adam's second moments and small "
+    "gradients underflow into denormals as training goes on, and x86 CPUs compute those up to 10x slower: "
+    "a DDPG update on Ant went from 7 ms to 67 ms by step 8,000 without it. Values below 1.2e-38 become 0.")
+
+
 class TrialFailed(RuntimeError):
     """Training diverged (a non-finite loss or return)."""
 
@@ -118,6 +124,7 @@ class Trial:
         self.env_id, self.seed = cfg["env"]["id"], int(cfg["seed"])
         self.device = resolve_device(cfg["device"])
         torch.set_num_threads(int(cfg["threads"]))
+        torch.set_flush_denormal(True)  # see FLUSH_DENORMAL_NOTE
         self.env = make_env(self.env_id)
         self.agent = algorithms.make(cfg["algo"]["name"], self.env.observation_space, self.env.action_space,
                                      cfg["algo"], self.seed, self.device, cfg["precision"])
@@ -253,7 +260,7 @@ def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None, on_evalua
     device = resolve_device(cfg["device"])
     meta = {"status": "running", "seed": cfg["seed"], "algo": cfg["algo"]["name"], "env": cfg["env"]["id"],
             "commit": provenance.git_commit(), "versions": provenance.versions(), "machine": provenance.machine(device),
-            "threads": cfg["threads"], "started": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+            "threads": cfg["threads"], "flush_denormal": True, "started": datetime.now(timezone.utc).isoformat(timespec="seconds")}
     atomic_write_json(run_dir / "meta.json", meta)
     trial = None
     try:

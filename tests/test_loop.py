@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
+import torch
 
 from harness import config as harness_config
 from harness.train import Trial
@@ -51,3 +54,15 @@ def test_buffer_stores_terminated_not_truncated_and_updates_after_warmup(tmp_pat
     assert (obs[1:, 0][term[:-1] == 1] == 0).all()  # the loop resets after a termination
     assert trial.agent.updates == 40 - 10  # one update per env step after the warm-up
     assert [row["step"] for row in trial.evaluations] == [0, 20, 40]
+
+
+def test_trial_flushes_denormals_to_zero():
+    """Denormals make x86 updates up to 10x slower late in training; every trial process flushes them."""
+    torch.set_flush_denormal(False)
+    assert (torch.tensor([1e-39]) * 1.0).item() != 0.0
+    cfg = harness_config.to_container(harness_config.load(["env=pendulum", "budget=smoke", "algo.hidden=[8,8]", "algo.buffer_size=100"]))
+    try:
+        Trial(cfg, Path("/tmp/unused-run-dir"), progress=False)
+        assert (torch.tensor([1e-39]) * 1.0).item() == 0.0
+    finally:
+        torch.set_flush_denormal(False)
