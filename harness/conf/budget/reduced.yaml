@@ -9,13 +9,12 @@ checkpoint_every: 2500
 log_every: 500
 reproduce:                 # what `python -m harness reproduce` runs at this budget
   trials: 2                  # seeds per algorithm (or grid point)
-  fig2_envs: [halfcheetah, ant, hopper]   # Walker2D: the paper budget (time on 2 cores)
+  fig2_envs: [halfcheetah, ant]   # Hopper and Walker2D: the paper budget (time on 2 cores)
   fig3_env: ant
   fig3_n_variants:
     Multi-TD3 (N=2): [algo=multi_td3, algo.n_heads=2]
     Multi-TD3 (N=5): [algo=multi_td3, algo.n_heads=5]
     Multi-TD3 (N=10): [algo=multi_td3, algo.n_heads=10]
-    Multi-TD3 (N=20): [algo=multi_td3, algo.n_heads=20]
     DBDDPG (K=5): [algo=dbddpg, algo.n_heads=5]
   fig3_beta_grid: [0.0, 1.0e-6, 1.0e-2]   # the beta sweep fills in between
   table1_env: halfcheetah
@@ -26,4 +25,4 @@ reproduce:                 # what `python -m harness reproduce` runs at this bud
 sweep:                     # what `python -m sweeps` runs at this budget (Optuna; objective = Fig. 3 metric)
   env: ant
   seeds: 2                   # seeds per Optuna trial; the objective is their mean
-  trials: {beta: 3, n: 3}    # Optuna trials per sweep (n: the grid's first three, N = 1, 2, 5; fig3 has 10 and 20)
+  trials: {beta: 3, n: 3}    # Optuna trials per sweep (n: the grid's first three, N = 1, 2, 5; fig3 has N = 10)
