@@ -16,7 +16,7 @@ reproduce:                 # what `python -m harness reproduce` runs at this bud
     Multi-TD3 (N=5): [algo=multi_td3, algo.n_heads=5]
     Multi-TD3 (N=10): [algo=multi_td3, algo.n_heads=10]
     DBDDPG (K=5): [algo=dbddpg, algo.n_heads=5]
-  fig3_beta_grid: [0.0, 1.0e-6, 1.0e-2]   # the beta sweep fills in between
+  fig3_beta_grid: [0.0, 1.0e-6]   # beta = 0 against the paper's default; the beta sweep explores the range
   table1_env: halfcheetah
   table1_iterations: 2000      # paper: 10,000
   table1_actions: 10000         # paper: 10,000
