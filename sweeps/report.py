@@ -20,17 +20,19 @@ def trials_frame(study, settings: SweepSettings) -> pd.DataFrame:
     param = settings.space.param
     rows = []
     for t in study.get_trials(deepcopy=False):
+        last = t.intermediate_values[max(t.intermediate_values)] if t.intermediate_values else np.nan
         note = t.user_attrs.get("error", "")
         if t.user_attrs.get("surplus"):
             note = "surplus: beyond the requested trial count, not run"
         elif t.state.name == "FAIL" and not note:
             note = "stale (its worker died); queued again"
+        if t.state.name == "PRUNED":  # Optuna stores the last intermediate value as a pruned trial's value
+            note = f"pruned at step {max(t.intermediate_values)}; last reported value {last:.1f}" if t.intermediate_values else "pruned"
         if "failed_trial" in t.system_attrs:
             note = (note + "; " if note else "") + f"retry of #{t.system_attrs['failed_trial']}"
-        last = t.intermediate_values[max(t.intermediate_values)] if t.intermediate_values else np.nan
         duration = t.duration.total_seconds() if t.duration is not None else np.nan
         rows.append({"number": t.number, param: t.user_attrs.get(param, t.params.get(param, np.nan)), "state": t.state.name,
-                     "value": t.value if t.value is not None else np.nan, "last_intermediate": last,
+                     "value": t.value if t.value is not None and t.state.name == "COMPLETE" else np.nan, "last_intermediate": last,
                      "seed_values": t.user_attrs.get("seed_values", []), "duration_s": duration,
                      "run_dirs": t.user_attrs.get("run_dirs", []), "note": note})
     return pd.DataFrame(rows, columns=["number", param, "state", "value", "last_intermediate", "seed_values", "duration_s", "run_dirs", "note"])

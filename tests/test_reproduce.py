@@ -212,5 +212,5 @@ def test_identical_configs_in_two_experiments_train_once(tmp_path):
     assert (src / "evaluations.csv").read_bytes() == (twin / "evaluations.csv").read_bytes()
     meta = json.loads((twin / "meta.json").read_text())
     assert meta["copied_from"] == str(src) and "copied_from" not in json.loads((src / "meta.json").read_text())
-    assert harness_config.load([]) is not None and str(twin) in (twin / "config.yaml").read_text()
+    assert str(twin) in (twin / "config.yaml").read_text()  # the twin's own config, not the source's
     assert run_trials(specs, jobs=1, progress=False)[0]["seconds"] == 0.0  # both finished now: nothing reruns
