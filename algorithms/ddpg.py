@@ -50,7 +50,7 @@ class DDPG(Agent):
         return {"actor": self.actor_opt, "critic": self.critic_opt}
 
     def greedy_action(self, obs):
-        return self.actor(obs[None])[0, 0]
+        return self.actor.act_one(obs)[0]
 
     def compute_target(self, batch) -> torch.Tensor:
         """Per head k: y_k = r + gamma (1 - terminated) Q'_k(s', pi'_k(s')). Returns `[K, B]`."""

@@ -53,7 +53,7 @@ class MultiTD3(TD3):
         return (self.rng.random(self.cfg.n_heads) < self.cfg.mask_prob).astype(np.float32)
 
     def train_action(self, obs):
-        return self.actor(obs[None], head=self.thompson_head)[0, 0]
+        return self.actor.act_one(obs, head=self.thompson_head)[0]
 
     def greedy_heads(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Eq. (4) for a batch `[B, S]`: the head maximising Q1(s, pi_i(s)) and its action `[B, A]`."""
@@ -63,10 +63,11 @@ class MultiTD3(TD3):
         return best, actions[best, torch.arange(obs.shape[0], device=obs.device)]
 
     def greedy_action(self, obs):
-        """Eq. (4) for one state, without the batched gather (a Python int picks the head)."""
-        actions = self.actor(obs[None])  # [N, 1, A]
-        q1 = self.critic(obs[None], actions, members=slice(0, 1))[0, :, 0]  # [N]
-        return actions[int(q1.argmax()), 0]
+        """Eq. (4) for one state: `greedy_heads` on the one-state paths of actor and critic (bitwise the same
+        numbers, a third of the operator calls), and a Python int picks the head."""
+        actions = self.actor.act_one(obs)  # [N, A]
+        q1 = self.critic.q_one(obs, actions, member=0)  # [N]
+        return actions[int(q1.argmax())]
 
     def compute_target(self, batch):
         """Eq. (5): y = r + gamma (1 - terminated) max_i min_j Q'_j(s', pi'_i(s') + eps_i)."""

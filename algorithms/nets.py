@@ -34,8 +34,10 @@ class EnsembleLinear(nn.Module):
         """`members` selects a contiguous subset of the ensemble (e.g. `slice(0, 1)` for Q1 only)."""
         weight, bias = (self.weight, self.bias) if members is None else (self.weight[members], self.bias[members])
         members_n = weight.shape[0]
-        if x.dim() == 2 and members_n == 1:  # one member, one batch: a plain GEMM
-            return torch.addmm(bias[0], x, weight[0]).unsqueeze(0)
+        if x.dim() == 2 and members_n == 1:  # one member, one batch: one GEMM into a fresh [1, B, out] tensor.
+            # Not `addmm(...).unsqueeze(0)`: callers apply relu_ in place, and an in-place op on a view makes
+            # autograd's backward clone, zero-fill and copy the whole activation (CopySlices).
+            return torch.baddbmm(bias, x.unsqueeze(0), weight)
         if x.dim() == 2 or (x.dim() == 3 and x.shape[0] == 1):  # a batch shared by all members: stride-0 expand, no copy
             x = x.expand(members_n, *x.shape[-2:])
         if x.dim() == 3 and x.shape[0] == members_n:
@@ -89,6 +91,25 @@ class MultiHeadActor(nn.Module):
         out = last(h, None if head is None else slice(head, head + 1)).float()  # never shared; fp32 under bf16 autocast
         return self.action_center + self.action_scale * torch.tanh(out)
 
+    def act_one(self, obs: torch.Tensor, head: int | None = None) -> torch.Tensor:
+        """`forward(obs[None], head)[:, 0]` for one state `[S]` -> `[N or 1, A]`, the acting path (no autograd).
+
+        The same kernels on the same shapes as `forward`, so the result is bitwise equal (tests check it), minus
+        the per-layer module calls and shape dispatch, which dominate the cost of a single state.
+        """
+        h = obs[None, None]  # [1, 1, S]
+        last = len(self.layers) - 1
+        for i, layer in enumerate(self.layers):
+            weight, bias = layer.weight, layer.bias
+            if head is not None and layer.ensemble_size > 1:
+                weight, bias = weight[head:head + 1], bias[head:head + 1]
+            if h.shape[0] != weight.shape[0]:
+                h = h.expand(weight.shape[0], 1, h.shape[-1])  # a shared layer's output feeds every head
+            h = torch.baddbmm(bias, h, weight)
+            if i < last:
+                h.relu_()
+        return (self.action_center + self.action_scale * torch.tanh(h))[:, 0]
+
 
 class EnsembleCritic(nn.Module):
     """`n_members` Q-networks over the concatenated `(s, a)` input (Fujimoto's TD3 layout).
@@ -109,6 +130,19 @@ class EnsembleCritic(nn.Module):
         for layer in self.layers[:-1]:
             x = torch.relu_(layer(x, members))
         return self.layers[-1](x, members).float().reshape(-1, *lead)  # [E, *lead], fp32 under bf16 autocast
+
+    def q_one(self, obs: torch.Tensor, act: torch.Tensor, member: int) -> torch.Tensor:
+        """Member `member`'s Q of one state `[S]` under `M` actions `[M, A]` -> `[M]`, the acting path (no autograd).
+
+        Bitwise equal to `forward(obs[None], act[:, None], members=slice(member, member + 1))[0, :, 0]`.
+        """
+        x = torch.cat([obs.expand(act.shape[0], obs.shape[-1]), act], dim=-1)[None]  # [1, M, S + A]
+        last = len(self.layers) - 1
+        for i, layer in enumerate(self.layers):
+            x = torch.baddbmm(layer.bias[member:member + 1], x, layer.weight[member:member + 1])
+            if i < last:
+                x.relu_()
+        return x[0, :, 0]
 
 
 class LateActionCritic(nn.Module):

@@ -50,7 +50,7 @@ class TD3(Agent):
         polyak_update(self.critic_target, self.critic, self.cfg.tau)
 
     def greedy_action(self, obs):
-        return self.actor(obs[None])[0, 0]
+        return self.actor.act_one(obs)[0]
 
     def compute_target(self, batch) -> torch.Tensor:
         """Eq. (3): y = r + gamma (1 - terminated) min_j Q'_j(s', pi'(s') + eps)."""

@@ -112,3 +112,23 @@ def test_critics_fold_leading_dims():
     proposals = torch.randn(4, 6, 2)
     paired, cross = late(obs, proposals, paired=True), late(obs, proposals)
     torch.testing.assert_close(paired, torch.stack([cross[k, k] for k in range(4)]))
+
+
+@pytest.mark.parametrize("n_heads,shared_layers", [(1, 0), (4, 1), (3, 0), (5, 2)])
+def test_one_state_paths_equal_the_batched_forward_bitwise(n_heads, shared_layers):
+    """The acting paths (`act_one`, `q_one`) run the same kernels on the same shapes as `forward`: equal, not close."""
+    g = torch.Generator().manual_seed(1)
+    actor = MultiHeadActor(5, 2, [16, 16], n_heads, shared_layers, -torch.ones(2) * 2, torch.ones(2), g)
+    critic = EnsembleCritic(5, 2, [16, 16], 2, g)
+    with torch.inference_mode():
+        for _ in range(5):
+            obs = torch.randn(5) * 3
+            actions = actor.act_one(obs)
+            assert actions.shape == (n_heads, 2)
+            assert torch.equal(actions, actor(obs[None])[:, 0])
+            for h in range(n_heads):
+                assert torch.equal(actor.act_one(obs, head=h), actor(obs[None], head=h)[:, 0])
+            for member in range(2):
+                q = critic.q_one(obs, actions, member)
+                assert q.shape == (n_heads,)
+                assert torch.equal(q, critic(obs[None], actions[:, None], members=slice(member, member + 1))[0, :, 0])
