@@ -38,13 +38,48 @@ class CommonConfig:
     buffer_size: int = positive("a whole number >= 1", "replay capacity (transitions)")
 
 
+class LeanAdam(torch.optim.Adam):
+    """`torch.optim.Adam(fused=True)` whose `step` calls the fused kernel directly.
+
+    `Optimizer.step`'s generic bookkeeping (hooks, profiler labels, grouping tensors by device and dtype)
+    costs about as much as the fused kernel on a 256-256 network, and every update takes one or two steps.
+    The lean step issues the same two calls as `torch.optim.adam._fused_adam` (`_foreach_add_` on the step
+    counts, then `torch._fused_adam_`), so the numbers are bitwise those of `Adam(fused=True)` (a test
+    checks it); it falls back to `Adam.step` for the first step (state initialisation), a closure, mixed
+    devices or dtypes, or a torch without the kernel. State dicts are `Adam`'s.
+    """
+
+    _kernel = getattr(torch, "_fused_adam_", None)
+
+    def step(self, closure=None):
+        groups = []
+        for group in self.param_groups:
+            params = [p for p in group["params"] if p.grad is not None]
+            states = [self.state.get(p) for p in params]
+            if not all(states) or any(group.get(k) for k in ("amsgrad", "maximize", "differentiable", "decoupled_weight_decay")):
+                return super().step(closure)
+            groups.append((group, params, states))
+        if closure is not None or self._kernel is None or len({(p.device, p.dtype) for _, ps, _ in groups for p in ps}) > 1:
+            return super().step(closure)
+        for group, params, states in groups:
+            if not params:
+                continue
+            steps = [st["step"] for st in states]
+            torch._foreach_add_(steps, 1)
+            beta1, beta2 = group["betas"]
+            self._kernel(params, [p.grad for p in params], [st["exp_avg"] for st in states], [st["exp_avg_sq"] for st in states],
+                         [], steps, amsgrad=False, lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=group["weight_decay"],
+                         eps=group["eps"], maximize=False, grad_scale=None, found_inf=None)
+        return None
+
+
 def adam(params, lr: float, l2: float) -> torch.optim.Adam:
     """Adam on `loss + l2 * sum ||w||^2` (SPEC: coupled L2, as a Keras kernel regulariser, not AdamW).
 
     The gradient of that term is `2 * l2 * w`, which is exactly what Adam's (coupled) `weight_decay`
     adds to each gradient before the moment estimates; tests check the equivalence.
     """
-    return torch.optim.Adam(params, lr=lr, weight_decay=2.0 * l2, fused=True)
+    return LeanAdam(params, lr=lr, weight_decay=2.0 * l2, fused=True)
 
 
 class Agent:

@@ -317,3 +317,26 @@ def test_bf16_autocast_updates_keep_fp32_weights_and_finite_losses(name):
     step16 = torch.cat([d.flatten() for d in agents["bf16"]])
     assert not torch.equal(step32, step16)  # autocast really ran in bf16
     assert torch.nn.functional.cosine_similarity(step32, step16, dim=0) > 0.9  # and computed the same update
+
+
+def test_lean_adam_steps_bitwise_as_fused_adam(monkeypatch):
+    """`LeanAdam` calls the fused kernel directly; its parameters and state must be exactly Adam(fused=True)'s."""
+    generic_steps = []
+    adam_step = torch.optim.Adam.step
+    monkeypatch.setattr(torch.optim.Adam, "step", lambda self, closure=None: (generic_steps.append(self), adam_step(self, closure))[1])
+    torch.manual_seed(0)
+    net_a = torch.nn.Sequential(torch.nn.Linear(4, 8), torch.nn.ReLU(), torch.nn.Linear(8, 1))
+    net_b = __import__("copy").deepcopy(net_a)
+    opt_a, opt_b = adam(net_a.parameters(), 3e-3, 1e-2), torch.optim.Adam(net_b.parameters(), lr=3e-3, weight_decay=2e-2, fused=True)
+    for _ in range(6):
+        x = torch.randn(16, 4)
+        for net, opt in ((net_a, opt_a), (net_b, opt_b)):
+            opt.zero_grad()
+            net(x).pow(2).mean().backward()
+            opt.step()
+    for p, q in zip(net_a.parameters(), net_b.parameters()):
+        assert torch.equal(p, q)
+        for key in ("exp_avg", "exp_avg_sq", "step"):
+            assert torch.equal(opt_a.state[p][key], opt_b.state[q][key]), key
+    assert float(opt_a.state[next(net_a.parameters())]["step"]) == 6
+    assert sum(o is opt_a for o in generic_steps) == 1  # only the first step (state initialisation) took the generic path
