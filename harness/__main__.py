@@ -106,6 +106,9 @@ def cmd_bench(argv: list[str]) -> int:
     parser.add_argument("--precision", default="fp32,bf16", help="fp32, bf16 or fp32,bf16 (default: both)")
     parser.add_argument("--device", default="cpu", help="cpu | cuda | cuda:N (default: cpu)")
     parser.add_argument("--no-sb3", action="store_true", help="skip Stable-Baselines3 even when installed")
+    parser.add_argument("--ops", type=int, default=0, metavar="K",
+                        help="also print each case's K costliest operators per update and per action (torch.profiler, "
+                             "after the timed blocks; default: 0, none)")
     parser.add_argument("--out", default="reports", help="folder of bench.md, bench.json, figures/ (default: reports)")
     parser.add_argument("overrides", nargs="*", help="extra key=value overrides for every case")
     args = parser.parse_intermixed_args(argv)

@@ -27,11 +27,23 @@ def _blocks(samples: np.ndarray, repeats: int) -> dict:
     return {"median": float(np.median(means)), "min": float(means.min()), "max": float(means.max())}
 
 
-def bench_case(cfg: dict, iterations: int, actions: int, repeats: int) -> dict:
+def bench_case(cfg: dict, iterations: int, actions: int, repeats: int, ops: int = 0) -> dict:
     from .profile import profile_config
 
-    res = profile_config(cfg, iterations * repeats, actions * repeats, raw=True)
-    return {"training_ms": _blocks(res["train_s"], repeats), "inference_ms": _blocks(res["infer_s"], repeats)}
+    res = profile_config(cfg, iterations * repeats, actions * repeats, raw=True, ops=ops)
+    out = {"training_ms": _blocks(res["train_s"], repeats), "inference_ms": _blocks(res["infer_s"], repeats)}
+    if ops:
+        out["ops"] = res["ops"]
+    return out
+
+
+def op_lines(label: str, tables: dict) -> list[str]:
+    """`--ops`: where an update's and an action's CPU time goes, operator by operator."""
+    lines = []
+    for what, rows in tables.items():
+        lines.append(f"    {label}, per {what} (torch.profiler, aten self CPU time; profiler overhead inflates small ops):")
+        lines += [f"      {r['op']:32s} {r['us']:9.1f} us  {100 * r['share']:5.1f}%  {r['calls']:5.1f} calls" for r in rows]
+    return lines
 
 
 def bench_sb3(algo: str, env_id: str, iterations: int, actions: int, repeats: int, threads: int, seed: int = 0) -> dict:
@@ -89,6 +101,8 @@ def run_bench(args) -> int:
     from . import provenance
     from .io import atomic_write_json
 
+    if args.ops < 0:
+        raise ConfigError(f"--ops={args.ops}: allowed is a whole number >= 0 (0 = no operator profile)")
     for key in ("iterations", "actions", "repeats", "threads"):
         if getattr(args, key) < 1:
             raise ConfigError(f"--{key}={getattr(args, key)}: allowed is a whole number >= 1")
@@ -124,10 +138,12 @@ def run_bench(args) -> int:
         if kind == "sb3":
             fn = delayed(bench_sb3)(cfg, env_id, args.iterations, args.actions, args.repeats, args.threads)
         else:
-            fn = delayed(bench_case)(cfg, args.iterations, args.actions, args.repeats)
+            fn = delayed(bench_case)(cfg, args.iterations, args.actions, args.repeats, args.ops)
         (res,) = Parallel(n_jobs=1, backend="loky", inner_max_num_threads=args.threads)([fn])
         rows.append({"case": label, "kind": kind, **res})
         tqdm.write(f"  {label:22s} train {res['training_ms']['median']:8.3f} ms/iter   infer {res['inference_ms']['median']:7.4f} ms/action")
+        if res.get("ops"):
+            tqdm.write("\n".join(op_lines(label, res["ops"])))
     result = {"rows": rows, "env": env_id, "iterations": args.iterations, "actions": args.actions, "repeats": args.repeats,
               "threads": args.threads, "device": args.device, "sb3": sb3, "commit": provenance.git_commit(),
               "versions": provenance.versions(), "machine": provenance.machine(args.device), "cpu": provenance.cpu_model(),

@@ -18,9 +18,10 @@ import algorithms
 from .envs import make_env
 
 
-def profile_config(cfg: dict, iterations: int, actions: int, warmup: int = 1000, raw: bool = False) -> dict:
+def profile_config(cfg: dict, iterations: int, actions: int, warmup: int = 1000, raw: bool = False, ops: int = 0) -> dict:
     """Time one configuration; returns mean/std/median in milliseconds for training and inference
-    (and, with `raw`, every sample in seconds as `train_s` / `infer_s`)."""
+    (and, with `raw`, every sample in seconds as `train_s` / `infer_s`; with `ops > 0`, the `ops` costliest
+    operators of an update and of an action under torch.profiler, taken after the timed blocks)."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     torch.set_num_threads(int(cfg["threads"]))
     torch.set_flush_denormal(True)  # as every trial does (harness.train.FLUSH_DENORMAL_NOTE)
@@ -62,10 +63,31 @@ def profile_config(cfg: dict, iterations: int, actions: int, warmup: int = 1000,
         t = time.perf_counter()
         agent.act(states[i], explore=False)  # returns a host array: includes the device-to-host copy
         infer[i] = time.perf_counter() - t
+    if ops > 0:
+        from torch.profiler import profile
+
+        op_tables = {}
+        for what, n, step in (("update", min(iterations, 50), lambda i: (interact(random=False), agent.update())),
+                              ("action", min(actions, 500), lambda i: agent.act(states[i], explore=False))):
+            with profile() as prof:
+                for i in range(n):
+                    step(i)
+            op_tables[what] = top_operators(prof, n, ops)
     env.close()
     ms = lambda a: {"mean": float(a.mean() * 1e3), "std": float(a.std() * 1e3), "median": float(np.median(a) * 1e3)}  # noqa: E731
     result = {"training_ms": ms(train), "inference_ms": ms(infer), "iterations": iterations, "actions": actions,
               "threads": int(cfg["threads"]), "device": cfg["device"], "precision": cfg.get("precision", "fp32")}
     if raw:
         result.update(train_s=train, infer_s=infer)
+    if ops > 0:
+        result["ops"] = op_tables
     return result
+
+
+def top_operators(prof, calls: int, k: int) -> list[dict]:
+    """The `k` aten operators with the most self CPU time, per call of the profiled step, with their share."""
+    events = [e for e in prof.key_averages() if e.key.startswith("aten::")]
+    total = sum(e.self_cpu_time_total for e in events) or 1.0
+    events.sort(key=lambda e: -e.self_cpu_time_total)
+    return [{"op": e.key, "us": e.self_cpu_time_total / calls, "share": e.self_cpu_time_total / total, "calls": e.count / calls}
+            for e in events[:k]]

@@ -12,7 +12,7 @@ from harness.report.bench import _fit
 def test_bench_writes_table_figure_and_scaling(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["bench", "--env", "pendulum", "--iterations", "5", "--actions", "10", "--repeats", "2", "--n", "1,2,3",
-                 "--precision", "fp32", "--no-sb3", "--out", str(out), "algo.hidden=[32,32]"]) == 0
+                 "--precision", "fp32", "--no-sb3", "--ops", "4", "--out", str(out), "algo.hidden=[32,32]"]) == 0
     result = json.loads((out / "bench.json").read_text())
     labels = [r["case"] for r in result["rows"]]
     assert labels == [c[0] for c in cases([1, 2, 3], ["fp32"])]
@@ -27,7 +27,15 @@ def test_bench_writes_table_figure_and_scaling(tmp_path, capsys):
     assert "not measured in this run" in text  # no SB3 here: its ratios are not claimed
     assert "| Multi-TD3 | training |" in text and "| DBDDPG | inference |" in text
     assert (out / "figures" / "bench_scaling.png").stat().st_size > 1000
-    assert "goal" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "goal" in printed
+    for r in result["rows"]:  # --ops: the profile of an update and of an action, costliest first
+        for what in ("update", "action"):
+            ops = r["ops"][what]
+            assert 1 <= len(ops) <= 4 and all(o["op"].startswith("aten::") for o in ops)
+            assert [o["us"] for o in ops] == sorted((o["us"] for o in ops), reverse=True) and 0 < sum(o["share"] for o in ops) <= 1 + 1e-9
+        assert {"aten::bmm", "aten::baddbmm", "aten::addmm", "aten::mm"} & {o["op"] for o in r["ops"]["update"]}  # the GEMMs show
+    assert f"{labels[0]}, per update" in printed and f"- {labels[0]}, per update: " in text
 
 
 def test_fit_recovers_linear_and_quadratic_costs():
@@ -42,6 +50,7 @@ def test_bench_bad_input_exit_2(tmp_path, capsys):
     assert main(["bench", "--n", "0,2", "--out", str(tmp_path)]) == 2
     assert main(["bench", "--precision", "fp16", "--out", str(tmp_path)]) == 2
     assert main(["bench", "--iterations", "0", "--out", str(tmp_path)]) == 2
+    assert main(["bench", "--ops", "-1", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 3 and all(line.startswith("error: --") for line in err)
+    assert len(err) == 4 and all(line.startswith("error: --") for line in err)
     assert not (tmp_path / "bench.md").exists()

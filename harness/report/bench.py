@@ -126,6 +126,15 @@ def bench_report(result: dict, out: Path) -> Path:
         lines += ["", "## Scaling with the number of heads", "",
                   "Multi-TD3 should grow linearly in N (training and inference); DBDDPG's inference scores K x K "
                   "(proposal, critic head) pairs, so it should grow quadratically in K.", "", *scale]
+    profiled = [r for r in result["rows"] if r.get("ops")]
+    if profiled:
+        lines += ["", "## Where the time goes (`--ops`)", "",
+                  "The costliest aten operators per update and per action under torch.profiler, run after the timed blocks "
+                  "(self CPU time; the profiler's own overhead inflates the small operators).", ""]
+        for r in profiled:
+            for what, ops in r["ops"].items():
+                cells = ", ".join(f"{o['op'].removeprefix('aten::')} {o['us']:.0f} us ({100 * o['share']:.0f}%, {o['calls']:g}x)" for o in ops)
+                lines.append(f"- {r['case']}, per {what}: {cells}")
     lines += ["", f"![scaling](figures/{fig.name})", "",
               "SB3 is timed with `learn()` (its env step, action, buffer and one gradient step per iteration) and "
               "`predict(deterministic=True)`, with the same widths and batch as ours (TD3: 256-256, batch 256; DDPG: "
