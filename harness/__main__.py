@@ -100,7 +100,8 @@ def cmd_bench(argv: list[str]) -> int:
     parser.add_argument("--env", default="halfcheetah", help="env alias or id (default: halfcheetah, HalfCheetahBulletEnv-v0)")
     parser.add_argument("--iterations", type=int, default=150, help="timed training iterations per block (default: 150)")
     parser.add_argument("--actions", type=int, default=1000, help="timed greedy actions per block (default: 1000)")
-    parser.add_argument("--repeats", type=int, default=3, help="blocks per case; the figure is their median (default: 3)")
+    parser.add_argument("--repeats", type=int, default=3, help="rounds; each measures every case once (one block, own process); "
+                        "a case's figure is the median over rounds (default: 3)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1, as in every trial)")
     parser.add_argument("--n", default="1,2,5,10,20", help="N (and K) values of the scaling curves (default: 1,2,5,10,20)")
     parser.add_argument("--precision", default="fp32,bf16", help="fp32, bf16 or fp32,bf16 (default: both)")

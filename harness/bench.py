@@ -1,11 +1,12 @@
 """`python -m harness bench`: training-iteration and inference cost per algorithm, N and precision, beside SB3.
 
-Each case runs in its own process (joblib loky, one at a time, so cases never share a core), with the
-Table 1 protocol of `harness.profile`: `repeats` blocks of `iterations` training iterations (one env
-step + one update) and of `actions` greedy actions on random states. A case's figure is the median
-of its block means; the spread is the min and max block mean. When `stable-baselines3` is installed
-its TD3 and DDPG are timed the same way in the same run (`learn` for the iterations, `predict` for the
-actions), so the ratios below compare numbers taken minutes apart on the same machine.
+Each measurement runs in a freshly spawned process, one at a time (cases never share a core or a process), with
+the Table 1 protocol of `harness.profile`: a block of `iterations` training iterations (one env step + one
+update) and of `actions` greedy actions on random states. The run makes `repeats` rounds, each measuring
+every case once, so a burst of load from a neighbour on a shared machine lands on one block of many cases
+rather than on every block of one case. A case's figure is the median of its block means; the spread is
+the min and max block mean. When `stable-baselines3` is installed its TD3 and DDPG are timed the same way
+in the same rounds (`learn` for the iterations, `predict` for the actions).
 """
 
 from __future__ import annotations
@@ -22,16 +23,17 @@ SB3_NETS = {"td3": {"net_arch": [256, 256], "batch_size": 256, "policy_delay": 2
             "ddpg": {"net_arch": [512, 256], "batch_size": 128}}  # set A widths; SB3's critic concatenates (s, a) at the input
 
 
-def _blocks(samples: np.ndarray, repeats: int) -> dict:
-    means = np.array([b.mean() for b in np.array_split(samples, repeats)]) * 1e3
-    return {"median": float(np.median(means)), "min": float(means.min()), "max": float(means.max())}
+def _summary(block_means_ms: list[float]) -> dict:
+    means = np.asarray(block_means_ms)
+    return {"median": float(np.median(means)), "min": float(means.min()), "max": float(means.max()), "blocks": [float(m) for m in means]}
 
 
-def bench_case(cfg: dict, iterations: int, actions: int, repeats: int, ops: int = 0) -> dict:
+def bench_case(cfg: dict, iterations: int, actions: int, ops: int = 0) -> dict:
+    """One block of one case: mean ms per training iteration and per action (and, with `ops`, its profile)."""
     from .profile import profile_config
 
-    res = profile_config(cfg, iterations * repeats, actions * repeats, raw=True, ops=ops)
-    out = {"training_ms": _blocks(res["train_s"], repeats), "inference_ms": _blocks(res["infer_s"], repeats)}
+    res = profile_config(cfg, iterations, actions, raw=True, ops=ops)
+    out = {"training_ms": float(res["train_s"].mean() * 1e3), "inference_ms": float(res["infer_s"].mean() * 1e3)}
     if ops:
         out["ops"] = res["ops"]
     return out
@@ -46,7 +48,7 @@ def op_lines(label: str, tables: dict) -> list[str]:
     return lines
 
 
-def bench_sb3(algo: str, env_id: str, iterations: int, actions: int, repeats: int, threads: int, seed: int = 0) -> dict:
+def bench_sb3(algo: str, env_id: str, iterations: int, actions: int, threads: int, seed: int = 0) -> dict:
     os.environ.setdefault("OMP_NUM_THREADS", str(threads))
     import stable_baselines3 as sb3
     import torch
@@ -62,23 +64,18 @@ def bench_sb3(algo: str, env_id: str, iterations: int, actions: int, repeats: in
     model = cls("MlpPolicy", env, policy_kwargs={"net_arch": net_arch}, learning_starts=1000, train_freq=1, gradient_steps=1,
                 buffer_size=100_000, seed=seed, device="cpu", verbose=0, **opts)
     model.learn(1000 + 20)  # warm-up: 1000 random steps, then 20 untimed updates
-    train = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        model.learn(iterations, reset_num_timesteps=False)
-        train.append((time.perf_counter() - t) / iterations)
+    t = time.perf_counter()
+    model.learn(iterations, reset_num_timesteps=False)
+    train = (time.perf_counter() - t) / iterations
     rng = np.random.default_rng(0)
     low, high = np.maximum(env.observation_space.low, -1.0), np.minimum(env.observation_space.high, 1.0)
     states = rng.uniform(low, high, (actions, env.observation_space.shape[0])).astype(np.float32)
-    infer = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        for s in states:
-            model.predict(s, deterministic=True)
-        infer.append((time.perf_counter() - t) / actions)
+    t = time.perf_counter()
+    for s in states:
+        model.predict(s, deterministic=True)
+    infer = (time.perf_counter() - t) / actions
     env.close()
-    ms = lambda v: {"median": float(np.median(v) * 1e3), "min": float(np.min(v) * 1e3), "max": float(np.max(v) * 1e3)}  # noqa: E731
-    return {"training_ms": ms(train), "inference_ms": ms(infer), "version": sb3.__version__}
+    return {"training_ms": train * 1e3, "inference_ms": infer * 1e3, "version": sb3.__version__}
 
 
 def cases(n_values: list[int], precisions: list[str]) -> list[tuple[str, list[str]]]:
@@ -95,11 +92,10 @@ def cases(n_values: list[int], precisions: list[str]) -> list[tuple[str, list[st
 
 
 def run_bench(args) -> int:
-    from joblib import Parallel, delayed
-
     from . import config as harness_config
     from . import provenance
     from .io import atomic_write_json
+    from .isolate import in_fresh_process
 
     if args.ops < 0:
         raise ConfigError(f"--ops={args.ops}: allowed is a whole number >= 0 (0 = no operator profile)")
@@ -127,23 +123,33 @@ def run_bench(args) -> int:
             sb3 = stable_baselines3.__version__
         except ImportError:
             print("stable-baselines3 is not installed (pip install -e '.[bench]'): SB3 columns skipped")
-    rows = []
     t0 = time.perf_counter()
     from tqdm.auto import tqdm
 
     jobs = [(label, "ours", cfg) for label, cfg in configs]
     if sb3 and "fp32" in precisions:
         jobs = [("SB3 TD3", "sb3", "td3"), ("SB3 DDPG", "sb3", "ddpg"), *jobs]
-    for label, kind, cfg in tqdm(jobs, desc="bench", unit="case"):
-        if kind == "sb3":
-            fn = delayed(bench_sb3)(cfg, env_id, args.iterations, args.actions, args.repeats, args.threads)
-        else:
-            fn = delayed(bench_case)(cfg, args.iterations, args.actions, args.repeats, args.ops)
-        (res,) = Parallel(n_jobs=1, backend="loky", inner_max_num_threads=args.threads)([fn])
-        rows.append({"case": label, "kind": kind, **res})
-        tqdm.write(f"  {label:22s} train {res['training_ms']['median']:8.3f} ms/iter   infer {res['inference_ms']['median']:7.4f} ms/action")
-        if res.get("ops"):
-            tqdm.write("\n".join(op_lines(label, res["ops"])))
+    blocks = {label: {"training_ms": [], "inference_ms": []} for label, _, _ in jobs}
+    extra = {label: {} for label, _, _ in jobs}
+    bar = tqdm(total=len(jobs) * args.repeats, desc="bench", unit="block")
+    for round_ in range(args.repeats):  # rounds: every case once per round
+        for label, kind, cfg in jobs:
+            if kind == "sb3":
+                res = in_fresh_process(bench_sb3, cfg, env_id, args.iterations, args.actions, args.threads, threads=args.threads)
+            else:
+                res = in_fresh_process(bench_case, cfg, args.iterations, args.actions, args.ops if round_ == 0 else 0, threads=args.threads)
+            for key in ("training_ms", "inference_ms"):
+                blocks[label][key].append(res.pop(key))
+            extra[label].update(res)
+            bar.update()
+            bar.write(f"  round {round_ + 1}/{args.repeats}  {label:22s} train {blocks[label]['training_ms'][-1]:8.3f} ms/iter   "
+                      f"infer {blocks[label]['inference_ms'][-1]:7.4f} ms/action")
+            if res.get("ops"):
+                bar.write("\n".join(op_lines(label, res["ops"])))
+    bar.close()
+    rows = [{"case": label, "kind": kind, **{k: _summary(v) for k, v in blocks[label].items()}, **extra[label]} for label, kind, _ in jobs]
+    print("\n".join(f"  {r['case']:22s} train {r['training_ms']['median']:8.3f} ms/iter   infer {r['inference_ms']['median']:7.4f} ms/action  "
+                    f"(median of {args.repeats} rounds)" for r in rows))
     result = {"rows": rows, "env": env_id, "iterations": args.iterations, "actions": args.actions, "repeats": args.repeats,
               "threads": args.threads, "device": args.device, "sb3": sb3, "commit": provenance.git_commit(),
               "versions": provenance.versions(), "machine": provenance.machine(args.device), "cpu": provenance.cpu_model(),

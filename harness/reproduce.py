@@ -38,7 +38,7 @@ def _profile_job(cfg: dict, iterations: int, actions: int) -> dict:
 
 def run_table1(budget: str, out: Path, extra: list[str], report_only: bool) -> dict[str, dict]:
     """Profile each variant in its own process, one after another (timings are not shared with other work)."""
-    from joblib import Parallel, delayed
+    from .isolate import in_fresh_process
 
     exp = load_experiment("table1", budget)
     specs = _table1_specs(budget, out, extra)
@@ -49,7 +49,7 @@ def run_table1(budget: str, out: Path, extra: list[str], report_only: bool) -> d
             raise ConfigError(f"run_dir={cfg['run_dir']!r}: holds a profile with a different config; choose another --out or delete it")
         if not path.exists() and not report_only:
             print(f"table1: profiling {variant} ({exp.iterations} iterations, {exp.actions} actions)", flush=True)
-            (res,) = Parallel(n_jobs=1, backend="loky")([delayed(_profile_job)(cfg, int(exp.iterations), int(exp.actions))])
+            res = in_fresh_process(_profile_job, cfg, int(exp.iterations), int(exp.actions))
             atomic_write_json(path, res)
         if path.exists():
             results[variant] = json.loads(path.read_text())

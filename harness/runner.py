@@ -9,6 +9,7 @@ recorded in its `meta.json` with its error; the others finish.
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import re
 import threading
@@ -147,6 +148,8 @@ def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", schedul
     from joblib import Parallel, delayed
     from tqdm.auto import tqdm
 
+    from .isolate import in_fresh_process
+
     refuse_stale(specs)
     todo = [s for s in specs if status_of(s) != "finished"]
     results = [{"trial_id": s.trial_id, "status": "finished", "error": None, "seconds": 0.0} for s in specs if s not in todo]
@@ -174,7 +177,10 @@ def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", schedul
         thread.start()
         try:
             with backend_context(backend, jobs, scheduler):
-                for row in Parallel(return_as="generator_unordered")(delayed(_run_one)(s) for s in todo):
+                one = _run_one
+                if backend == "loky" and jobs == 1:  # joblib would run n_jobs=1 in this process: still one process per trial
+                    one = functools.partial(in_fresh_process, _run_one)
+                for row in Parallel(return_as="generator_unordered")(delayed(one)(s) for s in todo):
                     results.append(row)
                     done.add(row["trial_id"])
                     for t in [t for t in twins if twins[t][0].trial_id == row["trial_id"]]:

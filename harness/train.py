@@ -21,6 +21,7 @@ import csv
 import fcntl
 import io
 import math
+import os
 import time
 from collections.abc import Mapping
 from datetime import datetime, timezone
@@ -260,7 +261,8 @@ def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None, on_evalua
     device = resolve_device(cfg["device"])
     meta = {"status": "running", "seed": cfg["seed"], "algo": cfg["algo"]["name"], "env": cfg["env"]["id"],
             "commit": provenance.git_commit(), "versions": provenance.versions(), "machine": provenance.machine(device),
-            "threads": cfg["threads"], "flush_denormal": True, "started": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+            "threads": cfg["threads"], "flush_denormal": True, "started": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "pid": os.getpid()}
     atomic_write_json(run_dir / "meta.json", meta)
     trial = None
     try:

@@ -20,7 +20,7 @@ def test_bench_writes_table_figure_and_scaling(tmp_path, capsys):
     for r in result["rows"]:
         for key in ("training_ms", "inference_ms"):
             t = r[key]
-            assert 0 < t["min"] <= t["median"] <= t["max"]
+            assert 0 < t["min"] <= t["median"] <= t["max"] and len(t["blocks"]) == 2  # one block per round
     text = (out / "bench.md").read_text()
     for r in result["rows"]:
         assert f"| {r['case']} | {r['training_ms']['median']:.3f} |" in text

@@ -209,6 +209,7 @@ def test_identical_configs_in_two_experiments_train_once(tmp_path):
     rows = run_trials(specs, jobs=1, progress=False)
     assert sorted(r["status"] for r in rows) == ["finished", "finished"]
     src, twin = (s.run_dir for s in specs)
+    assert json.loads((src / "meta.json").read_text())["pid"] != os.getpid()  # --jobs 1 still trains in its own process
     assert (src / "evaluations.csv").read_bytes() == (twin / "evaluations.csv").read_bytes()
     meta = json.loads((twin / "meta.json").read_text())
     assert meta["copied_from"] == str(src) and "copied_from" not in json.loads((src / "meta.json").read_text())

@@ -98,15 +98,16 @@ def bench_report(result: dict, out: Path) -> Path:
     rows = _by_case(result)
     sb3_td3 = rows.get("SB3 TD3", {}).get("training_ms", {}).get("median")
     lines = ["# Speed: training and inference cost per algorithm, beside Stable-Baselines3", "",
-             f"- command: `python -m harness bench` ({result['iterations']} iterations x {result['repeats']} blocks, "
-             f"{result['actions']} actions x {result['repeats']} blocks per case; each case in its own process, one at a time)",
+             f"- command: `python -m harness bench` ({result['iterations']} iterations and {result['actions']} actions per block; "
+             f"{result['repeats']} rounds, each measuring every case once in its own process, one process at a time)",
              f"- env `{result['env']}`; {result['threads']} torch thread(s); device `{result['device']}`",
              f"- machine: {result['cpu']}, {result['machine']['cores']} cores",
              f"- commit `{result['commit']}`; torch {v.get('torch')}, numpy {v.get('numpy')}; stable-baselines3 {result['sb3'] or 'not installed'}",
              f"- bench wall time: {result['wall_time_s'] / 60:.1f} min", "",
              "Training = one env step + one update (the Table 1 protocol); inference = one greedy action for one state "
              "(Multi-TD3: Eq. 4 over all heads; DBDDPG: the K x K selection). Figures are the median of the block means; "
-             "the range is the min and max block mean. The machine is shared, so compare ratios within this run only.", "",
+             "the range is the min and max block mean. The machine is shared, so compare ratios within this run only; "
+             "the rounds spread a burst of outside load over many cases instead of all blocks of one.", "",
              "| case | training ms/iter | range | x SB3 TD3 | inference ms/action | range |", "|---|---|---|---|---|---|"]
     for r in result["rows"]:
         t, i = r["training_ms"], r["inference_ms"]
