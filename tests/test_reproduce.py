@@ -215,3 +215,30 @@ def test_identical_configs_in_two_experiments_train_once(tmp_path):
     assert meta["copied_from"] == str(src) and "copied_from" not in json.loads((src / "meta.json").read_text())
     assert str(twin) in (twin / "config.yaml").read_text()  # the twin's own config, not the source's
     assert run_trials(specs, jobs=1, progress=False)[0]["seconds"] == 0.0  # both finished now: nothing reruns
+
+
+def test_table1_profiles_each_variant_once_and_reports_ratios_with_provenance(tmp_path):
+    """`reproduce table1`: one profile per variant (in its own process), normalised by Multi-TD3 N=5, the profiles'
+    commit in the header; a rerun reuses the profiles instead of timing again."""
+    from harness import provenance
+    from harness.__main__ import main
+
+    out = tmp_path / "out"
+    args = ["reproduce", "table1", "--budget", "smoke", "--out", str(out), "algo.hidden=[32,32]", "algo.buffer_size=2000"]
+    assert main(args) == 0
+    profiles = sorted((out / "runs" / "table1").glob("*/profile.json"))
+    assert len(profiles) == 5
+    first = {p: p.read_bytes() for p in profiles}
+    for p in profiles:
+        prof = json.loads(first[p])
+        assert prof["commit"] == provenance.git_commit() and prof["config"]["algo"]["hidden"] == [32, 32]
+        assert prof["iterations"] == 50 and prof["actions"] == 100 and prof["training_ms"]["mean"] > 0
+    text = (out / "table1.md").read_text()
+    assert f"- commit(s) of the runs: `{provenance.git_commit()}`" in text
+    ref = json.loads((out / "runs" / "table1" / "multi_td3_n_5" / "profile.json").read_text())
+    td3 = json.loads((out / "runs" / "table1" / "td3" / "profile.json").read_text())
+    assert re.search(r"\| Multi-TD3 \(N=5\) \| [^|]+ \| 1\.000 \| 1\.0 \|", text)
+    ratio = td3["training_ms"]["mean"] / ref["training_ms"]["mean"]
+    assert f"| {ratio:.3f} | 0.609 |" in text  # TD3's normalised training time, beside the paper's
+    assert main(args) == 0
+    assert {p: p.read_bytes() for p in profiles} == first  # nothing re-timed

@@ -53,10 +53,14 @@ def summarise(trials: pd.DataFrame, value: str = "final_return") -> pd.DataFrame
 
 
 # --- provenance -------------------------------------------------------------------------------------
-def provenance_block(title: str, budget: str, trials: pd.DataFrame | None, run_info: dict, extra: list[str] = (), unit: str = "trials") -> str:
+def provenance_block(title: str, budget: str, trials: pd.DataFrame | None, run_info: dict, extra: list[str] = (), unit: str = "trials",
+                     commits: list[str] | None = None) -> str:
+    """`commits`: the runs' commits when they are not trials' (Table 1's profiles)."""
     from .. import provenance
 
-    commits = sorted({c for c in trials.commit.dropna()}) if trials is not None and len(trials) else []
+    if commits is None:
+        commits = trials.commit.dropna() if trials is not None and len(trials) else []
+    commits = sorted({c for c in commits if c})
     lines = [f"# {title}", "",
              f"**Budget: `{budget}`.** " + BUDGET_NOTE.get(budget, ""), ""]
     if trials is not None and len(trials):
@@ -204,7 +208,7 @@ def table1_report(results: dict, budget: str, out: Path, run_info: dict) -> Path
                               [f"- protocol: {exp.iterations} training iterations (one env step + one update, no evaluation; paper: 10,000) "
                                f"and {exp.actions} greedy actions on random states (paper: 10,000) per algorithm, on `{exp.env}`, "
                                "one process each, run one after another",
-                               f"- DBDDPG: {RECONSTRUCTION_NOTE}"]),
+                               f"- DBDDPG: {RECONSTRUCTION_NOTE}"], commits=[r.get("commit") for r in results.values()]),
              f"Times are normalised by {ref}, as in the paper. The paper used TensorFlow on unspecified hardware; "
              "only the ratios are comparable.", "",
              "| algorithm | training ms/iter (mean ± std) | training, normalised | paper | inference ms/action (mean ± std) "
