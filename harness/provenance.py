@@ -13,12 +13,13 @@ PACKAGES = ("torch", "numpy", "gymnasium", "pybullet", "pybullet_envs_gymnasium"
 
 
 def git_commit() -> str:
-    """HEAD of the checkout the harness runs from, with `+dirty` when tracked files differ from it."""
+    """HEAD of the checkout the harness runs from, with `+dirty` when tracked files outside `reports/` differ from it
+    (the committed results under `reports/` are outputs: regenerating them does not change the code that ran)."""
     root = Path(__file__).resolve().parent.parent
     try:
         git = lambda *args: subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, timeout=10, check=True).stdout.strip()
         commit = git("rev-parse", "HEAD")
-        dirty = git("status", "--porcelain", "--untracked-files=no")
+        dirty = git("status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)reports")
         return commit + ("+dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
         return os.environ.get("HARNESS_COMMIT", "unknown")

@@ -111,3 +111,28 @@ def test_profile_command_prints_both_timings(capsys):
     out = capsys.readouterr().out
     assert "ms/iter" in out and "ms/action" in out and "multi_td3 on Pendulum-v1" in out
     assert main(["profile", "--iterations", "0"]) == 2
+
+
+def test_git_commit_is_dirty_for_code_changes_not_for_regenerated_reports(tmp_path):
+    """Provenance: rewriting results under reports/ leaves the commit clean; editing code marks it +dirty."""
+    import importlib.util
+    import shutil
+
+    repo = tmp_path / "repo"
+    (repo / "harness").mkdir(parents=True)
+    (repo / "reports").mkdir()
+    shutil.copy(Path(__file__).resolve().parent.parent / "harness" / "provenance.py", repo / "harness" / "provenance.py")
+    (repo / "reports" / "table1.md").write_text("old\n")
+    git = lambda *a: subprocess.run(["git", "-C", str(repo), *a], check=True, capture_output=True, text=True).stdout.strip()  # noqa: E731
+    git("init", "-q")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "init")
+    spec = importlib.util.spec_from_file_location("provenance_copy", repo / "harness" / "provenance.py")
+    prov = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(prov)
+    head = git("rev-parse", "HEAD")
+    assert prov.git_commit() == head
+    (repo / "reports" / "table1.md").write_text("regenerated\n")
+    assert prov.git_commit() == head
+    (repo / "harness" / "provenance.py").write_text((repo / "harness" / "provenance.py").read_text() + "\n# edit\n")
+    assert prov.git_commit() == head + "+dirty"
