@@ -39,13 +39,14 @@ def _profile_job(cfg: dict, iterations: int, actions: int) -> dict:
 def run_table1(budget: str, out: Path, extra: list[str], report_only: bool) -> dict[str, dict]:
     """Profile each variant in its own process, one after another (timings are not shared with other work)."""
     from .isolate import in_fresh_process
+    from .train import _comparable
 
     exp = load_experiment("table1", budget)
     specs = _table1_specs(budget, out, extra)
     results = {}
     for variant, cfg in specs.items():
         path = Path(cfg["run_dir"]) / "profile.json"
-        if path.exists() and json.loads(path.read_text()).get("config") != cfg:
+        if path.exists() and _comparable(json.loads(path.read_text()).get("config") or {}) != _comparable(cfg):  # as trials compare
             raise ConfigError(f"run_dir={cfg['run_dir']!r}: holds a profile with a different config; choose another --out or delete it")
         if not path.exists() and not report_only:
             print(f"table1: profiling {variant} ({exp.iterations} iterations, {exp.actions} actions)", flush=True)

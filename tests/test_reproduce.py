@@ -242,3 +242,10 @@ def test_table1_profiles_each_variant_once_and_reports_ratios_with_provenance(tm
     assert f"| {ratio:.3f} | 0.609 |" in text  # TD3's normalised training time, beside the paper's
     assert main(args) == 0
     assert {p: p.read_bytes() for p in profiles} == first  # nothing re-timed
+    td3_path = out / "runs" / "table1" / "td3" / "profile.json"
+    td3["config"]["budget"]["reproduce"]["fig2_envs"] = ["hopper"]  # another budget plan: not a different profile
+    td3_path.write_text(json.dumps(td3))
+    assert main(args) == 0 and json.loads(td3_path.read_text()) == td3
+    td3["config"]["algo"]["tau"] = 0.5  # a different algorithm config: refused, not overwritten
+    td3_path.write_text(json.dumps(td3))
+    assert main(args) == 2 and json.loads(td3_path.read_text()) == td3
