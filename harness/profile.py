@@ -7,7 +7,9 @@ beforehand (sampling excluded from the timing). One process per variant, one tor
 
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
 import time
 
 import numpy as np
@@ -69,9 +71,13 @@ def profile_config(cfg: dict, iterations: int, actions: int, warmup: int = 1000,
         op_tables = {}
         for what, n, step in (("update", min(iterations, 50), lambda i: (interact(random=False), agent.update())),
                               ("action", min(actions, 500), lambda i: agent.act(states[i], explore=False))):
-            with profile() as prof:
-                for i in range(n):
-                    step(i)
+            with _fd2_silenced():  # kineto prints a 'USDT ... profiler_start/stop' line per session on fd 2
+                prof = profile()
+                prof.start()
+            for i in range(n):
+                step(i)
+            with _fd2_silenced():
+                prof.stop()
             op_tables[what] = top_operators(prof, n, ops)
     env.close()
     ms = lambda a: {"mean": float(a.mean() * 1e3), "std": float(a.std() * 1e3), "median": float(np.median(a) * 1e3)}  # noqa: E731
@@ -82,6 +88,20 @@ def profile_config(cfg: dict, iterations: int, actions: int, warmup: int = 1000,
     if ops > 0:
         result["ops"] = op_tables
     return result
+
+
+@contextlib.contextmanager
+def _fd2_silenced():
+    """Point the process's stderr file descriptor at /dev/null for the duration (C++ log lines included)."""
+    sys.stderr.flush()
+    saved, devnull = os.dup(2), os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
 
 
 def top_operators(prof, calls: int, k: int) -> list[dict]:
