@@ -54,3 +54,14 @@ def test_bench_bad_input_exit_2(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 4 and all(line.startswith("error: --") for line in err)
     assert not (tmp_path / "bench.md").exists()
+
+
+def test_scaling_reading_tells_linear_from_quadratic():
+    from harness.report.bench import scaling_lines
+
+    ns = [1, 2, 5, 10, 20]
+    rows = [{"case": f"Multi-TD3 N={n}", "training_ms": {"median": 4.0 + 2.4 * n}, "inference_ms": {"median": 0.06 + 0.02 * n}} for n in ns]
+    rows += [{"case": f"DBDDPG K={n}", "training_ms": {"median": 3.0 + 3.9 * n}, "inference_ms": {"median": 0.2 + 0.01 * n * n}} for n in ns]
+    lines = {line.split(" | ")[0] + " | " + line.split(" | ")[1]: line for line in scaling_lines({"rows": rows})[2:]}
+    assert lines["| Multi-TD3 | training"].endswith("| linear |")
+    assert lines["| DBDDPG | inference"].endswith("| superlinear |")  # 0.01 K^2 is 95% of the cost at K = 20

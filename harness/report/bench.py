@@ -63,12 +63,16 @@ def scaling_lines(result: dict) -> list[str]:
             if len(ns) < 3:
                 continue
             (b, a), r2_lin = _fit(ns, ys, 1)
-            (c2, _, _), r2_quad = _fit(ns, ys, 2)
-            lines.append(f"| {name} | {what} | {a:.3f} + {b:.3f} N | {r2_lin:.4f} | {c2:+.5f} | {r2_quad:.4f} |")
+            (c2, c1, c0), r2_quad = _fit(ns, ys, 2)
+            n_max = max(ns)
+            share = c2 * n_max**2 / float(np.polyval([c2, c1, c0], n_max))  # the N^2 term's part of the fitted cost at the largest N
+            reading = "linear" if abs(share) < 0.1 else "superlinear" if share > 0 else "sublinear"
+            lines.append(f"| {name} | {what} | {a:.3f} + {b:.3f} N | {r2_lin:.4f} | {c2:+.5f} | {r2_quad:.4f} | "
+                         f"{100 * share:+.0f}% | {reading} |")
     if not lines:
         return []
-    return ["| algorithm | time | linear fit (ms) | R^2 linear | N^2 coefficient of a quadratic fit | R^2 quadratic |",
-            "|---|---|---|---|---|---|", *lines]
+    return ["| algorithm | time | linear fit (ms) | R^2 linear | N^2 coefficient of a quadratic fit | R^2 quadratic "
+            "| N^2 term at the largest N | reading |", "|---|---|---|---|---|---|---|---|", *lines]
 
 
 def figure(result: dict, path: Path) -> Path:
@@ -126,7 +130,9 @@ def bench_report(result: dict, out: Path) -> Path:
     if scale:
         lines += ["", "## Scaling with the number of heads", "",
                   "Multi-TD3 should grow linearly in N (training and inference); DBDDPG's inference scores K x K "
-                  "(proposal, critic head) pairs, so it should grow quadratically in K.", "", *scale]
+                  "(proposal, critic head) pairs, so its multiply-adds grow quadratically in K. The last columns say how "
+                  "much of the fitted cost at the largest N the N^2 term carries (under 10%: linear in this range). For one "
+                  "state, reading the K heads' weights (linear in K) can outweigh the K x K arithmetic on a CPU.", "", *scale]
     profiled = [r for r in result["rows"] if r.get("ops")]
     if profiled:
         lines += ["", "## Where the time goes (`--ops`)", "",
