@@ -103,9 +103,10 @@ def reproduce(args) -> int:
     profiles = run_table1(args.budget, out, args.overrides, args.report_only) if do_table1 else {}
     info_path = out / "reproduce.json"
     previous = json.loads(info_path.read_text()) if info_path.exists() else {}
-    run_info = previous if args.report_only else {
+    command = "python -m harness " + shlex.join(sys.argv[1:]) if sys.argv[1:] else "reproduce"
+    run_info = {**{k: previous[k] for k in ("budget", "jobs", "backend", "device") if k in previous}, "command": command} if args.report_only else {
         "budget": args.budget, "jobs": jobs, "backend": args.backend, "device": specs[0].config["device"] if specs else "cpu",
-        "wall_time_s": time.perf_counter() - t0, "command": "python -m harness " + shlex.join(sys.argv[1:]) if sys.argv[1:] else "reproduce"}
+        "wall_time_s": time.perf_counter() - t0, "command": command}  # --report-only claims no wall time (nothing ran)
     if not args.report_only:
         atomic_write_json(info_path, run_info)
     written = []

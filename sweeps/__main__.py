@@ -107,8 +107,8 @@ def run(args: argparse.Namespace) -> int:
         Parallel(n_jobs=settings.workers, backend="loky")(delayed(worker)(settings, k) for k in range(settings.workers))
     run_info = {"device": "cpu", "jobs": settings.workers, "wall_time_s": time.perf_counter() - t0,
                 "command": "python -m sweeps " + shlex.join(sys.argv[1:])}
-    if args.report_only:
-        run_info["wall_time_s"] = float("nan")
+    if args.report_only:  # nothing ran: the report says so instead of a wall time
+        del run_info["wall_time_s"]
     path = write_report(study, settings, Path(args.out), run_info)
     failed = [t.number for t in study.get_trials(deepcopy=False) if t.state.name == "FAIL" and "error" in t.user_attrs]
     print(f"wrote {path}" + (f"; failed trials: {failed}" if failed else ""))

@@ -242,6 +242,10 @@ def test_table1_profiles_each_variant_once_and_reports_ratios_with_provenance(tm
     assert f"| {ratio:.3f} | 0.609 |" in text  # TD3's normalised training time, beside the paper's
     assert main(args) == 0
     assert {p: p.read_bytes() for p in profiles} == first  # nothing re-timed
+    assert re.search(r"- wall time of the command: \d+\.\d min", (out / "table1.md").read_text())
+    assert main([*args, "--report-only"]) == 0
+    assert {p: p.read_bytes() for p in profiles} == first
+    assert "- wall time of the command: n/a, re-rendered from existing runs (`" in (out / "table1.md").read_text()  # no borrowed time
     td3_path = out / "runs" / "table1" / "td3" / "profile.json"
     td3["config"]["budget"]["reproduce"]["fig2_envs"] = ["hopper"]  # another budget plan: not a different profile
     td3_path.write_text(json.dumps(td3))

@@ -53,6 +53,14 @@ def summarise(trials: pd.DataFrame, value: str = "final_return") -> pd.DataFrame
 
 
 # --- provenance -------------------------------------------------------------------------------------
+def _wall_time_line(run_info: dict) -> str:
+    command = run_info.get("command", "python -m harness reproduce")
+    wall = run_info.get("wall_time_s")
+    if wall is None or not np.isfinite(wall):  # --report-only: nothing ran, so no command time to claim
+        return f"- wall time of the command: n/a, re-rendered from existing runs (`{command}`)"
+    return f"- wall time of the command: {wall / 60:.1f} min (`{command}`)"
+
+
 def provenance_block(title: str, budget: str, trials: pd.DataFrame | None, run_info: dict, extra: list[str] = (), unit: str = "trials",
                      commits: list[str] | None = None) -> str:
     """`commits`: the runs' commits when they are not trials' (Table 1's profiles)."""
@@ -72,8 +80,7 @@ def provenance_block(title: str, budget: str, trials: pd.DataFrame | None, run_i
               f"- versions: {', '.join(f'{k} {v}' for k, v in provenance.versions().items() if v != 'not installed')}",
               f"- machine: {provenance.cpu_model()}, {provenance.machine('cpu')['cores']} cores; device `{run_info.get('device', 'cpu')}`,"
               f" {run_info.get('jobs', '?')} parallel trials, 1 torch thread each",
-              f"- wall time of the command: {run_info.get('wall_time_s', float('nan')) / 60:.1f} min"
-              f" (`{run_info.get('command', 'python -m harness reproduce')}`)",
+              _wall_time_line(run_info),
               *extra, ""]
     return "\n".join(lines)
 
