@@ -135,6 +135,10 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # each running trial has checkpointed and recorded itself as interrupted
+        print("\ninterrupted: finished runs are kept and interrupted ones checkpointed; rerun the same command to resume",
+              file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

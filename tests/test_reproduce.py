@@ -82,6 +82,25 @@ def test_killed_multi_trial_job_rerun_loses_and_duplicates_nothing(tmp_path):
     assert (out / "fig2.md").exists() and (out / "figures" / "fig2.png").exists()
 
 
+def test_ctrl_c_with_one_job_stops_at_once_keeps_runs_and_resumes(tmp_path):
+    """Ctrl-C (SIGINT to the process group) with --jobs 1, where each trial runs in a spawned child: the command
+    stops within seconds with one line and exit 130, the running trial records itself interrupted, and the same
+    command then finishes every trial."""
+    out = tmp_path / "out"
+    args = ["reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--jobs", "1", "algo.hidden=[32,32]", "algo.buffer_size=1000"]
+    first = _cli(*args, start_new_session=True)
+    status = lambda: [json.loads(p.read_text()).get("status") for p in out.glob("runs/fig2/*/*/*/meta.json")]  # noqa: E731
+    _wait_for(lambda: "finished" in status() and "running" in status(), 300, first)
+    os.killpg(first.pid, signal.SIGINT)
+    assert first.wait(timeout=60) == 130
+    err = first.stderr.read()
+    assert "interrupted: finished runs are kept" in err and "Traceback" not in err
+    assert "interrupted" in status() and "running" not in status()
+    second = _cli(*args)
+    assert second.wait(timeout=600) == 0, second.stderr.read()
+    assert status() == ["finished"] * 4
+
+
 def test_atomic_write_keeps_old_file_when_writer_fails(tmp_path):
     target = tmp_path / "result.csv"
     atomic_write_text(target, "old\n")
