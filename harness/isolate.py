@@ -9,6 +9,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 
 def _limit_threads(threads: int) -> None:
+    """Caps for OpenMP/MKL pools created later in the child; the callee's torch.set_num_threads still decides torch's."""
     for key in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[key] = str(threads)
 
