@@ -151,7 +151,7 @@ class Agent:
         if explore and self.cfg.expl_noise > 0:
             action = action + self.rng.normal(0.0, self.cfg.expl_noise * self._max_action_np)
             action = np.clip(action, self._low_np, self._high_np)
-        return action.astype(np.float32)
+        return action.astype(np.float32, copy=False)  # a fresh array either way (the noise sum, or a new tensor's memory)
 
     def random_action(self) -> np.ndarray:
         """Uniform warm-up action from the agent's own generator."""

@@ -48,6 +48,38 @@ class EnsembleLinear(nn.Module):
         return f"ensemble_size={self.ensemble_size}, in_features={self.in_features}, out_features={self.out_features}"
 
 
+class _OneStatePaths(nn.Module):
+    """Keeps the one-state acting paths' operands (parameters, buffers, member slices) in a plain list.
+
+    On this machine nn.Module's attribute lookup (`layer.weight`, a registered buffer) costs about 2.5 us per name
+    once a Multi-TD3 action has streamed its 2.6 MB of head weights through the L2 cache: about 30 us of a 0.2 ms
+    action, for 12 parameters. The lists hold the Parameter objects themselves (and views of them), so in-place
+    updates (optimiser steps, Polyak averaging, `load_state_dict`'s copies) show through, and `copy.deepcopy`
+    maps them to the copy's own parameters. `.to()` / `.float()` (`_apply`) and `load_state_dict(assign=True)`
+    may replace the tensors, so both drop the lists; the next action rebuilds them.
+    """
+
+    def __init__(self):
+        super().__init__()
+        self.register_load_state_dict_post_hook(lambda module, _keys: module._drop_one_state_cache())
+
+    def _drop_one_state_cache(self) -> None:
+        self.__dict__.pop("_one_state_cache", None)
+
+    def _apply(self, fn, recurse=True):
+        self._drop_one_state_cache()
+        return super()._apply(fn, recurse)
+
+    def _one_state(self, key, build):
+        """`build()`'s result, computed once per key until the cache is dropped (read through `__dict__`,
+        which is why it is not an attribute that nn.Module would register)."""
+        cache = self.__dict__.setdefault("_one_state_cache", {})
+        found = cache.get(key)
+        if found is None:
+            found = cache[key] = build()
+        return found
+
+
 def _check_hidden(hidden: Sequence[int]) -> list[int]:
     hidden = [int(h) for h in hidden]
     if not hidden or any(h < 1 for h in hidden):
@@ -55,7 +87,7 @@ def _check_hidden(hidden: Sequence[int]) -> list[int]:
     return hidden
 
 
-class MultiHeadActor(nn.Module):
+class MultiHeadActor(_OneStatePaths):
     """Deterministic actor with `n_heads` heads; the first `shared_layers` hidden layers are shared.
 
     `forward(obs [B, S]) -> actions [N, B, A]`, tanh scaled to `[low, high]`. With `n_heads = 1` every
@@ -97,21 +129,22 @@ class MultiHeadActor(nn.Module):
         The same kernels on the same shapes as `forward`, so the result is bitwise equal (tests check it), minus
         the per-layer module calls and shape dispatch, which dominate the cost of a single state.
         """
+        layers, center, scale = self._one_state("actor", lambda: (
+            [(layer.weight, layer.bias, layer.ensemble_size > 1) for layer in self.layers], self.action_center, self.action_scale))
         h = obs[None, None]  # [1, 1, S]
-        last = len(self.layers) - 1
-        for i, layer in enumerate(self.layers):
-            weight, bias = layer.weight, layer.bias
-            if head is not None and layer.ensemble_size > 1:
+        last = len(layers) - 1
+        for i, (weight, bias, per_head) in enumerate(layers):
+            if head is not None and per_head:
                 weight, bias = weight[head:head + 1], bias[head:head + 1]
             if h.shape[0] != weight.shape[0]:
                 h = h.expand(weight.shape[0], 1, h.shape[-1])  # a shared layer's output feeds every head
             h = torch.baddbmm(bias, h, weight)
             if i < last:
                 h.relu_()
-        return (self.action_center + self.action_scale * torch.tanh(h))[:, 0]
+        return (center + scale * torch.tanh(h))[:, 0]
 
 
-class EnsembleCritic(nn.Module):
+class EnsembleCritic(_OneStatePaths):
     """`n_members` Q-networks over the concatenated `(s, a)` input (Fujimoto's TD3 layout).
 
     `forward(obs [..., B, S], act [..., B, A]) -> Q [E, ..., B]`; leading dims of the inputs (e.g. one
@@ -136,10 +169,12 @@ class EnsembleCritic(nn.Module):
 
         Bitwise equal to `forward(obs[None], act[:, None], members=slice(member, member + 1))[0, :, 0]`.
         """
+        layers = self._one_state(member, lambda: [(layer.bias.detach()[member:member + 1], layer.weight.detach()[member:member + 1])
+                                                   for layer in self.layers])  # views without autograd history
         x = torch.cat([obs.expand(act.shape[0], obs.shape[-1]), act], dim=-1)[None]  # [1, M, S + A]
-        last = len(self.layers) - 1
-        for i, layer in enumerate(self.layers):
-            x = torch.baddbmm(layer.bias[member:member + 1], x, layer.weight[member:member + 1])
+        last = len(layers) - 1
+        for i, (bias, weight) in enumerate(layers):
+            x = torch.baddbmm(bias, x, weight)
             if i < last:
                 x.relu_()
         return x[0, :, 0]

@@ -132,3 +132,45 @@ def test_one_state_paths_equal_the_batched_forward_bitwise(n_heads, shared_layer
                 q = critic.q_one(obs, actions, member)
                 assert q.shape == (n_heads,)
                 assert torch.equal(q, critic(obs[None], actions[:, None], members=slice(member, member + 1))[0, :, 0])
+
+
+def test_one_state_operand_cache_follows_every_way_the_parameters_change():
+    """`act_one` / `q_one` keep their operands in a list: it must see in-place updates and `load_state_dict`, drop
+    itself on `.to()` and `load_state_dict(assign=True)`, and never leak into a deepcopy (the target networks)."""
+    import copy
+
+    g = torch.Generator().manual_seed(2)
+    actor = MultiHeadActor(5, 2, [16, 16], 3, 1, -torch.ones(2), torch.ones(2), g)
+    critic = EnsembleCritic(5, 2, [16, 16], 2, g)
+    other_actor = MultiHeadActor(5, 2, [16, 16], 3, 1, -torch.ones(2), torch.ones(2), g)
+    other_critic = EnsembleCritic(5, 2, [16, 16], 2, g)
+    obs = torch.randn(5)
+
+    def agrees(a, c, x=obs):
+        with torch.no_grad():
+            acts = a.act_one(x)
+            return torch.equal(acts, a(x[None])[:, 0]) and torch.equal(c.q_one(x, acts, 1), c(x[None], acts[:, None], members=slice(1, 2))[0, :, 0])
+
+    assert agrees(actor, critic)  # builds the caches
+    before = actor.act_one(obs).clone()
+    opt = torch.optim.SGD([*actor.parameters(), *critic.parameters()], lr=0.5)
+    (actor(obs[None]).sum() + critic(obs[None], torch.zeros(1, 2)).sum()).backward()
+    opt.step()  # in place
+    assert not torch.equal(actor.act_one(obs), before) and agrees(actor, critic)
+
+    target = copy.deepcopy(actor)
+    with torch.no_grad():
+        for p in actor.parameters():
+            p.add_(1.0)  # the original moves; the copy must not
+    assert agrees(target, critic) and not torch.equal(target.act_one(obs), actor.act_one(obs))
+
+    actor.load_state_dict(other_actor.state_dict())  # copies in place
+    critic.load_state_dict(other_critic.state_dict(), assign=True)  # replaces the Parameter objects
+    assert torch.equal(actor.act_one(obs), other_actor.act_one(obs)) and agrees(actor, critic)
+    assert torch.equal(critic.q_one(obs, actor.act_one(obs), 0), other_critic.q_one(obs, actor.act_one(obs), 0))
+
+    actor.double(), critic.double()  # `_apply` swaps the tensors: stale fp32 operands would raise on a double input
+    with torch.no_grad():
+        acts = actor.act_one(obs.double())
+        assert acts.dtype == torch.float64 and critic.q_one(obs.double(), acts, 1).dtype == torch.float64
+        torch.testing.assert_close(acts, actor(obs.double()[None])[:, 0].double())  # forward returns fp32 by design
