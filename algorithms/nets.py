@@ -32,52 +32,39 @@ class EnsembleLinear(nn.Module):
 
     def forward(self, x: torch.Tensor, members: slice | None = None) -> torch.Tensor:
         """`members` selects a contiguous subset of the ensemble (e.g. `slice(0, 1)` for Q1 only)."""
-        weight, bias = (self.weight, self.bias) if members is None else (self.weight[members], self.bias[members])
-        members_n = weight.shape[0]
-        if x.dim() == 2 and members_n == 1:  # one member, one batch: one GEMM into a fresh [1, B, out] tensor.
-            # Not `addmm(...).unsqueeze(0)`: callers apply relu_ in place, and an in-place op on a view makes
-            # autograd's backward clone, zero-fill and copy the whole activation (CopySlices).
-            return torch.baddbmm(bias, x.unsqueeze(0), weight)
-        if x.dim() == 2 or (x.dim() == 3 and x.shape[0] == 1):  # a batch shared by all members: stride-0 expand, no copy
-            x = x.expand(members_n, *x.shape[-2:])
-        if x.dim() == 3 and x.shape[0] == members_n:
-            return torch.baddbmm(bias, x, weight)  # [E, B, out], bias add fused
-        return torch.matmul(x, weight) + bias  # broadcast [B, in] or [1, B, in] against [E, in, out]
+        return ensemble_linear(x, *_operands(self), members)
 
     def extra_repr(self) -> str:
         return f"ensemble_size={self.ensemble_size}, in_features={self.in_features}, out_features={self.out_features}"
 
 
-class _OneStatePaths(nn.Module):
-    """Keeps the one-state acting paths' operands (parameters, buffers, member slices) in a plain list.
+def ensemble_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, members: slice | None = None) -> torch.Tensor:
+    """`EnsembleLinear.forward` on explicit operands (the networks below call it without the module-call overhead)."""
+    if members is not None:
+        weight, bias = weight[members], bias[members]
+    members_n = weight.shape[0]
+    if x.dim() == 2 and members_n == 1:  # one member, one batch: one GEMM into a fresh [1, B, out] tensor.
+        # Not `addmm(...).unsqueeze(0)`: callers apply relu_ in place, and an in-place op on a view makes
+        # autograd's backward clone, zero-fill and copy the whole activation (CopySlices).
+        return torch.baddbmm(bias, x.unsqueeze(0), weight)
+    if x.dim() == 2 or (x.dim() == 3 and x.shape[0] == 1):  # a batch shared by all members: stride-0 expand, no copy
+        x = x.expand(members_n, *x.shape[-2:])
+    if x.dim() == 3 and x.shape[0] == members_n:
+        return torch.baddbmm(bias, x, weight)  # [E, B, out], bias add fused
+    return torch.matmul(x, weight) + bias  # broadcast [B, in] or [1, B, in] against [E, in, out]
 
-    On this machine nn.Module's attribute lookup (`layer.weight`, a registered buffer) costs about 2.5 us per name
-    once a Multi-TD3 action has streamed its 2.6 MB of head weights through the L2 cache: about 30 us of a 0.2 ms
-    action, for 12 parameters. The lists hold the Parameter objects themselves (and views of them), so in-place
-    updates (optimiser steps, Polyak averaging, `load_state_dict`'s copies) show through, and `copy.deepcopy`
-    maps them to the copy's own parameters. `.to()` / `.float()` (`_apply`) and `load_state_dict(assign=True)`
-    may replace the tensors, so both drop the lists; the next action rebuilds them.
-    """
 
-    def __init__(self):
-        super().__init__()
-        self.register_load_state_dict_post_hook(lambda module, _keys: module._drop_one_state_cache())
+def _layers(modules: nn.ModuleList) -> list[EnsembleLinear]:
+    """The layers of a ModuleList as a plain list. `modules[:-1]` would build a new ModuleList (8.5 us here)."""
+    return list(modules._modules.values())
 
-    def _drop_one_state_cache(self) -> None:
-        self.__dict__.pop("_one_state_cache", None)
 
-    def _apply(self, fn, recurse=True):
-        self._drop_one_state_cache()
-        return super()._apply(fn, recurse)
-
-    def _one_state(self, key, build):
-        """`build()`'s result, computed once per key until the cache is dropped (read through `__dict__`,
-        which is why it is not an attribute that nn.Module would register)."""
-        cache = self.__dict__.setdefault("_one_state_cache", {})
-        found = cache.get(key)
-        if found is None:
-            found = cache[key] = build()
-        return found
+def _operands(layer: EnsembleLinear) -> tuple[torch.Tensor, torch.Tensor]:
+    """`(layer.weight, layer.bias)` read from the live parameter dict: the same objects without nn.Module's
+    `__getattr__`, which costs 0.5 us per name warm and about 2.5 us once a Multi-TD3 action has streamed its
+    2.6 MB of head weights through the L2 cache (12 names per action). Always current: no cache to go stale."""
+    params = layer._parameters
+    return params["weight"], params["bias"]
 
 
 def _check_hidden(hidden: Sequence[int]) -> list[int]:
@@ -87,7 +74,7 @@ def _check_hidden(hidden: Sequence[int]) -> list[int]:
     return hidden
 
 
-class MultiHeadActor(_OneStatePaths):
+class MultiHeadActor(nn.Module):
     """Deterministic actor with `n_heads` heads; the first `shared_layers` hidden layers are shared.
 
     `forward(obs [B, S]) -> actions [N, B, A]`, tanh scaled to `[low, high]`. With `n_heads = 1` every
@@ -113,15 +100,16 @@ class MultiHeadActor(_OneStatePaths):
 
     def forward(self, obs: torch.Tensor, head: int | None = None) -> torch.Tensor:
         """All heads `[N, B, A]`, or only `head` (`[1, B, A]`) without computing the others."""
+        *hidden, last = _layers(self._modules["layers"])
         h = obs
-        for layer in self.layers[:-1]:
+        for layer in hidden:
             members = None if layer.ensemble_size == 1 or head is None else slice(head, head + 1)
-            h = torch.relu_(layer(h, members))  # in place: a linear's backward never needs its output
+            h = torch.relu_(ensemble_linear(h, *_operands(layer), members))  # in place: a linear's backward never needs its output
             if layer.ensemble_size == 1 and self.shared_grad_scale != 1.0 and h.requires_grad:
                 h = h * self.shared_grad_scale + h.detach() * (1.0 - self.shared_grad_scale)  # scales grad only
-        last = self.layers[-1]
-        out = last(h, None if head is None else slice(head, head + 1)).float()  # never shared; fp32 under bf16 autocast
-        return self.action_center + self.action_scale * torch.tanh(out)
+        out = ensemble_linear(h, *_operands(last), None if head is None else slice(head, head + 1)).float()  # never shared; fp32 under bf16
+        buffers = self._buffers
+        return buffers["action_center"] + buffers["action_scale"] * torch.tanh(out)
 
     def act_one(self, obs: torch.Tensor, head: int | None = None) -> torch.Tensor:
         """`forward(obs[None], head)[:, 0]` for one state `[S]` -> `[N or 1, A]`, the acting path (no autograd).
@@ -129,22 +117,23 @@ class MultiHeadActor(_OneStatePaths):
         The same kernels on the same shapes as `forward`, so the result is bitwise equal (tests check it), minus
         the per-layer module calls and shape dispatch, which dominate the cost of a single state.
         """
-        layers, center, scale = self._one_state("actor", lambda: (
-            [(layer.weight, layer.bias, layer.ensemble_size > 1) for layer in self.layers], self.action_center, self.action_scale))
+        layers = _layers(self._modules["layers"])
         h = obs[None, None]  # [1, 1, S]
         last = len(layers) - 1
-        for i, (weight, bias, per_head) in enumerate(layers):
-            if head is not None and per_head:
+        for i, layer in enumerate(layers):
+            weight, bias = _operands(layer)
+            if head is not None and layer.ensemble_size > 1:
                 weight, bias = weight[head:head + 1], bias[head:head + 1]
             if h.shape[0] != weight.shape[0]:
                 h = h.expand(weight.shape[0], 1, h.shape[-1])  # a shared layer's output feeds every head
             h = torch.baddbmm(bias, h, weight)
             if i < last:
                 h.relu_()
-        return (center + scale * torch.tanh(h))[:, 0]
+        buffers = self._buffers
+        return (buffers["action_center"] + buffers["action_scale"] * torch.tanh(h))[:, 0]
 
 
-class EnsembleCritic(_OneStatePaths):
+class EnsembleCritic(nn.Module):
     """`n_members` Q-networks over the concatenated `(s, a)` input (Fujimoto's TD3 layout).
 
     `forward(obs [..., B, S], act [..., B, A]) -> Q [E, ..., B]`; leading dims of the inputs (e.g. one
@@ -160,21 +149,22 @@ class EnsembleCritic(_OneStatePaths):
     def forward(self, obs: torch.Tensor, act: torch.Tensor, members: slice | None = None) -> torch.Tensor:
         lead = torch.broadcast_shapes(obs.shape[:-1], act.shape[:-1])
         x = torch.cat([obs.expand(*lead, obs.shape[-1]), act.expand(*lead, act.shape[-1])], dim=-1).reshape(-1, obs.shape[-1] + act.shape[-1])
-        for layer in self.layers[:-1]:
-            x = torch.relu_(layer(x, members))
-        return self.layers[-1](x, members).float().reshape(-1, *lead)  # [E, *lead], fp32 under bf16 autocast
+        *hidden, last = _layers(self._modules["layers"])
+        for layer in hidden:
+            x = torch.relu_(ensemble_linear(x, *_operands(layer), members))
+        return ensemble_linear(x, *_operands(last), members).float().reshape(-1, *lead)  # [E, *lead], fp32 under bf16 autocast
 
     def q_one(self, obs: torch.Tensor, act: torch.Tensor, member: int) -> torch.Tensor:
         """Member `member`'s Q of one state `[S]` under `M` actions `[M, A]` -> `[M]`, the acting path (no autograd).
 
         Bitwise equal to `forward(obs[None], act[:, None], members=slice(member, member + 1))[0, :, 0]`.
         """
-        layers = self._one_state(member, lambda: [(layer.bias.detach()[member:member + 1], layer.weight.detach()[member:member + 1])
-                                                   for layer in self.layers])  # views without autograd history
+        layers = _layers(self._modules["layers"])
         x = torch.cat([obs.expand(act.shape[0], obs.shape[-1]), act], dim=-1)[None]  # [1, M, S + A]
         last = len(layers) - 1
-        for i, (bias, weight) in enumerate(layers):
-            x = torch.baddbmm(bias, x, weight)
+        for i, layer in enumerate(layers):
+            weight, bias = _operands(layer)
+            x = torch.baddbmm(bias[member:member + 1], x, weight[member:member + 1])
             if i < last:
                 x.relu_()
         return x[0, :, 0]
@@ -200,16 +190,17 @@ class LateActionCritic(nn.Module):
         self.head_layers = nn.ModuleList(EnsembleLinear(n_heads, widths[i], widths[i + 1], generator) for i in range(len(widths) - 1))
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor, paired: bool = False) -> torch.Tensor:
-        feat = torch.relu_(self.state_layer(obs))[0]  # [B, H0]
+        feat = torch.relu_(ensemble_linear(obs, *_operands(self._modules["state_layer"])))[0]  # [B, H0]
         if paired:  # act [K, B, A]: head k on its own proposal
             x = torch.cat([feat.expand(act.shape[0], *feat.shape), act], dim=-1)  # [K, B, H0 + A]
             lead = act.shape[1:-1]
         else:  # every head on every proposal
             lead = act.shape[:-1]
             x = torch.cat([feat.expand(*lead, feat.shape[-1]), act], dim=-1).reshape(-1, feat.shape[-1] + act.shape[-1])
-        for layer in self.head_layers[:-1]:
-            x = torch.relu_(layer(x))
-        return self.head_layers[-1](x).float().reshape(self.n_heads, *lead)
+        *hidden, last = _layers(self._modules["head_layers"])
+        for layer in hidden:
+            x = torch.relu_(ensemble_linear(x, *_operands(layer)))
+        return ensemble_linear(x, *_operands(last)).float().reshape(self.n_heads, *lead)
 
 
 def polyak_update(target: nn.Module, source: nn.Module, tau: float) -> None:

@@ -134,9 +134,10 @@ def test_one_state_paths_equal_the_batched_forward_bitwise(n_heads, shared_layer
                 assert torch.equal(q, critic(obs[None], actions[:, None], members=slice(member, member + 1))[0, :, 0])
 
 
-def test_one_state_operand_cache_follows_every_way_the_parameters_change():
-    """`act_one` / `q_one` keep their operands in a list: it must see in-place updates and `load_state_dict`, drop
-    itself on `.to()` and `load_state_dict(assign=True)`, and never leak into a deepcopy (the target networks)."""
+def test_operands_follow_every_way_the_parameters_change():
+    """The networks read their layers' parameters from the live dicts, not through `layer.weight`: they must see
+    in-place updates, `load_state_dict` (copying or assigning), `.to()`, a parameter replaced by assignment, and a
+    deepcopy (the target networks) must act on its own parameters."""
     import copy
 
     g = torch.Generator().manual_seed(2)
@@ -151,7 +152,7 @@ def test_one_state_operand_cache_follows_every_way_the_parameters_change():
             acts = a.act_one(x)
             return torch.equal(acts, a(x[None])[:, 0]) and torch.equal(c.q_one(x, acts, 1), c(x[None], acts[:, None], members=slice(1, 2))[0, :, 0])
 
-    assert agrees(actor, critic)  # builds the caches
+    assert agrees(actor, critic)
     before = actor.act_one(obs).clone()
     opt = torch.optim.SGD([*actor.parameters(), *critic.parameters()], lr=0.5)
     (actor(obs[None]).sum() + critic(obs[None], torch.zeros(1, 2)).sum()).backward()
@@ -168,6 +169,10 @@ def test_one_state_operand_cache_follows_every_way_the_parameters_change():
     critic.load_state_dict(other_critic.state_dict(), assign=True)  # replaces the Parameter objects
     assert torch.equal(actor.act_one(obs), other_actor.act_one(obs)) and agrees(actor, critic)
     assert torch.equal(critic.q_one(obs, actor.act_one(obs), 0), other_critic.q_one(obs, actor.act_one(obs), 0))
+
+    replaced = nn.Parameter(torch.randn_like(critic.layers[1].weight))
+    critic.layers[1].weight = replaced
+    assert agrees(actor, critic) and critic._modules["layers"][1]._parameters["weight"] is replaced
 
     actor.double(), critic.double()  # `_apply` swaps the tensors: stale fp32 operands would raise on a double input
     with torch.no_grad():
