@@ -10,7 +10,7 @@ import dataclasses
 
 import torch
 
-from .base import Agent, CommonConfig, adam
+from .base import Agent, CommonConfig, adam, optimizer_step
 from .nets import LateActionCritic, MultiHeadActor, polyak_update
 
 
@@ -66,7 +66,7 @@ class DDPG(Agent):
         td_loss = masked_mean((q - y).pow(2), batch.mask)  # [K], head k on its own subset
         self.critic_opt.zero_grad(set_to_none=True)
         td_loss.sum().backward()
-        self.critic_opt.step()
+        optimizer_step(self.critic_opt)
 
         q_pi = self.critic(batch.obs, self.actor(batch.obs), paired=True)  # [K, B]: actor k through critic k
         actor_loss = -masked_mean(q_pi, batch.mask).sum()

@@ -7,7 +7,7 @@ import dataclasses
 
 import torch
 
-from .base import Agent, CommonConfig, adam
+from .base import Agent, CommonConfig, adam, optimizer_step
 from .config import positive, spec
 from .nets import EnsembleCritic, MultiHeadActor, polyak_update
 
@@ -71,7 +71,7 @@ class TD3(Agent):
         critic_loss = (q - y).pow(2).mean(1).sum()  # MSE(Q1, y) + MSE(Q2, y)
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
-        self.critic_opt.step()
+        optimizer_step(self.critic_opt)
         metrics = {"critic_loss": critic_loss.detach(), "q_mean": q.detach().mean()}
 
         if self.updates % self.cfg.policy_delay == 0:  # delayed policy updates

@@ -340,3 +340,41 @@ def test_lean_adam_steps_bitwise_as_fused_adam(monkeypatch):
             assert torch.equal(opt_a.state[p][key], opt_b.state[q][key]), key
     assert float(opt_a.state[next(net_a.parameters())]["step"]) == 6
     assert sum(o is opt_a for o in generic_steps) == 1  # only the first step (state initialisation) took the generic path
+
+
+def test_lean_step_skips_torchs_wrapper_only_when_nothing_observes_it():
+    """`lean_step` = `step` bitwise; a registered step hook still runs and a profiler still sees the step."""
+    import copy
+
+    from torch.profiler import profile
+
+    torch.manual_seed(0)
+    net_a = torch.nn.Sequential(torch.nn.Linear(4, 8), torch.nn.ReLU(), torch.nn.Linear(8, 1))
+    net_b = copy.deepcopy(net_a)
+    opt_a, opt_b = adam(net_a.parameters(), 3e-3, 0.0), adam(net_b.parameters(), 3e-3, 0.0)
+    calls = []
+
+    def train(take_step):
+        for net, opt in ((net_a, opt_a), (net_b, opt_b)):
+            opt.zero_grad()
+            net(torch.ones(3, 4)).pow(2).mean().backward()
+            take_step(opt)
+
+    for _ in range(3):
+        train(lambda opt: opt.lean_step() if opt is opt_a else opt.step())
+    assert all(torch.equal(p, q) for p, q in zip(net_a.parameters(), net_b.parameters()))
+
+    handle = opt_a.register_step_post_hook(lambda opt, args, kwargs: calls.append(opt))
+    train(lambda opt: opt.lean_step())
+    assert calls == [opt_a]  # the hook saw the lean step
+    handle.remove()
+    from torch.optim.optimizer import register_optimizer_step_pre_hook
+
+    global_handle = register_optimizer_step_pre_hook(lambda opt, args, kwargs: calls.append(opt))
+    train(lambda opt: opt.lean_step())
+    global_handle.remove()
+    assert calls == [opt_a, opt_a, opt_b]
+    with profile() as prof:
+        train(lambda opt: opt.lean_step())
+    assert sum(e.key == "Optimizer.step#LeanAdam.step" for e in prof.key_averages()) == 1  # both steps, under one label
+    assert all(torch.equal(p, q) for p, q in zip(net_a.parameters(), net_b.parameters()))
