@@ -217,11 +217,12 @@ class Agent:
         self.updates = state["updates"]
 
     @staticmethod
-    def step_on(loss: torch.Tensor, module: nn.Module, optimizer: torch.optim.Optimizer) -> None:
-        """One optimiser step on `loss` w.r.t. `module`'s parameters only. Autograd then skips the weight
-        gradients of every other network on the path (the critic under an actor loss), which a plain
-        `loss.backward()` would compute and throw away."""
-        params = [p for p in module.parameters() if p.requires_grad]
+    def step_on(loss: torch.Tensor, optimizer: torch.optim.Optimizer) -> None:
+        """One optimiser step on `loss` w.r.t. the parameters `optimizer` updates, and only those. Autograd then
+        skips the weight gradients of every other network on the path (the critic under an actor loss), which a
+        plain `loss.backward()` would compute and throw away, and no `zero_grad` is needed: the gradients are
+        assigned, not accumulated (bitwise what `zero_grad(set_to_none=True); loss.backward()` leaves there)."""
+        params = [p for group in optimizer.param_groups for p in group["params"] if p.requires_grad]
         grads = torch.autograd.grad(loss, params, allow_unused=True)
         for p, g in zip(params, grads):
             p.grad = g

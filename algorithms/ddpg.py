@@ -10,7 +10,7 @@ import dataclasses
 
 import torch
 
-from .base import Agent, CommonConfig, adam, optimizer_step
+from .base import Agent, CommonConfig, adam
 from .nets import LateActionCritic, MultiHeadActor, polyak_update
 
 
@@ -64,13 +64,11 @@ class DDPG(Agent):
         y = self.compute_target(batch)
         q = self.critic(batch.obs, batch.action)  # [K, B]: every head on the stored action
         td_loss = masked_mean((q - y).pow(2), batch.mask)  # [K], head k on its own subset
-        self.critic_opt.zero_grad(set_to_none=True)
-        td_loss.sum().backward()
-        optimizer_step(self.critic_opt)
+        self.step_on(td_loss.sum(), self.critic_opt)
 
         q_pi = self.critic(batch.obs, self.actor(batch.obs), paired=True)  # [K, B]: actor k through critic k
         actor_loss = -masked_mean(q_pi, batch.mask).sum()
-        self.step_on(actor_loss, self.actor, self.actor_opt)
+        self.step_on(actor_loss, self.actor_opt)
         polyak_update(self.actor_target, self.actor, self.cfg.tau)
         polyak_update(self.critic_target, self.critic, self.cfg.tau)
         self.after_update(td_loss.detach())

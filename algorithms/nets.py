@@ -147,7 +147,7 @@ class EnsembleCritic(nn.Module):
         self.layers = nn.ModuleList(EnsembleLinear(n_members, widths[i], widths[i + 1], generator) for i in range(len(widths) - 1))
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor, members: slice | None = None) -> torch.Tensor:
-        lead = torch.broadcast_shapes(obs.shape[:-1], act.shape[:-1])
+        lead = obs.shape[:-1] if obs.shape[:-1] == act.shape[:-1] else torch.broadcast_shapes(obs.shape[:-1], act.shape[:-1])  # 10 us
         x = torch.cat([obs.expand(*lead, obs.shape[-1]), act.expand(*lead, act.shape[-1])], dim=-1).reshape(-1, obs.shape[-1] + act.shape[-1])
         *hidden, last = _layers(self._modules["layers"])
         for layer in hidden:

@@ -7,7 +7,7 @@ import dataclasses
 
 import torch
 
-from .base import Agent, CommonConfig, adam, optimizer_step
+from .base import Agent, CommonConfig, adam
 from .config import positive, spec
 from .nets import EnsembleCritic, MultiHeadActor, polyak_update
 
@@ -69,14 +69,12 @@ class TD3(Agent):
         y = self.compute_target(batch)
         q = self.critic(batch.obs, batch.action)  # [2, B]
         critic_loss = (q - y).pow(2).mean(1).sum()  # MSE(Q1, y) + MSE(Q2, y)
-        self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        optimizer_step(self.critic_opt)
+        self.step_on(critic_loss, self.critic_opt)
         metrics = {"critic_loss": critic_loss.detach(), "q_mean": q.detach().mean()}
 
         if self.updates % self.cfg.policy_delay == 0:  # delayed policy updates
             actor_loss, actor_metrics = self.actor_loss(batch)
-            self.step_on(actor_loss, self.actor, self.actor_opt)
+            self.step_on(actor_loss, self.actor_opt)
             self.update_targets()
             metrics.update(actor_loss=actor_loss.detach(), **actor_metrics)
         return metrics
