@@ -102,6 +102,13 @@ def optimizer_step(optimizer: torch.optim.Optimizer) -> None:
     (optimizer.lean_step if isinstance(optimizer, LeanAdam) else optimizer.step)()
 
 
+def _autocast_on(device_type: str) -> bool:
+    try:
+        return torch.is_autocast_enabled(device_type)
+    except TypeError:  # torch < 2.4 takes no device type
+        return torch.is_autocast_enabled() if device_type == "cuda" else torch.is_autocast_cpu_enabled()
+
+
 def adam(params, lr: float, l2: float) -> torch.optim.Adam:
     """Adam on `loss + l2 * sum ||w||^2` (SPEC: coupled L2, as a Keras kernel regulariser, not AdamW).
 
@@ -129,6 +136,7 @@ class Agent:
         self.rng = np.random.default_rng(host_seq)  # exploration noise, bootstrap masks, Thompson head
         self.action_low = torch.as_tensor(action_low, dtype=torch.float32, device=self.device)
         self.action_high = torch.as_tensor(action_high, dtype=torch.float32, device=self.device)
+        self.max_action = (self.action_high - self.action_low) / 2  # half the range, per dimension
         self._low_np, self._high_np = np.asarray(action_low, np.float32), np.asarray(action_high, np.float32)
         self._max_action_np = (self._high_np - self._low_np) / 2
         self.buffer = ReplayBuffer(config.buffer_size, obs_dim, act_dim, self.n_masks, self.device)
@@ -169,6 +177,8 @@ class Agent:
 
     def update(self) -> dict[str, torch.Tensor]:
         """One gradient step (`train_step`) at the agent's precision."""
+        if self.precision == "fp32" and not _autocast_on(self.device.type):
+            return self.train_step()  # no autocast context to enter and leave (one would only disable autocast)
         with self.autocast():
             return self.train_step()
 
@@ -231,7 +241,6 @@ class Agent:
     def target_smoothing(self, target_actions: torch.Tensor) -> torch.Tensor:
         """TD3's target policy smoothing: a' + clip(N(0, sigma), -c, c) * max_action, clipped to the bounds."""
         cfg = self.cfg
-        noise = torch.randn(target_actions.shape, generator=self.noise_gen, device=self.device) * cfg.target_noise
-        max_action = (self.action_high - self.action_low) / 2
-        noise = noise.clamp(-cfg.target_noise_clip, cfg.target_noise_clip) * max_action
-        return torch.minimum(torch.maximum(target_actions + noise, self.action_low), self.action_high)
+        noise = torch.randn(target_actions.shape, generator=self.noise_gen, device=self.device).mul_(cfg.target_noise)
+        noise = noise.clamp_(-cfg.target_noise_clip, cfg.target_noise_clip).mul_(self.max_action)
+        return (target_actions + noise).clamp_(self.action_low, self.action_high)  # = min(max(., low), high), exactly

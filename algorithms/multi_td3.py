@@ -73,7 +73,7 @@ class MultiTD3(TD3):
         """Eq. (5): y = r + gamma (1 - terminated) max_i min_j Q'_j(s', pi'_i(s') + eps_i)."""
         with torch.no_grad():
             next_actions = self.target_smoothing(self.actor_target(batch.next_obs))  # [N, B, A], own noise per head
-            next_q = self.critic_target(batch.next_obs, next_actions).min(0).values.max(0).values  # [2,N,B] -> [B]
+            next_q = self.critic_target(batch.next_obs, next_actions).amin(0).amax(0)  # [2,N,B] -> [B]
             return batch.reward + self.cfg.gamma * (1.0 - batch.terminated) * next_q
 
     def actor_loss(self, batch):

@@ -56,7 +56,7 @@ class TD3(Agent):
         """Eq. (3): y = r + gamma (1 - terminated) min_j Q'_j(s', pi'(s') + eps)."""
         with torch.no_grad():
             next_action = self.target_smoothing(self.actor_target(batch.next_obs)[0])  # [B, A]
-            next_q = self.critic_target(batch.next_obs, next_action).min(0).values  # [B]
+            next_q = self.critic_target(batch.next_obs, next_action).amin(0)  # [B]; no argmin computed
             return batch.reward + self.cfg.gamma * (1.0 - batch.terminated) * next_q
 
     def actor_loss(self, batch) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
