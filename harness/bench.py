@@ -6,7 +6,9 @@ update) and of `actions` greedy actions on random states. The run makes `repeats
 every case once, so a burst of load from a neighbour on a shared machine lands on one block of many cases
 rather than on every block of one case. A case's figure is the median of its block means; the spread is
 the min and max block mean. When `stable-baselines3` is installed its TD3 and DDPG are timed the same way
-in the same rounds (`learn` for the iterations, `predict` for the actions).
+in the same rounds (`learn` for the iterations, `predict` for the actions). Round 1 also measures each case's
+floor in its own process (`floor_of`): what no implementation could beat on this core, so that the report can
+say how close to the machine's limit each case runs.
 """
 
 from __future__ import annotations
@@ -28,15 +30,51 @@ def _summary(block_means_ms: list[float]) -> dict:
     return {"median": float(np.median(means)), "min": float(means.min()), "max": float(means.max()), "blocks": [float(m) for m in means]}
 
 
-def bench_case(cfg: dict, iterations: int, actions: int, ops: int = 0) -> dict:
-    """One block of one case: mean ms per training iteration and per action (and, with `ops`, its profile)."""
+def bench_case(cfg: dict, iterations: int, actions: int, ops: int = 0, floors: bool = False) -> dict:
+    """One block of one case: mean ms per training iteration and per action (and, with `ops`, its operator profile;
+    with `floors`, the machine's floor for both, measured in this process: `floor_of`)."""
     from .profile import profile_config
 
-    res = profile_config(cfg, iterations, actions, raw=True, ops=ops)
+    res = profile_config(cfg, iterations, actions, raw=True, ops=ops, work=floors)
     out = {"training_ms": float(res["train_s"].mean() * 1e3), "inference_ms": float(res["infer_s"].mean() * 1e3)}
     if ops:
         out["ops"] = res["ops"]
+    if floors:
+        out["floor"] = floor_of(res["work"], res["env_step_alone_ms"], res["env_step_ms"], cfg.get("precision", "fp32"))
     return out
+
+
+def _best_s(fn, calls: int, blocks: int = 5) -> float:
+    """The fastest of `blocks` timed blocks, per call: the machine's rate with as little outside load as it saw."""
+    fn()
+    best = np.inf
+    for _ in range(blocks):
+        t = time.perf_counter()
+        for _ in range(calls):
+            fn()
+        best = min(best, (time.perf_counter() - t) / calls)
+    return best
+
+
+def floor_of(work: dict, env_step_ms: float, env_step_in_loop_ms: float, precision: str) -> dict:
+    """What no implementation of this case can beat on this core, from what it asks of the machine (`work`).
+
+    Training: the env step (measured alone, during the random warm-up; `env_step_in_loop_ms` is the same step inside
+    the timed iterations, where each update has evicted the simulator's data) plus the update's matmul FLOPs at the rate this
+    core reaches on a 256 x 256 x 256 matmul in the case's precision. Inference: the bytes of weights an action reads,
+    at the rate this core reads a buffer that size (from L2 when it fits there, else from L3). Elementwise work,
+    autograd, the optimiser and Python are left out, so the floors are lower bounds, not targets.
+    """
+    import torch
+
+    dtype = torch.bfloat16 if precision == "bf16" else torch.float32
+    a, b = torch.randn(256, 256).to(dtype), torch.randn(256, 256).to(dtype)
+    gemm_gflops = 2 * 256**3 / _best_s(lambda: torch.mm(a, b), 100) / 1e9
+    buffer = torch.ones(max(1, int(work["action_weight_mb"] * 1e6 / 4)))
+    read_gbps = buffer.numel() * 4 / _best_s(buffer.sum, 200) / 1e9
+    return {**work, "env_step_ms": env_step_ms, "env_step_in_loop_ms": env_step_in_loop_ms, "gemm_gflops": gemm_gflops, "read_gbps": read_gbps,
+            "training_ms": env_step_ms + work["update_gflop"] / gemm_gflops * 1e3,
+            "inference_ms": work["action_weight_mb"] / 1e3 / read_gbps * 1e3}
 
 
 def op_lines(label: str, tables: dict) -> list[str]:
@@ -137,7 +175,8 @@ def run_bench(args) -> int:
             if kind == "sb3":
                 res = in_fresh_process(bench_sb3, cfg, env_id, args.iterations, args.actions, args.threads, threads=args.threads)
             else:
-                res = in_fresh_process(bench_case, cfg, args.iterations, args.actions, args.ops if round_ == 0 else 0, threads=args.threads)
+                res = in_fresh_process(bench_case, cfg, args.iterations, args.actions, args.ops if round_ == 0 else 0,
+                                       round_ == 0, threads=args.threads)  # round 0 also measures the floors
             for key in ("training_ms", "inference_ms"):
                 blocks[label][key].append(res.pop(key))
             extra[label].update(res)

@@ -20,10 +20,12 @@ import algorithms
 from .envs import make_env
 
 
-def profile_config(cfg: dict, iterations: int, actions: int, warmup: int = 1000, raw: bool = False, ops: int = 0) -> dict:
-    """Time one configuration; returns mean/std/median in milliseconds for training and inference
-    (and, with `raw`, every sample in seconds as `train_s` / `infer_s`; with `ops > 0`, the `ops` costliest
-    operators of an update and of an action under torch.profiler, taken after the timed blocks)."""
+def profile_config(cfg: dict, iterations: int, actions: int, warmup: int = 1000, raw: bool = False, ops: int = 0,
+                   work: bool = False) -> dict:
+    """Time one configuration; returns mean/std/median in milliseconds for training and inference, and the mean
+    env step inside the timed iterations (`env_step_ms`). With `raw`, every sample in seconds as `train_s` /
+    `infer_s`; with `ops > 0`, the `ops` costliest operators of an update and of an action under torch.profiler,
+    taken after the timed blocks; with `work`, what an update and an action ask of the machine (`work_per_step`)."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     torch.set_num_threads(int(cfg["threads"]))
     torch.set_flush_denormal(True)  # as every trial does (harness.train.FLUSH_DENORMAL_NOTE)
@@ -35,7 +37,9 @@ def profile_config(cfg: dict, iterations: int, actions: int, warmup: int = 1000,
     def interact(random: bool):
         nonlocal obs
         action = agent.random_action() if random else agent.act(obs, explore=True)
+        t = time.perf_counter()
         next_obs, reward, terminated, truncated, _ = env.step(action)
+        env_s[0] += time.perf_counter() - t
         agent.store(obs, action, float(reward), next_obs, bool(terminated))
         obs = next_obs
         if terminated or truncated:
@@ -44,18 +48,22 @@ def profile_config(cfg: dict, iterations: int, actions: int, warmup: int = 1000,
 
     sync = torch.cuda.synchronize if str(cfg["device"]).startswith("cuda") else (lambda: None)  # time the work, not its launch
 
+    env_s = [0.0]
     for _ in range(max(warmup, agent.cfg.batch_size)):
         interact(random=True)
+    env_alone_ms = env_s[0] / max(warmup, agent.cfg.batch_size) * 1e3  # random actions, no updates in between
     for _ in range(20):  # untimed: first-call allocations
         interact(random=False)
         agent.update()
     train = np.empty(iterations)
+    env_s[0] = 0.0
     for i in range(iterations):
         t = time.perf_counter()
         interact(random=False)
         agent.update()
         sync()
         train[i] = time.perf_counter() - t
+    env_step_ms = env_s[0] / iterations * 1e3  # inside the training loop, after each update
     rng = np.random.default_rng(0)
     low = np.maximum(env.observation_space.low, -1.0)
     high = np.minimum(env.observation_space.high, 1.0)
@@ -65,29 +73,60 @@ def profile_config(cfg: dict, iterations: int, actions: int, warmup: int = 1000,
         t = time.perf_counter()
         agent.act(states[i], explore=False)  # returns a host array: includes the device-to-host copy
         infer[i] = time.perf_counter() - t
-    if ops > 0:
+    if ops > 0 or work:
         from torch.profiler import profile
 
-        op_tables = {}
+        op_tables, profiles = {}, {}
         for what, n, step in (("update", min(iterations, 50), lambda i: (interact(random=False), agent.update())),
                               ("action", min(actions, 500), lambda i: agent.act(states[i], explore=False))):
             with _fd2_silenced():  # kineto prints a 'USDT ... profiler_start/stop' line per session on fd 2
-                prof = profile()
+                prof = profile(record_shapes=work, with_flops=work)
                 prof.start()
             for i in range(n):
                 step(i)
             with _fd2_silenced():
                 prof.stop()
-            op_tables[what] = top_operators(prof, n, ops)
+            profiles[what] = (prof, n)
+            if ops > 0:
+                op_tables[what] = top_operators(prof, n, ops)
     env.close()
     ms = lambda a: {"mean": float(a.mean() * 1e3), "std": float(a.std() * 1e3), "median": float(np.median(a) * 1e3)}  # noqa: E731
-    result = {"training_ms": ms(train), "inference_ms": ms(infer), "iterations": iterations, "actions": actions,
+    result = {"training_ms": ms(train), "inference_ms": ms(infer), "env_step_ms": env_step_ms, "env_step_alone_ms": env_alone_ms,
+              "iterations": iterations, "actions": actions,
               "threads": int(cfg["threads"]), "device": cfg["device"], "precision": cfg.get("precision", "fp32")}
     if raw:
         result.update(train_s=train, infer_s=infer)
     if ops > 0:
         result["ops"] = op_tables
+    if work:
+        result["work"] = work_per_step(*profiles["update"], *profiles["action"])
     return result
+
+
+# Where each matmul's weight operand sits: `baddbmm(bias, x, weight)`, `bmm(x, weight)`, `addmm(bias, x, weight)`, ...
+_WEIGHT_OPERAND = {"aten::baddbmm": 2, "aten::bmm": 1, "aten::addmm": 2, "aten::mm": 1, "aten::addmv": 1, "aten::mv": 0}
+
+
+def work_per_step(update_prof, updates: int, action_prof, actions: int) -> dict:
+    """What one update and one action ask of the machine, from profiles taken with shapes and FLOP counts.
+
+    `update_gflop`: matmul FLOPs per update as torch.profiler counts them (forward and backward). `action_weight_mb`:
+    the bytes of every matrix a greedy action multiplies by (the weight operand of each matmul; fp32, as acting runs),
+    i.e. the weights it must read at least once.
+    """
+    flops = sum(e.flops or 0 for e in _outermost(update_prof) if e.name in _WEIGHT_OPERAND)  # the profiler also counts adds, muls
+    weight_bytes = 0
+    for e in _outermost(action_prof):
+        index = _WEIGHT_OPERAND.get(e.name)
+        if index is not None and len(e.input_shapes) > index and e.input_shapes[index]:
+            weight_bytes += 4 * int(np.prod(e.input_shapes[index]))
+    return {"update_gflop": flops / updates / 1e9, "action_weight_mb": weight_bytes / actions / 1e6}
+
+
+def _outermost(prof) -> list:
+    """The profile's events minus those nested in an event of the same name (autocast re-dispatches a matmul to
+    itself, and both calls are recorded: counting both would double its FLOPs)."""
+    return [e for e in prof.events() if e.cpu_parent is None or e.cpu_parent.name != e.name]
 
 
 @contextlib.contextmanager

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
+import pytest
+
 from harness.__main__ import main
 from harness.bench import cases
 from harness.report.bench import _fit
@@ -36,6 +39,13 @@ def test_bench_writes_table_figure_and_scaling(tmp_path, capsys):
             assert [o["us"] for o in ops] == sorted((o["us"] for o in ops), reverse=True) and 0 < sum(o["share"] for o in ops) <= 1 + 1e-9
         assert {"aten::bmm", "aten::baddbmm", "aten::addmm", "aten::mm"} & {o["op"] for o in r["ops"]["update"]}  # the GEMMs show
     assert f"{labels[0]}, per update" in printed and f"- {labels[0]}, per update: " in text
+    for r in result["rows"]:  # round 1 also measured the floors, which lie below what was measured
+        f = r["floor"]
+        assert 0 < f["training_ms"] < r["training_ms"]["median"] and 0 < f["inference_ms"] < r["inference_ms"]["median"]
+        assert f["gemm_gflops"] > 0 and f["read_gbps"] > 0 and f["env_step_ms"] > 0
+    td3 = result["rows"][0]
+    assert "## How close to this machine's limit" in text
+    assert f"| TD3 | {td3['floor']['update_gflop']:.3f} | {td3['floor']['training_ms']:.3f} | {td3['training_ms']['median']:.3f} |" in text
 
 
 def test_fit_recovers_linear_and_quadratic_costs():
@@ -65,3 +75,62 @@ def test_scaling_reading_tells_linear_from_quadratic():
     lines = {line.split(" | ")[0] + " | " + line.split(" | ")[1]: line for line in scaling_lines({"rows": rows})[2:]}
     assert lines["| Multi-TD3 | training"].endswith("| linear |")
     assert lines["| DBDDPG | inference"].endswith("| superlinear |")  # 0.01 K^2 is 95% of the cost at K = 20
+
+
+def _profiled(agent, updates: int, actions: int):
+    from torch.profiler import profile
+
+    with profile(record_shapes=True, with_flops=True) as upd:
+        for _ in range(updates):
+            agent.update()
+    obs = np.zeros(agent.obs_dim, np.float32)
+    with profile(record_shapes=True, with_flops=True) as act:
+        for _ in range(actions):
+            agent.act(obs, explore=False)
+    return upd, act
+
+
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_work_per_step_counts_td3s_matmuls_from_the_layer_shapes(precision):
+    """The floors' inputs against a count written out by hand: every GEMM of a TD3 update (forward, backward and
+    the ones autograd must skip), and every weight matrix a greedy action reads. Under bf16 autocast each matmul is
+    dispatched twice (autocast, then the kernel): counted once."""
+    import algorithms
+    from harness.profile import work_per_step
+
+    from .conftest import ACT_DIM, OBS_DIM, fill, make_agent
+
+    S, A, H, B = OBS_DIM, ACT_DIM, 16, 32
+    agent = make_agent("td3", hidden=[H, H], batch_size=B, policy_delay=2)
+    agent.precision = precision
+    assert isinstance(agent, algorithms.TD3)
+    fill(agent, 100)
+    agent.update()  # update 1: state initialisation, odd (no actor step)
+    upd, act = _profiled(agent, 4, 5)  # updates 2..5: critic 4 times, actor at 2 and 4
+    layers_c, layers_a = [(S + A, H), (H, H), (H, 1)], [(S, H), (H, H), (H, A)]
+    gemm = lambda shapes, members=1: sum(2 * members * B * i * o for i, o in shapes)  # noqa: E731
+    critic_step = (gemm(layers_a)  # target actor
+                   + gemm(layers_c, 2) * 2  # target critics, critics
+                   + gemm(layers_c, 2)  # critics' weight gradients
+                   + gemm(layers_c[1:], 2))  # their input gradients, but not the first layer's (the batch needs none)
+    actor_step = (gemm(layers_a) + gemm(layers_c)  # actor, then Q1 on its actions
+                  + gemm(layers_c)  # Q1's input gradients down to the action; no critic weight gradients
+                  + gemm(layers_a) + gemm(layers_a[1:]))  # the actor's weight and input gradients (not the state's)
+    w = work_per_step(upd, 4, act, 5)
+    assert w["update_gflop"] == pytest.approx((4 * critic_step + 2 * actor_step) / 4 / 1e9, rel=1e-12)
+    assert w["action_weight_mb"] == pytest.approx(4 * sum(i * o for i, o in layers_a) / 1e6, rel=1e-12)
+
+
+def test_work_per_step_counts_every_head_a_multi_td3_action_reads():
+    from harness.profile import work_per_step
+
+    from .conftest import ACT_DIM, OBS_DIM, fill, make_agent
+
+    S, A, H, N = OBS_DIM, ACT_DIM, 16, 3
+    agent = make_agent("multi_td3", hidden=[H, H], n_heads=N, shared_layers=1, batch_size=8)
+    fill(agent, 50)
+    agent.update()
+    upd, act = _profiled(agent, 1, 7)
+    actor = S * H + N * (H * H + H * A)  # one shared layer, then N heads
+    q1 = (S + A) * H + H * H + H  # Eq. (4) scores the N actions with Q1 only
+    assert work_per_step(upd, 1, act, 7)["action_weight_mb"] == pytest.approx(4 * (actor + q1) / 1e6, rel=1e-12)

@@ -75,6 +75,36 @@ def scaling_lines(result: dict) -> list[str]:
             "| N^2 term at the largest N | reading |", "|---|---|---|---|---|---|---|---|", *lines]
 
 
+def floor_lines(result: dict) -> list[str]:
+    """How far each case is from what this machine cannot go below (`harness.bench.floor_of`)."""
+    floored = [r for r in result["rows"] if r.get("floor")]
+    if not floored:
+        return []
+    f32 = [r["floor"] for r in floored if not r["case"].endswith("bf16")]
+    f16 = [r["floor"] for r in floored if r["case"].endswith("bf16")]
+    rates = f"fp32 {np.median([f['gemm_gflops'] for f in f32]):.0f} GFLOP/s" if f32 else ""
+    if f16:
+        rates += f"{', ' if rates else ''}bf16 {np.median([f['gemm_gflops'] for f in f16]):.0f} GFLOP/s"
+    env_alone = np.median([f["env_step_ms"] for f in (f32 or f16)])
+    lines = ["", "## How close to this machine's limit", "",
+             "A floor no implementation can beat on this core, from what each case asks of it, measured in the case's own "
+             "process (round 1). Training floor = the env step alone + the update's matmul FLOPs (torch.profiler's count, "
+             f"forward and backward) at the best rate this core reaches on a 256 x 256 x 256 matmul ({rates}). Inference "
+             "floor = the bytes of every weight matrix a greedy action multiplies by, read at the rate this core streams a "
+             "buffer that size (from L2 when it fits, else L3). Elementwise work, autograd, the optimiser and Python are left "
+             f"out, so the floors are lower bounds, not targets. The env step alone takes {env_alone:.3f} ms; inside the "
+             "training loop, after each update has evicted the simulator's data, it takes longer (last column).", "",
+             "| case | matmul GFLOP / update | training floor ms | measured | x floor | weights read / action (MB) | read GB/s "
+             "| inference floor ms | measured | x floor | env step in the loop ms |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in floored:
+        f, t, i = r["floor"], r["training_ms"]["median"], r["inference_ms"]["median"]
+        lines.append(f"| {r['case']} | {f['update_gflop']:.3f} | {f['training_ms']:.3f} | {t:.3f} | {t / f['training_ms']:.2f} | "
+                     f"{f['action_weight_mb']:.3f} | {f['read_gbps']:.0f} | {f['inference_ms']:.4f} | {i:.4f} | "
+                     f"{i / f['inference_ms']:.1f} | {f['env_step_in_loop_ms']:.3f} |")
+    return lines
+
+
 def figure(result: dict, path: Path) -> Path:
     from .figures import _save, plt
 
@@ -120,6 +150,7 @@ def bench_report(result: dict, out: Path) -> Path:
     lines += ["", "## Goals (ratios from this run)", "", "| goal | measured | bound | verdict |", "|---|---|---|---|"]
     for desc, value, bound, verdict in goal_rows(result):
         lines.append(f"| {desc} | {'n/a' if not np.isfinite(value) else f'{value:.3f}'} | {bound:g} | {verdict} |")
+    lines += floor_lines(result)
     bf = [(c, f"{c} bf16") for c in ("TD3", "Multi-TD3 N=10", "DBDDPG K=5") if c in rows and f"{c} bf16" in rows]
     if bf:
         lines += ["", "## bf16 autocast speed-up (training)", "", "| case | fp32 ms | bf16 ms | speed-up |", "|---|---|---|---|"]
