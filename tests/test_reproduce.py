@@ -254,6 +254,7 @@ def test_table1_profiles_each_variant_once_and_reports_ratios_with_provenance(tm
         assert prof["iterations"] == 50 and prof["actions"] == 100 and prof["training_ms"]["mean"] > 0
     text = (out / "table1.md").read_text()
     assert f"- commit(s) of the runs: `{provenance.git_commit()}`" in text
+    assert "one profile at a time" in text and "parallel trials" not in text  # profiles never share the machine
     ref = json.loads((out / "runs" / "table1" / "multi_td3_n_5" / "profile.json").read_text())
     td3 = json.loads((out / "runs" / "table1" / "td3" / "profile.json").read_text())
     assert re.search(r"\| Multi-TD3 \(N=5\) \| [^|]+ \| 1\.000 \| 1\.0 \|", text)
