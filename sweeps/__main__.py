@@ -121,6 +121,10 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # the interrupted trials checkpointed their seeds; the study keeps every finished trial
+        print("\ninterrupted: finished trials are kept in the study and interrupted seeds checkpointed; rerun the same "
+              "command to continue", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -118,10 +118,24 @@ def make_pruner(name: str, settings: SweepSettings):
     raise ConfigError(f"--pruner={name!r}: allowed are median, none")
 
 
+class _InterruptWithoutTraceback:
+    """Logging filter: Optuna logs a trial stopped by Ctrl-C with the KeyboardInterrupt's traceback, one per worker;
+    keep its one-line warning (which trial, which parameters) and drop the traceback."""
+
+    @staticmethod
+    def filter(record) -> bool:
+        if record.exc_info and isinstance(record.exc_info[1], KeyboardInterrupt):
+            record.exc_info = record.exc_text = None
+        return True
+
+
 def open_study(settings: SweepSettings, create: bool):
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
+    for handler in optuna.logging.get_logger("optuna").handlers:  # a handler's filters see its child loggers' records too
+        if not any(isinstance(f, _InterruptWithoutTraceback) for f in handler.filters):
+            handler.addFilter(_InterruptWithoutTraceback())
     storage = make_storage(settings)
     sampler = optuna.samplers.TPESampler(seed=settings.sampler_seed, n_startup_trials=3)
     pruner = make_pruner(settings.pruner, settings)

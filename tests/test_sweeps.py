@@ -100,6 +100,51 @@ def test_sigkill_mid_study_then_rerun_keeps_completed_and_reaches_count(tmp_path
     assert len(retry) == 1 and retry[0].user_attrs["beta"] == killed[0].user_attrs["beta"]  # re-run with its parameters
 
 
+def _wait_for_complete_and_running(db: Path, proc, timeout: float = 300) -> None:
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if proc.poll() is not None:
+            pytest.fail(f"the sweep exited early ({proc.returncode})")
+        if db.exists():
+            try:
+                rows = [r[0] for r in sqlite3.connect(db, timeout=30).execute("SELECT state FROM trials ORDER BY number")]
+            except sqlite3.OperationalError:
+                rows = []
+            if rows.count("COMPLETE") >= 1 and "RUNNING" in rows:
+                time.sleep(2.0)  # inside the running trial's training
+                return
+        time.sleep(0.2)
+    pytest.fail("the sweep never had a complete and a running trial")
+
+
+def test_ctrl_c_stops_with_one_line_then_rerun_reaches_the_count(tmp_path):
+    """Ctrl-C (SIGINT to the process group) mid-trial: exit 130 with one line and no traceback; the same command then
+    completes the study to its count, keeping what had completed."""
+    args = ("beta", "--trials", "3", "--heartbeat", "1")
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(sweep_cmd(tmp_path, *args), cwd=tmp_path, env=env, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        _wait_for_complete_and_running(tmp_path / "studies" / "beta-hopper-smoke.db", proc)
+        os.killpg(proc.pid, signal.SIGINT)
+        assert proc.wait(timeout=120) == 130
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    err = proc.stderr.read()
+    assert "interrupted: finished trials are kept" in err and "Traceback" not in err, err[-2000:]
+    before = {t.number: t.value for t in load(tmp_path, "beta-hopper-smoke").trials if t.state.name == "COMPLETE"}
+    assert len(before) >= 1 and "RUNNING" not in states(load(tmp_path, "beta-hopper-smoke"))  # closed, not left running
+
+    res = run_sweep(tmp_path, *args)
+    assert res.returncode == 0, res.stderr[-2000:]
+    done = {t.number: t for t in load(tmp_path, "beta-hopper-smoke").trials if t.state.name == "COMPLETE"}
+    assert len(done) == 3 and all(done[n].value == v for n, v in before.items())
+    betas = [t.user_attrs["beta"] for t in done.values()]
+    assert len(set(betas)) == len(betas)
+
+
 def test_two_workers_share_one_storage(tmp_path):
     res = run_sweep(tmp_path, "n", "--trials", "3", "--workers", "2")
     assert res.returncode == 0, res.stderr[-2000:]
