@@ -70,7 +70,8 @@ class LeanAdam(torch.optim.Adam):
         hooks = [getattr(torch_optimizer, name, None) for name in ("_global_optimizer_pre_hooks", "_global_optimizer_post_hooks")]
         hooks += [getattr(self, name, None) for name in ("_optimizer_step_pre_hooks", "_optimizer_step_post_hooks")]
         profiler_on = getattr(torch.autograd, "_profiler_enabled", lambda: True)
-        return any(h is None or len(h) for h in hooks) or profiler_on()
+        step_wrapped = "step" in self.__dict__  # e.g. an LR scheduler's call counter on this instance
+        return step_wrapped or any(h is None or len(h) for h in hooks) or profiler_on()
 
     def _fused_step(self) -> bool:
         """The step through the fused kernel; False (nothing done) where only `Adam.step` can take it."""
@@ -232,9 +233,17 @@ class Agent:
         skips the weight gradients of every other network on the path (the critic under an actor loss), which a
         plain `loss.backward()` would compute and throw away, and no `zero_grad` is needed: the gradients are
         assigned, not accumulated (bitwise what `zero_grad(set_to_none=True); loss.backward()` leaves there)."""
-        params = [p for group in optimizer.param_groups for p in group["params"] if p.requires_grad]
+        params = []
+        for group in optimizer.param_groups:
+            for p in group["params"]:
+                if p.requires_grad:
+                    params.append(p)
+                else:
+                    p.grad = None  # a frozen parameter takes no step (zero_grad would have cleared it too)
         grads = torch.autograd.grad(loss, params, allow_unused=True)
         for p, g in zip(params, grads):
+            if g is not None and g.stride() != p.stride():  # the fused kernel reads raw memory: the parameter's layout,
+                g = torch.empty_strided(p.shape, p.stride(), dtype=g.dtype, device=g.device).copy_(g)  # as backward() stores it
             p.grad = g
         optimizer_step(optimizer)
 

@@ -376,5 +376,66 @@ def test_lean_step_skips_torchs_wrapper_only_when_nothing_observes_it():
     assert calls == [opt_a, opt_a, opt_b]
     with profile() as prof:
         train(lambda opt: opt.lean_step())
-    assert sum(e.key == "Optimizer.step#LeanAdam.step" for e in prof.key_averages()) == 1  # both steps, under one label
+    assert sum(e.count for e in prof.key_averages() if e.key == "Optimizer.step#LeanAdam.step") == 2  # both steps seen
     assert all(torch.equal(p, q) for p, q in zip(net_a.parameters(), net_b.parameters()))
+
+
+def test_lean_step_really_skips_the_wrapped_step_when_unobserved(monkeypatch):
+    from algorithms.base import LeanAdam
+
+    net = torch.nn.Linear(3, 2)
+    opt = adam(net.parameters(), 1e-3, 0.0)
+    net(torch.ones(1, 3)).sum().backward()
+    opt.step()  # state initialisation
+    wrapped_calls = []
+    step = LeanAdam.step
+    monkeypatch.setattr(LeanAdam, "step", lambda self, closure=None: (wrapped_calls.append(1), step(self, closure))[1])
+    for _ in range(3):
+        opt.lean_step()
+    assert wrapped_calls == []
+    scheduler = torch.optim.lr_scheduler.StepLR(opt, 10)  # wraps this instance's step to count its calls
+    opt.lean_step()
+    with __import__("warnings").catch_warnings(record=True) as caught:
+        __import__("warnings").simplefilter("always")
+        scheduler.step()  # warns "lr_scheduler.step() before optimizer.step()" unless its counter saw the lean step
+    assert not [w for w in caught if "optimizer.step()" in str(w.message)]
+
+
+def _reference_td3_update(agent) -> None:
+    """TD3's update written with the plain calls the lean path replaces: zero_grad + backward, Adam's own step,
+    min(0).values, the unfused smoothing. `agent.update()` must leave bitwise the same parameters."""
+    cfg = agent.cfg
+    agent.updates += 1
+    batch = agent.buffer.sample(cfg.batch_size, agent.sample_gen)
+    with torch.no_grad():
+        next_action = agent.actor_target(batch.next_obs)[0]
+        noise = torch.randn(next_action.shape, generator=agent.noise_gen) * cfg.target_noise
+        noise = noise.clamp(-cfg.target_noise_clip, cfg.target_noise_clip) * ((agent.action_high - agent.action_low) / 2)
+        next_action = torch.minimum(torch.maximum(next_action + noise, agent.action_low), agent.action_high)
+        y = batch.reward + cfg.gamma * (1.0 - batch.terminated) * agent.critic_target(batch.next_obs, next_action).min(0).values
+    q = agent.critic(batch.obs, batch.action)
+    agent.critic_opt.zero_grad(set_to_none=True)
+    (q - y).pow(2).mean(1).sum().backward()
+    torch.optim.Adam.step(agent.critic_opt)
+    if agent.updates % cfg.policy_delay == 0:
+        agent.actor_opt.zero_grad(set_to_none=True)
+        agent.critic_opt.zero_grad(set_to_none=True)
+        (-agent.critic(batch.obs, agent.actor(batch.obs)[0], members=slice(0, 1)).mean()).backward()
+        torch.optim.Adam.step(agent.actor_opt)
+        agent.critic_opt.zero_grad(set_to_none=True)  # the critic's gradients from the actor loss are thrown away
+        for target, source in ((agent.actor_target, agent.actor), (agent.critic_target, agent.critic)):
+            with torch.no_grad():
+                for t, p in zip(target.parameters(), source.parameters()):
+                    t.lerp_(p, cfg.tau)
+
+
+def test_td3_update_is_bitwise_the_plain_reference():
+    lean, plain = make_agent("td3", seed=3), make_agent("td3", seed=3)
+    for agent in (lean, plain):
+        fill(agent, 300)
+    for _ in range(5):
+        lean.update()
+        _reference_td3_update(plain)
+    for name, net in lean.networks().items():
+        for (key, a), b in zip(net.state_dict().items(), plain.networks()[name].state_dict().values()):
+            assert torch.equal(a, b), f"{name}.{key}"

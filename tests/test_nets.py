@@ -178,4 +178,4 @@ def test_operands_follow_every_way_the_parameters_change():
     with torch.no_grad():
         acts = actor.act_one(obs.double())
         assert acts.dtype == torch.float64 and critic.q_one(obs.double(), acts, 1).dtype == torch.float64
-        torch.testing.assert_close(acts, actor(obs.double()[None])[:, 0].double())  # forward returns fp32 by design
+        torch.testing.assert_close(acts, actor(obs.double()[None])[:, 0].double())  # forward rounds its last layer through fp32
