@@ -96,7 +96,7 @@ def cmd_bench(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="python -m harness bench", description=(
         "Training-iteration and inference time of every algorithm, of Multi-TD3 and DBDDPG over N, in fp32 and bf16, "
         "beside Stable-Baselines3's TD3 and DDPG when it is installed (pip install -e '.[bench]'), and how far each "
-        "case is from this machine's floor (its matmul FLOPs at peak rate, its weight bytes at the measured read bandwidth). "
+        "case is from this machine's floor (its matmul FLOPs at the core's 256^3 matmul rate, its weight bytes at the measured read bandwidth). "
         "Prints the table and the goal ratios; writes <out>/bench.md, bench.json and figures/bench_scaling.png."))
     parser.add_argument("--env", default="halfcheetah", help="env alias or id (default: halfcheetah, HalfCheetahBulletEnv-v0)")
     parser.add_argument("--iterations", type=int, default=150, help="timed training iterations per block (default: 150)")

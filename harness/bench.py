@@ -57,13 +57,16 @@ def _best_s(fn, calls: int, blocks: int = 5) -> float:
 
 
 def floor_of(work: dict, env_step_ms: float, env_step_in_loop_ms: float, precision: str) -> dict:
-    """What no implementation of this case can beat on this core, from what it asks of the machine (`work`).
+    """An estimate of what no implementation of this case could go below on this core, from what it asks of the
+    machine (`work`).
 
     Training: the env step (measured alone, during the random warm-up; `env_step_in_loop_ms` is the same step inside
     the timed iterations, where each update has evicted the simulator's data) plus the update's matmul FLOPs at the rate this
     core reaches on a 256 x 256 x 256 matmul in the case's precision. Inference: the bytes of weights an action reads,
     at the rate this core reads a buffer that size (from L2 when it fits there, else from L3). Elementwise work,
-    autograd, the optimiser and Python are left out, so the floors are lower bounds, not targets.
+    autograd, the optimiser and Python are left out, so the floors sit below any real implementation; they are
+    estimates, not strict bounds (a larger matmul can beat the 256^3 rate; a small buffer's read includes one call's
+    overhead).
     """
     import torch
 

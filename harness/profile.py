@@ -73,22 +73,13 @@ def profile_config(cfg: dict, iterations: int, actions: int, warmup: int = 1000,
         t = time.perf_counter()
         agent.act(states[i], explore=False)  # returns a host array: includes the device-to-host copy
         infer[i] = time.perf_counter() - t
-    if ops > 0 or work:
-        from torch.profiler import profile
-
-        op_tables, profiles = {}, {}
-        for what, n, step in (("update", min(iterations, 50), lambda i: (interact(random=False), agent.update())),
-                              ("action", min(actions, 500), lambda i: agent.act(states[i], explore=False))):
-            with _fd2_silenced():  # kineto prints a 'USDT ... profiler_start/stop' line per session on fd 2
-                prof = profile(record_shapes=work, with_flops=work)
-                prof.start()
-            for i in range(n):
-                step(i)
-            with _fd2_silenced():
-                prof.stop()
-            profiles[what] = (prof, n)
-            if ops > 0:
-                op_tables[what] = top_operators(prof, n, ops)
+    op_tables, profiles = {}, {}
+    if ops > 0:  # plain sessions: recording shapes and FLOPs would inflate the operators' times
+        op_tables = {"update": top_operators(*_profiled(lambda i: (interact(random=False), agent.update()), min(iterations, 50)), ops),
+                     "action": top_operators(*_profiled(lambda i: agent.act(states[i], explore=False), min(actions, 500)), ops)}
+    if work:  # the update alone (not the iteration's action), and actions, with shapes and FLOP counts
+        profiles = {"update": _profiled(lambda i: agent.update(), min(iterations, 50), shapes=True),
+                    "action": _profiled(lambda i: agent.act(states[i], explore=False), min(actions, 500), shapes=True)}
     env.close()
     ms = lambda a: {"mean": float(a.mean() * 1e3), "std": float(a.std() * 1e3), "median": float(np.median(a) * 1e3)}  # noqa: E731
     result = {"training_ms": ms(train), "inference_ms": ms(infer), "env_step_ms": env_step_ms, "env_step_alone_ms": env_alone_ms,
@@ -111,8 +102,8 @@ def work_per_step(update_prof, updates: int, action_prof, actions: int) -> dict:
     """What one update and one action ask of the machine, from profiles taken with shapes and FLOP counts.
 
     `update_gflop`: matmul FLOPs per update as torch.profiler counts them (forward and backward). `action_weight_mb`:
-    the bytes of every matrix a greedy action multiplies by (the weight operand of each matmul; fp32, as acting runs),
-    i.e. the weights it must read at least once.
+    the bytes of every matrix a greedy action multiplies by (the second operand of each matmul: the weights, plus, for
+    DBDDPG, its K x K score product's few bytes; fp32, as acting runs), i.e. the weights it must read at least once.
     """
     flops = sum(e.flops or 0 for e in _outermost(update_prof) if e.name in _WEIGHT_OPERAND)  # the profiler also counts adds, muls
     weight_bytes = 0
@@ -124,9 +115,23 @@ def work_per_step(update_prof, updates: int, action_prof, actions: int) -> dict:
 
 
 def _outermost(prof) -> list:
-    """The profile's events minus those nested in an event of the same name (autocast re-dispatches a matmul to
+    """The profile's events minus those whose direct parent has the same name (autocast re-dispatches a matmul to
     itself, and both calls are recorded: counting both would double its FLOPs)."""
     return [e for e in prof.events() if e.cpu_parent is None or e.cpu_parent.name != e.name]
+
+
+def _profiled(step, n: int, shapes: bool = False) -> tuple:
+    """`(profile, n)` of `step(0) .. step(n - 1)` under torch.profiler (with input shapes and FLOP counts if `shapes`)."""
+    from torch.profiler import profile
+
+    with _fd2_silenced():  # kineto prints a 'USDT ... profiler_start/stop' line per session on fd 2
+        prof = profile(record_shapes=shapes, with_flops=shapes)
+        prof.start()
+    for i in range(n):
+        step(i)
+    with _fd2_silenced():
+        prof.stop()
+    return prof, n
 
 
 @contextlib.contextmanager

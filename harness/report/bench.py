@@ -87,13 +87,14 @@ def floor_lines(result: dict) -> list[str]:
         rates += f"{', ' if rates else ''}bf16 {np.median([f['gemm_gflops'] for f in f16]):.0f} GFLOP/s"
     env_alone = np.median([f["env_step_ms"] for f in (f32 or f16)])
     lines = ["", "## How close to this machine's limit", "",
-             "A floor no implementation can beat on this core, from what each case asks of it, measured in the case's own "
-             "process (round 1). Training floor = the env step alone + the update's matmul FLOPs (torch.profiler's count, "
+             "An estimate of the floor no implementation could go much below on this core, from what each case asks of it, "
+             "measured in the case's own process (round 1). Training floor = the env step alone + the update's matmul FLOPs (torch.profiler's count, "
              f"forward and backward) at the best rate this core reaches on a 256 x 256 x 256 matmul ({rates}). Inference "
              "floor = the bytes of every weight matrix a greedy action multiplies by, read at the rate this core streams a "
              "buffer that size (from L2 when it fits, else L3). Elementwise work, autograd, the optimiser and Python are left "
-             f"out, so the floors are lower bounds, not targets. The env step alone takes {env_alone:.3f} ms; inside the "
-             "training loop, after each update has evicted the simulator's data, it takes longer (last column).", "",
+             f"out, so the floors are lower bounds in practice, not targets. The env step alone takes {env_alone:.3f} ms; inside the "
+             "training loop, after each update has evicted the simulator's data, it takes longer (last column). The matmul FLOPs "
+             "are the update's alone (not the iteration's action).", "",
              "| case | matmul GFLOP / update | training floor ms | measured | x floor | weights read / action (MB) | read GB/s "
              "| inference floor ms | measured | x floor | env step in the loop ms |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
