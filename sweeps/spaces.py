@@ -25,6 +25,9 @@ class Space:
     default_pruner: str = "median"
     options: dict = field(default_factory=dict)
 
+    # the user attributes that choose a point (an enqueued beta = 0), carried when an interrupted trial is queued again
+    enqueue_attrs = ("fixed_beta",)
+
     def initial_points(self, n_trials: int) -> list[dict]:
         """Trials enqueued when the study is created: {"params": ..., "user_attrs": ...} each.
         (A grid's points are enqueued by `grid_points`, on every launch, so a grown study gets the rest.)"""

@@ -7,6 +7,8 @@
 - Killed workers: every running trial sends a heartbeat; one whose heartbeat stops is failed and re-queued
   with the same parameters (Optuna's `RetryHeartbeatStaleTrialCallback`). A launch that finds running
   trials first waits out their grace period, so it never counts a dead trial as running.
+- Ctrl-C: the stopped trial fails without an error and is not counted; the next launch queues its point again
+  (`retry_of`), so its seeds resume from their checkpoints instead of being orphaned by a fresh draw.
 - Counting: the study stops at `--trials` finished trials (complete, pruned, or failed with an error).
   A worker starts a trial only while finished + running trials are fewer than that; a trial that loses
   the race is closed at once as `surplus` and never counted.
@@ -162,8 +164,16 @@ def prepare_study(settings: SweepSettings):
         diff = sorted(k for k in stored if stored[k] != settings.identity().get(k))
         raise ConfigError(f"--study-name={settings.study_name!r}: the stored study was made with other settings ({', '.join(diff)}); "
                           "choose another --study-name or --storage")
+    from optuna.trial import TrialState
+
+    if settings.space.grid is None:  # a trial stopped by Ctrl-C failed with no error: queue its point again, once
+        trials = study.get_trials(deepcopy=False)
+        retried = {t.user_attrs.get("retry_of") for t in trials} | {t.system_attrs.get("failed_trial") for t in trials}
+        for t in trials:
+            if t.state == TrialState.FAIL and not {"error", "surplus"} & set(t.user_attrs) and t.number not in retried:
+                attrs = {k: t.user_attrs[k] for k in settings.space.enqueue_attrs if k in t.user_attrs}
+                study.enqueue_trial(t.params, user_attrs={**attrs, "retry_of": t.number})
     if settings.space.grid is not None:  # every grid point once: enqueue those no live trial holds yet
-        from optuna.trial import TrialState
 
         held = {t.params.get("n_heads") for t in study.get_trials(deepcopy=False)
                 if t.state != TrialState.FAIL or "error" in t.user_attrs}

@@ -137,12 +137,18 @@ def test_ctrl_c_stops_with_one_line_then_rerun_reaches_the_count(tmp_path):
     before = {t.number: t.value for t in load(tmp_path, "beta-hopper-smoke").trials if t.state.name == "COMPLETE"}
     assert len(before) >= 1 and "RUNNING" not in states(load(tmp_path, "beta-hopper-smoke"))  # closed, not left running
 
+    stopped = [t for t in load(tmp_path, "beta-hopper-smoke").trials if t.state.name == "FAIL"]
+    assert len(stopped) == 1 and "error" not in stopped[0].user_attrs
+
     res = run_sweep(tmp_path, *args)
     assert res.returncode == 0, res.stderr[-2000:]
-    done = {t.number: t for t in load(tmp_path, "beta-hopper-smoke").trials if t.state.name == "COMPLETE"}
+    study = load(tmp_path, "beta-hopper-smoke")
+    done = {t.number: t for t in study.trials if t.state.name == "COMPLETE"}
     assert len(done) == 3 and all(done[n].value == v for n, v in before.items())
     betas = [t.user_attrs["beta"] for t in done.values()]
     assert len(set(betas)) == len(betas)
+    retry = [t for t in done.values() if t.user_attrs.get("retry_of") == stopped[0].number]
+    assert len(retry) == 1 and retry[0].user_attrs["beta"] == stopped[0].user_attrs["beta"]  # the stopped point, again
 
 
 def test_two_workers_share_one_storage(tmp_path):
