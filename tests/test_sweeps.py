@@ -60,26 +60,31 @@ def test_beta_sweep_writes_report_and_objective_matches_evaluations(tmp_path):
     assert f"**{best.value:.1f}**" in report
 
 
+def _wait_for_complete_and_running(db: Path, proc, timeout: float = 300) -> None:
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if proc.poll() is not None:
+            pytest.fail(f"the sweep exited early ({proc.returncode})")
+        if db.exists():
+            try:
+                rows = [r[0] for r in sqlite3.connect(db, timeout=30).execute("SELECT state FROM trials ORDER BY number")]
+            except sqlite3.OperationalError:
+                rows = []
+            if rows.count("COMPLETE") >= 1 and "RUNNING" in rows:
+                time.sleep(2.0)  # inside the running trial's training
+                return
+        time.sleep(0.2)
+    pytest.fail("the sweep never had a complete and a running trial")
+
+
 def test_sigkill_mid_study_then_rerun_keeps_completed_and_reaches_count(tmp_path):
     args = ("beta", "--trials", "3", "--heartbeat", "1")
     db = tmp_path / "studies" / "beta-hopper-smoke.db"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen(sweep_cmd(tmp_path, *args), cwd=tmp_path, env=env, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 300
     try:
-        while time.time() < deadline:  # kill once one trial is complete and the next is running
-            if db.exists():
-                try:
-                    rows = [r[0] for r in sqlite3.connect(db, timeout=30).execute("SELECT state FROM trials ORDER BY number")]
-                except sqlite3.OperationalError:
-                    rows = []
-                if rows.count("COMPLETE") >= 1 and "RUNNING" in rows:
-                    time.sleep(2.0)  # inside the running trial's training
-                    break
-            time.sleep(0.2)
-        else:
-            pytest.fail("the sweep never had a complete and a running trial")
+        _wait_for_complete_and_running(db, proc)  # kill once one trial is complete and the next is running
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
@@ -98,23 +103,6 @@ def test_sigkill_mid_study_then_rerun_keeps_completed_and_reaches_count(tmp_path
     assert len(killed) == 1 and "RUNNING" not in states(study)
     retry = [t for t in done.values() if t.system_attrs.get("failed_trial") == killed[0].number]
     assert len(retry) == 1 and retry[0].user_attrs["beta"] == killed[0].user_attrs["beta"]  # re-run with its parameters
-
-
-def _wait_for_complete_and_running(db: Path, proc, timeout: float = 300) -> None:
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        if proc.poll() is not None:
-            pytest.fail(f"the sweep exited early ({proc.returncode})")
-        if db.exists():
-            try:
-                rows = [r[0] for r in sqlite3.connect(db, timeout=30).execute("SELECT state FROM trials ORDER BY number")]
-            except sqlite3.OperationalError:
-                rows = []
-            if rows.count("COMPLETE") >= 1 and "RUNNING" in rows:
-                time.sleep(2.0)  # inside the running trial's training
-                return
-        time.sleep(0.2)
-    pytest.fail("the sweep never had a complete and a running trial")
 
 
 def test_ctrl_c_stops_with_one_line_then_rerun_reaches_the_count(tmp_path):
