@@ -7,8 +7,8 @@ every case once, so a burst of load from a neighbour on a shared machine lands o
 rather than on every block of one case. A case's figure is the median of its block means; the spread is
 the min and max block mean. When `stable-baselines3` is installed its TD3 and DDPG are timed the same way
 in the same rounds (`learn` for the iterations, `predict` for the actions). Round 1 also measures each case's
-floor in its own process (`floor_of`): what no implementation could beat on this core, so that the report can
-say how close to the machine's limit each case runs.
+floor in its own process (`floor_of`): an estimate of what no implementation could go much below on this core,
+so that the report can say how close to the machine's limit each case runs.
 """
 
 from __future__ import annotations

@@ -23,7 +23,7 @@ from .envs import make_env
 def profile_config(cfg: dict, iterations: int, actions: int, warmup: int = 1000, raw: bool = False, ops: int = 0,
                    work: bool = False) -> dict:
     """Time one configuration; returns mean/std/median in milliseconds for training and inference, and the mean
-    env step inside the timed iterations (`env_step_ms`). With `raw`, every sample in seconds as `train_s` /
+    env step inside the timed iterations (`env_step_ms`) and alone, in the random warm-up (`env_step_alone_ms`). With `raw`, every sample in seconds as `train_s` /
     `infer_s`; with `ops > 0`, the `ops` costliest operators of an update and of an action under torch.profiler,
     taken after the timed blocks; with `work`, what an update and an action ask of the machine (`work_per_step`)."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
