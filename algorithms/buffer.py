@@ -61,4 +61,4 @@ class ReplayBuffer:
     def load_state_dict(self, state: dict) -> None:
         self.ptr, self.size = int(state["ptr"]), int(state["size"])
         for k, v in self._arrays.items():
-            v[: self.size] = state[k]
+            v[: self.size] = np.asarray(state[k])  # numpy, or the tensors of a weights-only checkpoint

@@ -1,8 +1,8 @@
-"""DBDDPG (Zheng et al., "Self-Adaptive Double Bootstrapped DDPG", IJCAI 2018), as reconstructed in SPEC sec. 1.
+"""DBDDPG (Zheng et al., "Self-Adaptive Double Bootstrapped DDPG", IJCAI 2018), as reconstructed here (docs/method.md, "DBDDPG").
 
 ASSUMPTION (the original method section is not available): K DDPG actor-critic pairs with shared first
-layers, each pair trained on its bootstrap subset; a self-adaptive confidence c = softmax(-e / T) over
-the critic heads, e_k an exponential moving average of head k's TD loss (this rule is ours); the executed
+layers, each pair trained on its bootstrap subset; a self-adaptive confidence c = softmax(-(e / mean(e)) / T)
+over the critic heads, e_k an exponential moving average of head k's TD loss (this rule is ours, and scale-free); the executed
 action, in training and evaluation, is argmax_k sum_j c_j Q_j(s, pi_k(s)), a K x K evaluation.
 """
 
@@ -17,9 +17,10 @@ from .config import positive, spec, unit_open_closed
 from .ddpg import DDPG, DDPGConfig
 
 RECONSTRUCTION_NOTE = (
-    "DBDDPG is a reconstruction (SPEC sec. 1): the original method section was not available. K DDPG "
+    "DBDDPG is a reconstruction: the original method section was not available. K DDPG "
     "actor-critic heads on shared first layers, each trained on its Bernoulli(p) bootstrap subset; critic "
-    "confidence c = softmax(-EMA(TD loss) / T) (our rule); executed action argmax_k sum_j c_j Q_j(s, pi_k(s)) "
+    "confidence c = softmax(-(e / mean(e)) / T), e_k the EMA of head k's TD loss (our rule, scale-free: the same c "
+    "under any reward scale); executed action argmax_k sum_j c_j Q_j(s, pi_k(s)) "
     "in training and evaluation (K x K critic evaluations per action)."
 )
 
@@ -29,7 +30,7 @@ class DBDDPGConfig(DDPGConfig):
     n_heads: int = positive("a whole number >= 1", "K, the number of actor-critic heads")
     mask_prob: float = unit_open_closed("p, the Bernoulli probability that a head trains on a transition")
     shared_layers: int = spec("exactly 1 (the shared state layer of actor and critic)", lambda v: v == 1, "shared hidden layers")
-    confidence_temperature: float = positive(doc="T in c = softmax(-e / T)")
+    confidence_temperature: float = positive(doc="T in c = softmax(-(e / mean(e)) / T)")
     confidence_ema: float = unit_open_closed("EMA rate of the per-head TD loss e_k")
 
 
@@ -50,11 +51,25 @@ class DBDDPG(DDPG):
         return (self.rng.random(self.cfg.n_heads) < self.cfg.mask_prob).astype(np.float32)
 
     def confidence(self) -> torch.Tensor:
-        """c = softmax(-e / T) over the critic heads `[K]`."""
-        return torch.softmax(-self.td_ema / self.cfg.confidence_temperature, dim=0)
+        """c = softmax(-(e / mean(e)) / T) over the critic heads `[K]`; uniform before the first update.
+
+        Dividing by the heads' mean makes the rule scale-free: TD losses are in reward-squared units, so
+        `softmax(-e / T)` would be near one-hot on an env with large rewards and near uniform on one with small
+        rewards. The ratio `e_k / mean(e)` is unchanged by any reward scale, and also by the EMA's start at 0
+        (the bias correction `1 / (1 - (1 - rate)^t)` is the same factor for every head and cancels)."""
+        scale = self.td_ema.mean()
+        if not scale > 0:
+            return torch.full_like(self.td_ema, 1.0 / self.cfg.n_heads)
+        return torch.softmax(-(self.td_ema / scale) / self.cfg.confidence_temperature, dim=0)
 
     def after_update(self, td_loss):
         self.td_ema.lerp_(td_loss, self.cfg.confidence_ema)
+
+    def train_step(self):
+        metrics = super().train_step()
+        c = self.confidence()
+        metrics.update({f"confidence_{k}": c[k] for k in range(self.cfg.n_heads)})
+        return metrics
 
     def select(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """argmax_k sum_j c_j Q_j(s, pi_k(s)) for `obs [B, S]`: one K x K critic call. Returns (k, action)."""

@@ -35,6 +35,7 @@ class TrialSpec:
     env: str
     seed: int
     config: dict = field(repr=False)
+    priority: int = 0  # trials run in (priority, listed) order: an experiment's `run_first` variants come first
 
     @property
     def run_dir(self) -> Path:
@@ -65,6 +66,10 @@ def expand(targets: list[str], budget: str, out: Path, seeds: int | None = None,
     for target in targets:
         for name in TARGETS[target]:
             exp = load_experiment(name, budget)
+            first = list(exp.get("run_first") or [])
+            unknown = [v for v in first if v not in exp.variants]
+            if unknown:
+                raise ConfigError(f"experiment {name}: run_first={unknown[0]!r}: not a variant; variants are {', '.join(exp.variants)}")
             n_seeds = seeds or int(exp.get("seeds") or OmegaConf.load(harness_config.CONF_DIR / "budget" / f"{budget}.yaml").reproduce.trials)
             for env in exp.envs:
                 for variant, overrides in exp.variants.items():
@@ -72,7 +77,8 @@ def expand(targets: list[str], budget: str, out: Path, seeds: int | None = None,
                         trial_id = f"{name}/{env}/{slug(variant)}/seed{seed}"
                         cfg = harness_config.load([*overrides, f"env={env}", f"budget={budget}", f"seed={seed}",
                                                    f"run_dir={out / 'runs' / trial_id}", "progress=false", "threads=1", *extra])
-                        specs.append(TrialSpec(trial_id, name, variant, env, seed, harness_config.to_container(cfg)))
+                        specs.append(TrialSpec(trial_id, name, variant, env, seed, harness_config.to_container(cfg),
+                                               first.index(variant) if variant in first else len(first)))
     return specs
 
 
@@ -151,7 +157,7 @@ def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", schedul
     from .isolate import in_fresh_process
 
     refuse_stale(specs)
-    todo = [s for s in specs if status_of(s) != "finished"]
+    todo = sorted((s for s in specs if status_of(s) != "finished"), key=lambda s: s.priority)  # stable: listed order within
     results = [{"trial_id": s.trial_id, "status": "finished", "error": None, "seconds": 0.0} for s in specs if s not in todo]
     todo, twins = _dedupe(specs, todo)  # the same config in two experiments (fig2 Ant N=10 = fig3 N=10) trains once
     for s in [t for t in twins if status_of(twins[t][0]) == "finished"]:

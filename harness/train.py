@@ -5,7 +5,9 @@ Run directory (the unit of truth for every report):
   evaluations.csv    step,mean_return,std_return (first row at step 0, one row per evaluation)
   metrics.csv        training losses, Q means, penalty, head, episode returns (every `log_every` steps)
   meta.json          status, git commit, package versions, machine, device, wall time (error if failed)
-  checkpoint.pt      agent + optimisers + replay buffer + every generator, at episode boundaries
+  checkpoint.pt      agent + optimisers + replay buffer + every generator, at episode boundaries, with its
+                     format and the run's config and seed (a checkpoint of another run is refused)
+  agent.pt           once finished: the networks and what rebuilds the agent (`harness.agent_file`)
   progress           the latest step (every `log_every` steps), for progress bars of other processes
 
 Determinism across interruption: a checkpoint is taken only at an episode boundary, and the training
@@ -19,6 +21,7 @@ from __future__ import annotations
 
 import csv
 import fcntl
+import sys
 import io
 import math
 import os
@@ -35,11 +38,19 @@ from omegaconf import DictConfig, OmegaConf
 import algorithms
 
 from . import provenance
+from .agent_file import CHECKPOINT_FORMAT, load_weights_only, save_agent, tensors_for_weights_only
 from .config import ConfigError, validate
 from .envs import make_env
 from .io import atomic_write, atomic_write_json, atomic_write_text
 
 EVAL_COLUMNS = ("step", "mean_return", "std_return")
+
+DIVERGENCE_FACTOR = 10.0
+DIVERGENCE_RULE = (
+    f"a run is flagged as diverged when |q_mean| (the critics' mean Q on a minibatch, logged every log_every steps) "
+    f"exceeds {DIVERGENCE_FACTOR:g} x R / (1 - gamma), R the largest |reward| seen in training so far: no true "
+    f"discounted return can exceed R / (1 - gamma), so a critic {DIVERGENCE_FACTOR:g} times past it has diverged "
+    f"even if every number is finite. The run still finishes; the flag is in the log, meta.json and the report.")
 
 
 FLUSH_DENORMAL_NOTE = (
@@ -134,26 +145,47 @@ class Trial:
         self.metrics: list[dict] = []
         self.episode_returns: list[float] = []
         self.last_checkpoint = 0
+        self.reward_abs_max = 0.0
+        self.diverged: dict | None = None  # {step, q_mean, bound} the first time DIVERGENCE_RULE fires
 
     # --- checkpoints ------------------------------------------------------------------------------
     @property
     def checkpoint_path(self) -> Path:
         return self.run_dir / "checkpoint.pt"
 
+    def identity(self) -> dict:
+        """What a checkpoint belongs to: the config keys that change results (seed included)."""
+        return _comparable(self.cfg)
+
     def save_checkpoint(self) -> None:
-        state = {"agent": self.agent.state_dict(), "step": self.step, "episode": self.episode, "wall": self.wall,
-                 "evaluations": self.evaluations, "metrics": self.metrics, "episode_returns": self.episode_returns}
+        state = {"format": CHECKPOINT_FORMAT, "identity": self.identity(),
+                 "agent": tensors_for_weights_only(self.agent.state_dict()), "step": self.step, "episode": self.episode,
+                 "wall": self.wall, "evaluations": self.evaluations, "metrics": self.metrics,
+                 "episode_returns": self.episode_returns, "reward_abs_max": self.reward_abs_max, "diverged": self.diverged}
         atomic_write(self.checkpoint_path, lambda tmp: torch.save(state, tmp))
         self.last_checkpoint = self.step
         self.env.close()
         self.env = make_env(self.env_id)  # see the module docstring: no env state crosses a checkpoint
 
     def load_checkpoint(self) -> None:
-        state = torch.load(self.checkpoint_path, map_location=self.device, weights_only=False)
-        self.agent.load_state_dict(state["agent"])
+        path = self.checkpoint_path
+        way_out = f"delete it to restart this run from step 0 (rm {path})"
+        state = load_weights_only(path, "checkpoint", way_out, self.device)
+        if state.get("format") != CHECKPOINT_FORMAT:
+            raise ConfigError(f"{path}: checkpoint format {state.get('format')!r}, this harness resumes format {CHECKPOINT_FORMAT}; {way_out}")
+        mine, theirs = self.identity(), state.get("identity") or {}
+        if theirs != mine:
+            diff = sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
+            shown = ", ".join(f"{k}={theirs.get(k)!r} (this run: {mine.get(k)!r})" for k in diff if k != "algo")
+            raise ConfigError(f"{path}: a checkpoint of another run ({shown or 'other algo settings'}); {way_out}")
+        try:
+            self.agent.load_state_dict(state["agent"])
+        except (KeyError, RuntimeError, ValueError, TypeError) as e:
+            raise ConfigError(f"{path}: does not fit this agent ({type(e).__name__}: {str(e).splitlines()[0][:100]}); {way_out}") from None
         self.step, self.episode, self.wall = state["step"], state["episode"], state["wall"]
         self.evaluations, self.metrics = state["evaluations"], state["metrics"]
         self.episode_returns = state["episode_returns"]
+        self.reward_abs_max, self.diverged = state["reward_abs_max"], state["diverged"]
         self.last_checkpoint = self.step
 
     # --- the loop ---------------------------------------------------------------------------------
@@ -180,6 +212,7 @@ class Trial:
             self.agent.store(obs, action, float(reward), next_obs, bool(terminated))
             self.step += 1
             ep_return += float(reward)
+            self.reward_abs_max = max(self.reward_abs_max, abs(float(reward)))
             if self.step > start_steps:
                 last_metrics.update(self.agent.update())
             if self.step % log_every == 0:
@@ -217,7 +250,13 @@ class Trial:
             row[key] = float(value)
             if key.endswith("loss") and not math.isfinite(row[key]):
                 raise TrialFailed(f"non-finite {key} ({row[key]}) at step {self.step}")
+        row["reward_abs_max"] = self.reward_abs_max
         self.metrics.append(row)
+        bound = DIVERGENCE_FACTOR * self.reward_abs_max / max(1e-8, 1.0 - float(self.cfg["algo"]["gamma"]))
+        if self.diverged is None and "q_mean" in row and abs(row["q_mean"]) > bound > 0:
+            self.diverged = {"step": self.step, "q_mean": row["q_mean"], "bound": bound}
+            print(f"warning: {self.run_dir}: diverged at step {self.step}: |q_mean| = {abs(row['q_mean']):.3g} > {bound:.3g} "
+                  f"= {DIVERGENCE_FACTOR:g} x max|reward| / (1 - gamma); training goes on, the run is flagged", file=sys.stderr, flush=True)
 
 
 def _progress_bar(total: int, initial: int, desc: str, enabled: bool):
@@ -275,8 +314,9 @@ def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None, on_evalua
         atomic_write_json(run_dir / "meta.json", meta)
         raise
     _write_csv(run_dir / "metrics.csv", trial.metrics, _metric_columns(trial.metrics) or ["step"])
+    save_agent(run_dir / "agent.pt", trial.agent, cfg, trial.env.observation_space, trial.env.action_space)
     meta.update(status="finished", wall_time_s=round(trial.wall, 3), steps=trial.step, episodes=trial.episode,
-                finished=datetime.now(timezone.utc).isoformat(timespec="seconds"))
+                diverged=trial.diverged, finished=datetime.now(timezone.utc).isoformat(timespec="seconds"))
     atomic_write_json(run_dir / "meta.json", meta)
     trial.checkpoint_path.unlink(missing_ok=True)  # the run is complete; its files are the record
     return run_dir

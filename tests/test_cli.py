@@ -73,7 +73,7 @@ BAD = [
     (["total_steps=ten"], "total_steps='ten': expected a whole number"),
     (["algo=td4"], "algo='td4': unknown algo; known are dbddpg, ddpg, multi_td3, td3"),
     (["env=NoSuchEnv-v9"], "env='NoSuchEnv-v9': not a registered Gymnasium id"),
-    (["budget=huge"], "budget='huge': unknown budget; known are ci, paper, reduced, smoke"),
+    (["budget=huge"], "budget='huge': unknown budget; known are ci, evidence, paper, reduced, smoke"),
     (["device=gpu"], "device='gpu': allowed is cpu, cuda, cuda:<index> or auto"),
 ]
 

@@ -214,7 +214,9 @@ def test_ddpg_target():
 def test_dbddpg_selection_uses_confidence_weighted_k_by_k():
     agent = make_agent("dbddpg", n_heads=4, confidence_temperature=0.5)
     agent.td_ema.copy_(torch.tensor([0.3, 0.1, 2.0, 0.7]))
-    c = torch.softmax(-agent.td_ema / 0.5, 0)
+    e = [0.3, 0.1, 2.0, 0.7]
+    relative = [v / (sum(e) / 4) for v in e]  # e_k / mean(e), written out
+    c = torch.softmax(-torch.tensor(relative) / 0.5, 0)
     torch.testing.assert_close(agent.confidence(), c)
     obs = torch.randn(12, agent.obs_dim) * 3
     best, actions = agent.select(obs)
@@ -439,3 +441,17 @@ def test_td3_update_is_bitwise_the_plain_reference():
     for name, net in lean.networks().items():
         for (key, a), b in zip(net.state_dict().items(), plain.networks()[name].state_dict().values()):
             assert torch.equal(a, b), f"{name}.{key}"
+
+
+def test_dbddpg_confidence_is_scale_free_and_uniform_before_any_update():
+    agent = make_agent("dbddpg", n_heads=4, confidence_temperature=1.0)
+    torch.testing.assert_close(agent.confidence(), torch.full((4,), 0.25))  # e = 0: no evidence yet
+    agent.td_ema.copy_(torch.tensor([0.3, 0.1, 2.0, 0.7]))
+    c = agent.confidence().clone()
+    assert c.max() / c.min() > 2  # the heads are told apart ...
+    for reward_scale in (1e-3, 1e3):  # ... and a reward scale s scales TD losses by s^2 and leaves c as it was
+        agent.td_ema.copy_(torch.tensor([0.3, 0.1, 2.0, 0.7]) * reward_scale**2)
+        torch.testing.assert_close(agent.confidence(), c)
+    fill(agent)
+    metrics = agent.update()  # c is logged (to metrics.csv) after each update, from the EMA that update moved
+    torch.testing.assert_close(torch.stack([metrics[f"confidence_{k}"] for k in range(4)]), agent.confidence())

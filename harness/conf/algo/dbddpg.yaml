@@ -6,5 +6,5 @@ name: dbddpg
 n_heads: 5                    # K
 mask_prob: 0.5                # p
 shared_layers: 1              # shared state layer of actor and critic (512)
-confidence_temperature: 1.0   # T in c = softmax(-e / T); our rule, see the reconstruction note
+confidence_temperature: 1.0   # T in c = softmax(-(e / mean(e)) / T): e relative to the heads' mean, so scale-free; our rule (docs/method.md)
 confidence_ema: 0.01          # EMA rate of each head's TD loss e_k

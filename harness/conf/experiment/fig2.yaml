@@ -7,3 +7,4 @@ variants:                      # label: overrides of that variant's trials
   DBDDPG (K=5): [algo=dbddpg, algo.n_heads=5]
   Multi-TD3 (N=10): [algo=multi_td3, algo.n_heads=10]
 envs: ${budget.reproduce.fig2_envs}
+run_first: [TD3, Multi-TD3 (N=10)]   # trials of these variants start first: a run cut short still answers Multi-TD3 vs TD3

@@ -1,0 +1,35 @@
+# Evidence: the largest budget that 2 cores can finish in two sittings, designed so that its reports can decide
+# something. Not the paper's scale (1M steps); every report says so. Sized with `reproduce ... --dry-run`:
+#   reproduce fig2 --budget evidence   ~4.5 core-hours  (one sitting: 2 cores, ~2.3 h, beside the tests; the estimate's
+#                                      3.8 core-h of updates plus evaluations and two trials sharing the caches)
+#   reproduce fig3 --budget evidence   ~5 core-hours    (its N=10 and DBDDPG runs are fig2's HalfCheetah twins)
+#   reproduce table1 --budget evidence  minutes
+# Each is resumable: rerun the same command after an interruption.
+name: evidence
+total_steps: 25000         # 2.5% of the paper's 1M: early learning only, but well past the warm-up (30k did not fit one sitting)
+start_steps: 2500          # warm-up = 10% of the steps (the paper: 10k of 1M = 1%); shorter would start updates on too little data
+eval_every: 2500           # 11 points per curve (steps 0, 2.5k, ..., 25k)
+eval_episodes: 5           # the mean of 5 seeded greedy episodes per point; returns vary little across episodes on these envs
+checkpoint_every: 5000
+log_every: 500
+reproduce:
+  trials: 5                  # seeds per algorithm: the fewest at which a rank test can reach p < 0.05 (3 v 3 cannot)
+  fig2_envs: [halfcheetah, hopper]   # two of the paper's four: HalfCheetah (low seed-to-seed spread) and Hopper (learns
+                                     # fastest early); Ant and Walker2D left out (two envs at 5 seeds beat four at 2)
+  fig3_env: halfcheetah      # the paper uses Ant; HalfCheetah here so that fig3's N=10 and DBDDPG are fig2's runs
+  fig3_n_variants:
+    Multi-TD3 (N=2): [algo=multi_td3, algo.n_heads=2]
+    Multi-TD3 (N=5): [algo=multi_td3, algo.n_heads=5]
+    Multi-TD3 (N=10): [algo=multi_td3, algo.n_heads=10]
+    Multi-TD3 (N=20): [algo=multi_td3, algo.n_heads=20]
+    DBDDPG (K=5): [algo=dbddpg, algo.n_heads=5]
+  fig3_beta_grid: [0.0, 1.0e-6, 1.0e-4, 1.0e-2]   # 0 and three decades; 1e-6 is the paper's value (= the N=5 run)
+  table1_env: halfcheetah
+  table1_iterations: 10000      # the paper's protocol
+  table1_actions: 10000
+  precision_env: pendulum
+  precision_seeds: 3
+sweep:                     # what `python -m sweeps` runs at this budget
+  env: halfcheetah
+  seeds: 3
+  trials: {beta: 8, n: 5}
