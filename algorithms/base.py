@@ -1,6 +1,6 @@
 """The one interface every algorithm implements, and the thin off-policy core they share.
 
-The core owns what is the same for all four algorithms (SPEC sec. 1): the replay buffer, the trial's
+The core owns what is the same for all four algorithms (docs/method.md#common-to-all-algorithms): the replay buffer, the trial's
 random generators, Gaussian exploration noise clipped to the bounds, coupled L2 regularisation and
 save/load. An algorithm is its networks, its `update` and its action selection.
 """
@@ -26,7 +26,7 @@ def _hidden_ok(v: list[int]) -> bool:
 
 @dataclasses.dataclass(frozen=True)
 class CommonConfig:
-    """Hyperparameters every algorithm has (paper Sec. 4.1; SPEC sec. 2)."""
+    """Hyperparameters every algorithm has (paper Sec. 4.1; docs/method.md#hyperparameters)."""
 
     hidden: list[int] = spec("a list of widths >= 1, e.g. [256, 256]", _hidden_ok, "hidden layer widths")
     gamma: float = spec("a number in [0, 1]", lambda v: 0 <= v <= 1, "discount factor")
@@ -111,7 +111,8 @@ def _autocast_on(device_type: str) -> bool:
 
 
 def adam(params, lr: float, l2: float) -> torch.optim.Adam:
-    """Adam on `loss + l2 * sum ||w||^2` (SPEC: coupled L2, as a Keras kernel regulariser, not AdamW).
+    """Adam on `loss + l2 * sum ||w||^2` (coupled L2, as a Keras kernel regulariser, not AdamW;
+    docs/method.md#coupled-l2-regularisation).
 
     The gradient of that term is `2 * l2 * w`, which is exactly what Adam's (coupled) `weight_decay`
     adds to each gradient before the moment estimates; tests check the equivalence.

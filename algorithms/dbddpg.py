@@ -1,4 +1,4 @@
-"""DBDDPG (Zheng et al., "Self-Adaptive Double Bootstrapped DDPG", IJCAI 2018), as reconstructed here (docs/method.md, "DBDDPG").
+"""DBDDPG (Zheng et al., "Self-Adaptive Double Bootstrapped DDPG", IJCAI 2018), as reconstructed here (docs/method.md#dbddpg).
 
 ASSUMPTION (the original method section is not available): K DDPG actor-critic pairs with shared first
 layers, each pair trained on its bootstrap subset; a self-adaptive confidence c = softmax(-(e / mean(e)) / T)
@@ -30,6 +30,10 @@ class DBDDPGConfig(DDPGConfig):
     n_heads: int = positive("a whole number >= 1", "K, the number of actor-critic heads")
     mask_prob: float = unit_open_closed("p, the Bernoulli probability that a head trains on a transition")
     shared_layers: int = spec("exactly 1 (the shared state layer of actor and critic)", lambda v: v == 1, "shared hidden layers")
+    confidence_rule: str = spec("relative or absolute", lambda v: v in ("relative", "absolute"),
+                                "relative: c = softmax(-(e / mean(e)) / T), scale-free; absolute: c = softmax(-e / T), the "
+                                "earlier rule (near one-hot or near uniform depending on the reward scale), kept so that runs "
+                                "made with it stay labelled and reproducible")
     confidence_temperature: float = positive(doc="T in c = softmax(-(e / mean(e)) / T)")
     confidence_ema: float = unit_open_closed("EMA rate of the per-head TD loss e_k")
 
@@ -57,6 +61,8 @@ class DBDDPG(DDPG):
         `softmax(-e / T)` would be near one-hot on an env with large rewards and near uniform on one with small
         rewards. The ratio `e_k / mean(e)` is unchanged by any reward scale, and also by the EMA's start at 0
         (the bias correction `1 / (1 - (1 - rate)^t)` is the same factor for every head and cancels)."""
+        if self.cfg.confidence_rule == "absolute":
+            return torch.softmax(-self.td_ema / self.cfg.confidence_temperature, dim=0)
         scale = self.td_ema.mean()
         if not scale > 0:
             return torch.full_like(self.td_ema, 1.0 / self.cfg.n_heads)

@@ -171,7 +171,7 @@ class EnsembleCritic(nn.Module):
 
 
 class LateActionCritic(nn.Module):
-    """K-head critic whose action input joins at the second layer (Lillicrap et al.; SPEC sec. 1, DBDDPG).
+    """K-head critic whose action input joins at the second layer (Lillicrap et al.; docs/method.md#dbddpg).
 
     A shared state layer `S -> hidden[0]` feeds K heads `[features(s), a] -> hidden[1:] -> 1`.
     `forward(obs [B, S], act)`: with `act [K, B, A]` head k scores its own action (`-> [K, B]`); with

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
-from algorithms.config import ConfigError
+from algorithms.config import ConfigError, OneLineParser
 
 TRAIN_HELP = """\
 Train one trial. Arguments are Hydra overrides (key=value):
@@ -19,7 +20,7 @@ Show the resolved config without training: python -m harness train --cfg ...
 
 
 def cmd_train(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="python -m harness train", description=TRAIN_HELP,
+    parser = OneLineParser(prog="python -m harness train", description=TRAIN_HELP,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--cfg", action="store_true", help="print the resolved config and exit")
     parser.add_argument("overrides", nargs="*", help="key=value overrides")
@@ -32,16 +33,20 @@ def cmd_train(argv: list[str]) -> int:
     if args.cfg:
         print(OmegaConf.to_yaml(cfg, resolve=True), end="")
         return 0
-    from .train import run_trial
+    from .train import TrialFailed, run_trial
 
-    run_dir = run_trial(cfg)
+    try:
+        run_dir = run_trial(cfg)
+    except TrialFailed as e:  # recorded in the run's meta.json; a traceback would add nothing
+        print(f"error: trial failed: {e} (recorded in {cfg.run_dir or 'its run dir'}/meta.json)", file=sys.stderr)
+        return 1
     print(f"run written to {run_dir}")
     return 0
 
 
 REPRODUCE_HELP = """\
 Regenerate the paper's figures and table as reports/<name>.md with PNG figures.
-  fig2    return curves of DDPG, TD3, DBDDPG, Multi-TD3 (SPEC sec. 3)
+  fig2    return curves of DDPG, TD3, DBDDPG, Multi-TD3 (docs/method.md#fig-2)
   fig3    Multi-TD3's N ablation and beta curve on Ant
   table1  training and inference time, normalised by Multi-TD3 N=5
   all     all of the above
@@ -51,13 +56,14 @@ unfinished ones from their last checkpoint. Budgets: smoke, ci (default), reduce
 
 
 def cmd_reproduce(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="python -m harness reproduce", description=REPRODUCE_HELP,
+    parser = OneLineParser(prog="python -m harness reproduce", description=REPRODUCE_HELP,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("target", choices=["fig2", "fig3", "table1", "all", "precision"],
                         help="all = fig2 + fig3 + table1; precision = bf16 against fp32 returns (not in all)")
-    parser.add_argument("--budget", default="ci", help="smoke | ci | reduced | paper (default: ci)")
+    parser.add_argument("--budget", default="ci", help="smoke | ci | reduced | evidence | paper (default: ci)")
     parser.add_argument("--jobs", type=int, default=None, help="parallel trials (default: number of cores)")
-    parser.add_argument("--out", default="reports", help="output folder for reports, figures and runs/ (default: reports)")
+    parser.add_argument("--out", default=None, help="output folder for reports, figures and runs/ (default: results/<budget>, "
+                        "git-ignored; the committed results are reports/<budget>, written only when named here)")
     parser.add_argument("--backend", default="loky", choices=["loky", "dask"], help="joblib backend (default: loky, local processes)")
     parser.add_argument("--scheduler", default=None, help="Dask scheduler address (with --backend dask; default: a local cluster)")
     parser.add_argument("--seeds", type=int, default=None, help="trials per variant (default: the budget's)")
@@ -71,7 +77,7 @@ def cmd_reproduce(argv: list[str]) -> int:
 
 
 def cmd_profile(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="python -m harness profile",
+    parser = OneLineParser(prog="python -m harness profile",
                                      description="Table 1 protocol for one configuration: ms per training iteration "
                                                  "(env step + update) and per greedy action, mean / std / median.")
     parser.add_argument("--iterations", type=int, default=10000, help="timed training iterations (paper: 10,000)")
@@ -93,7 +99,7 @@ def cmd_profile(argv: list[str]) -> int:
 
 
 def cmd_bench(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="python -m harness bench", description=(
+    parser = OneLineParser(prog="python -m harness bench", description=(
         "Training-iteration and inference time of every algorithm, of Multi-TD3 and DBDDPG over N, in fp32 and bf16, "
         "beside Stable-Baselines3's TD3 and DDPG when it is installed (pip install -e '.[bench]'), and how far each "
         "case is from this machine's floor (its matmul FLOPs at the core's 256^3 matmul rate, its weight bytes at the measured read bandwidth). "
@@ -111,9 +117,13 @@ def cmd_bench(argv: list[str]) -> int:
     parser.add_argument("--ops", type=int, default=0, metavar="K",
                         help="also print each case's K costliest operators per update and per action (torch.profiler, "
                              "after the timed blocks; default: 0, none)")
-    parser.add_argument("--out", default="reports", help="folder of bench.md, bench.json, figures/ (default: reports)")
+    parser.add_argument("--out", default="results/bench", help="folder of bench.md, bench.json, figures/ (default: results/bench, "
+                        "git-ignored; the committed table is reports/bench)")
     parser.add_argument("overrides", nargs="*", help="extra key=value overrides for every case")
     args = parser.parse_intermixed_args(argv)
+    from . import layout
+
+    layout.check_out(Path(args.out), "bench")  # before minutes of timing
     from .bench import run_bench
 
     return run_bench(args)

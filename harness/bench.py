@@ -196,12 +196,14 @@ def run_bench(args) -> int:
               "threads": args.threads, "device": args.device, "sb3": sb3, "commit": provenance.git_commit(),
               "versions": provenance.versions(), "machine": provenance.machine(args.device), "cpu": provenance.cpu_model(),
               "wall_time_s": time.perf_counter() - t0}
-    out = Path(args.out)
+    from . import layout
+
+    out = layout.claim_out(Path(args.out), "bench")
     atomic_write_json(out / "bench.json", result)
     from .report.bench import bench_report, ratio_lines
 
     print("\n".join(ratio_lines(result)))
     path = bench_report(result, out)
-    print(f"wrote {path}")
+    print(f"report written: {path}")
     return 0
 

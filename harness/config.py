@@ -26,7 +26,7 @@ GROUPS = ("algo", "env", "budget")
 class RunConfig:
     """Run-level keys of `conf/config.yaml` and the rules they obey."""
 
-    seed: int = spec("a whole number >= 0", lambda v: v >= 0)
+    seed: int = spec("a whole number in [0, 2^32)", lambda v: 0 <= v < 2**32)
     run_dir: str = spec("a path")
     total_steps: int = positive("a whole number >= 1")
     start_steps: int = spec("a whole number >= 0", lambda v: v >= 0)
@@ -114,10 +114,17 @@ def validate(cfg: DictConfig) -> None:
     if run.get("run_dir") is None:
         run["run_dir"] = ""
     from_mapping(RunConfig, run, prefix="", exclude=())
-    algorithms.make_config(container["algo"]["name"], container["algo"])
-    from .envs import check_env_id
+    from .outside import OUTSIDE_ALGOS, check_config  # lazy: harness.outside imports harness.train, which imports this module
+
+    name = container["algo"]["name"]
+    if name in OUTSIDE_ALGOS:
+        check_config(container["algo"])
+    else:
+        algorithms.make_config(name, container["algo"])
+    from .envs import check_env_id, check_env_spaces
 
     check_env_id(container["env"]["id"])
+    check_env_spaces(container["env"]["id"])
 
 
 def to_container(cfg: DictConfig) -> dict:

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import contextlib
 import difflib
+import functools
 import importlib
 import os
 import sys
 
 import gymnasium as gym
+import numpy as np
 
 from algorithms.config import ConfigError
 
@@ -51,6 +53,20 @@ def check_env_id(env_id: str) -> None:
         hint = (f"; did you mean {', '.join(close)}?" if close
                 else "; use an alias (halfcheetah, ant, walker2d, hopper, pendulum) or a registered Gymnasium id")
         raise ConfigError(f"env={env_id!r}: not a registered Gymnasium id{hint}")
+
+
+@functools.cache
+def check_env_spaces(env_id: str) -> None:
+    """Fail before any work when `env_id` is not continuous control: every algorithm here needs flat, bounded Box spaces."""
+    env = make_env(env_id)
+    obs, act = env.observation_space, env.action_space
+    env.close()
+    if not isinstance(act, gym.spaces.Box) or len(act.shape) != 1:
+        raise ConfigError(f"env={env_id!r}: its action space is {act}; allowed are envs with a flat Box action space (continuous control)")
+    if not (np.all(np.isfinite(act.low)) and np.all(np.isfinite(act.high))):
+        raise ConfigError(f"env={env_id!r}: its action bounds are not finite ({act}); allowed are bounded Box action spaces")
+    if not isinstance(obs, gym.spaces.Box) or len(obs.shape) != 1:
+        raise ConfigError(f"env={env_id!r}: its observation space is {obs}; allowed are envs with a flat Box observation space")
 
 
 def make_env(env_id: str) -> gym.Env:

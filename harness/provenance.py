@@ -9,7 +9,7 @@ import subprocess
 from pathlib import Path
 
 PACKAGES = ("torch", "numpy", "gymnasium", "pybullet", "pybullet_envs_gymnasium", "mujoco", "hydra-core",
-            "omegaconf", "joblib", "optuna", "pandas", "matplotlib")
+            "omegaconf", "joblib", "optuna", "pandas", "matplotlib", "stable-baselines3")
 
 
 def git_commit() -> str:

@@ -9,10 +9,13 @@ import sys
 import time
 from pathlib import Path
 
+from . import config as harness_config
 from . import report
 from .config import ConfigError
 from .io import atomic_write_json
 from .runner import TARGETS, expand, load_experiment, refuse_stale, run_trials, slug, status_of
+from .outside import OUTSIDE_ALGOS
+from .train import resolve_device
 
 
 def _table1_specs(budget: str, out: Path, extra: list[str]) -> dict[str, dict]:
@@ -66,8 +69,27 @@ def estimate_seconds(specs, probe_iterations: int = 40) -> dict[tuple[str, str],
         key = (s.variant, s.env)
         if key not in costs:
             cfg = {**s.config, "algo": {**s.config["algo"], "buffer_size": 5000}}
-            costs[key] = profile_config(cfg, probe_iterations, 1, warmup=300)["training_ms"]["median"] / 1e3
+            if cfg["algo"]["name"] in OUTSIDE_ALGOS:
+                costs[key] = outside_seconds_per_step(cfg, probe_iterations)
+            else:
+                costs[key] = profile_config(cfg, probe_iterations, 1, warmup=300)["training_ms"]["median"] / 1e3
     return costs
+
+
+def outside_seconds_per_step(cfg: dict, iterations: int, warmup: int = 300) -> float:
+    """An outside library's training step (env step + update), timed over `iterations` steps after `warmup`."""
+    import torch
+
+    from .envs import make_env
+    from .outside import build_model
+
+    torch.set_num_threads(1)
+    torch.set_flush_denormal(True)
+    model = build_model(cfg["algo"], make_env(cfg["env"]["id"]), int(cfg["seed"]), learning_starts=warmup // 2)
+    model.learn(warmup)
+    t0 = time.perf_counter()
+    model.learn(iterations, reset_num_timesteps=False)
+    return (time.perf_counter() - t0) / iterations
 
 
 def reproduce(args) -> int:
@@ -75,9 +97,17 @@ def reproduce(args) -> int:
         raise ConfigError(f"--jobs={args.jobs}: allowed is a whole number >= 1")
     if args.seeds is not None and args.seeds < 1:
         raise ConfigError(f"--seeds={args.seeds}: allowed is a whole number >= 1")
-    out, jobs = Path(args.out), args.jobs or os.cpu_count() or 1
+    from . import layout
+
+    jobs = args.jobs or os.cpu_count() or 1
+    if args.budget not in harness_config.group_options("budget"):
+        raise ConfigError(f"--budget={args.budget!r}: unknown budget; known are {', '.join(harness_config.group_options('budget'))}")
+    out = Path(args.out) if args.out else layout.default_out(args.budget)
+    layout.check_out(out, args.budget)
     targets = [args.target]
     specs = expand(targets, args.budget, out, args.seeds, args.overrides)  # composes and validates every trial
+    for device in sorted({s.config["device"] for s in specs}):
+        resolve_device(device)  # device=cuda without a GPU: one line now, not one failure per trial
     do_table1 = args.target in ("table1", "all")
     if do_table1:
         _table1_specs(args.budget, out, args.overrides)  # validate before any work
@@ -91,13 +121,19 @@ def reproduce(args) -> int:
             print(f"  {s.trial_id:60s} {status_of(s):10s} ~{sec / 60:6.1f} min")
         if do_table1:
             print("  + table1 profiles (sequential)")
-        print(f"estimated wall time: ~{total / jobs / 60:.1f} min for the trials (measured per-iteration cost x steps / jobs)")
+        print(f"estimated wall time: ~{total / jobs / 60:.1f} min for the trials (measured per-iteration cost x steps / jobs; "
+              f"evaluations add ~10-20%)")
+        load = os.getloadavg()[0]
+        if load > 0.5:
+            print(f"note: measured with a load average of {load:.1f} on {os.cpu_count()} cores: other work slowed the probe, "
+                  "so the estimate is high", flush=True)
         return 0
 
     if not args.report_only:  # before any work: never mix in, or overwrite, runs of another config
         refuse_stale(specs)
         if do_table1:
             run_table1(args.budget, out, args.overrides, report_only=True)
+        layout.claim_out(out, args.budget)
     t0 = time.perf_counter()
     results = [] if args.report_only else run_trials(specs, jobs, args.backend, args.scheduler)
     profiles = run_table1(args.budget, out, args.overrides, args.report_only) if do_table1 else {}
@@ -123,5 +159,5 @@ def reproduce(args) -> int:
     failed = [r for r in results if r["status"] != "finished"]
     for r in failed:
         print(f"FAILED {r['trial_id']}: {r['error']}", file=sys.stderr)
-    print("wrote " + ", ".join(str(p) for p in written))
+    print("report written: " + ", ".join(str(p) for p in written), flush=True)
     return 1 if failed else 0

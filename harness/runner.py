@@ -36,6 +36,7 @@ class TrialSpec:
     seed: int
     config: dict = field(repr=False)
     priority: int = 0  # trials run in (priority, listed) order: an experiment's `run_first` variants come first
+    launcher_pid: int | None = None  # the process that dispatched this trial (its workers exit when it dies)
 
     @property
     def run_dir(self) -> Path:
@@ -53,6 +54,8 @@ def load_experiment(name: str, budget: str) -> DictConfig:
     merged = OmegaConf.merge({"budget": bud}, {"experiment": exp})
     exp = merged.experiment
     OmegaConf.resolve(merged)
+    if exp.get("outside"):  # outside references of this budget (SB3's TD3), drawn beside ours
+        exp.variants = {**exp.variants, **exp.outside}
     if "beta_grid" in exp:  # one variant per grid point
         exp.variants = {f"beta={b:g}": [*exp.base, f"algo.beta={b}"] for b in exp.beta_grid}
     return exp
@@ -71,8 +74,15 @@ def expand(targets: list[str], budget: str, out: Path, seeds: int | None = None,
             if unknown:
                 raise ConfigError(f"experiment {name}: run_first={unknown[0]!r}: not a variant; variants are {', '.join(exp.variants)}")
             n_seeds = seeds or int(exp.get("seeds") or OmegaConf.load(harness_config.CONF_DIR / "budget" / f"{budget}.yaml").reproduce.trials)
+            only = exp.get("variants_on") or {}
+            for env_name, labels in only.items():
+                bad = [v for v in labels if v not in exp.variants]
+                if bad:
+                    raise ConfigError(f"experiment {name}: variants_on.{env_name}={bad[0]!r}: not a variant; variants are {', '.join(exp.variants)}")
             for env in exp.envs:
                 for variant, overrides in exp.variants.items():
+                    if env in only and variant not in only[env]:
+                        continue
                     for seed in range(n_seeds):
                         trial_id = f"{name}/{env}/{slug(variant)}/seed{seed}"
                         cfg = harness_config.load([*overrides, f"env={env}", f"budget={budget}", f"seed={seed}",
@@ -85,8 +95,10 @@ def expand(targets: list[str], budget: str, out: Path, seeds: int | None = None,
 def _run_one(spec: TrialSpec) -> dict:
     """Worker body: one trial in its own process, one torch thread; never raises."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    from .isolate import exit_with_parent
     from .train import read_meta, run_trial
 
+    exit_with_parent(spec.launcher_pid)
     t0 = time.perf_counter()
     try:
         run_trial(spec.config, progress=False)
@@ -99,19 +111,18 @@ def _run_one(spec: TrialSpec) -> dict:
 
 
 def status_of(spec: TrialSpec) -> str:
-    """new | finished | resumable | restart | stale (the run directory holds a run with another config)."""
-    import yaml
-
-    from .train import _comparable, read_meta
+    """new | finished | broken (says finished, files are not whole: trained again) | resumable | restart |
+    stale (the run directory holds a run with another config)."""
+    from .train import _comparable, finished_files_problem, read_config, read_meta
 
     meta = read_meta(spec.run_dir)
     if meta is None:
         return "new"
-    stored = spec.run_dir / "config.yaml"
-    if stored.exists() and _comparable(yaml.safe_load(stored.read_text())) != _comparable(spec.config):
+    stored = read_config(spec.run_dir)
+    if stored is not None and _comparable(stored) != _comparable(spec.config):
         return "stale"
     if meta.get("status") == "finished":
-        return "finished"
+        return "broken" if finished_files_problem(spec.run_dir, int(spec.config["total_steps"])) else "finished"
     return "resumable" if (spec.run_dir / "checkpoint.pt").exists() else "restart"
 
 
@@ -160,6 +171,8 @@ def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", schedul
     todo = sorted((s for s in specs if status_of(s) != "finished"), key=lambda s: s.priority)  # stable: listed order within
     results = [{"trial_id": s.trial_id, "status": "finished", "error": None, "seconds": 0.0} for s in specs if s not in todo]
     todo, twins = _dedupe(specs, todo)  # the same config in two experiments (fig2 Ant N=10 = fig3 N=10) trains once
+    for s in todo:
+        s.launcher_pid = os.getpid()
     for s in [t for t in twins if status_of(twins[t][0]) == "finished"]:
         results.append(_copy_twin(*twins.pop(s)))
     if not todo:

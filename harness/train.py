@@ -21,10 +21,10 @@ from __future__ import annotations
 
 import csv
 import fcntl
-import sys
 import io
 import math
 import os
+import sys
 import time
 from collections.abc import Mapping
 from datetime import datetime, timezone
@@ -120,11 +120,58 @@ def _metric_columns(rows: list[dict]) -> list[str]:
     return list(cols)
 
 
+def _fresh_start_hint(run_dir: Path) -> str:
+    return f"delete the run dir to start it afresh (rm -r {run_dir})"
+
+
 def read_meta(run_dir: Path) -> dict | None:
+    """`meta.json` of a run dir, None if there is none; an unreadable one is one line naming the file and the way out."""
     import json
 
     path = Path(run_dir) / "meta.json"
-    return json.loads(path.read_text()) if path.exists() else None
+    try:
+        meta = json.loads(path.read_text())
+    except (FileNotFoundError, NotADirectoryError):
+        return None
+    except (OSError, ValueError) as e:
+        raise ConfigError(f"{path}: unreadable ({type(e).__name__}: {str(e).splitlines()[0][:80]}); {_fresh_start_hint(run_dir)}") from None
+    if not isinstance(meta, dict):
+        raise ConfigError(f"{path}: not a run's meta.json (holds a {type(meta).__name__}); {_fresh_start_hint(run_dir)}")
+    return meta
+
+
+def read_config(run_dir: Path) -> dict | None:
+    """`config.yaml` of a run dir, None if there is none; an unreadable one is one line naming the file and the way out."""
+    path = Path(run_dir) / "config.yaml"
+    try:
+        cfg = yaml.safe_load(path.read_text())
+    except (FileNotFoundError, NotADirectoryError):
+        return None
+    except (OSError, yaml.YAMLError) as e:
+        raise ConfigError(f"{path}: unreadable ({type(e).__name__}: {str(e).splitlines()[0][:80]}); {_fresh_start_hint(run_dir)}") from None
+    if not isinstance(cfg, dict):
+        raise ConfigError(f"{path}: not a run's config.yaml (holds a {type(cfg).__name__}); {_fresh_start_hint(run_dir)}")
+    return cfg
+
+
+def finished_files_problem(run_dir: Path, total_steps: int) -> str | None:
+    """Why a run that says `finished` cannot be counted as finished (None if its files are whole): its evaluations
+    must parse and reach `total_steps`, and its metrics must be there."""
+    ev_path = Path(run_dir) / "evaluations.csv"
+    try:
+        lines = ev_path.read_text().strip().splitlines()
+        header, last = lines[0].split(","), lines[-1].split(",")
+        if header[: len(EVAL_COLUMNS)] != list(EVAL_COLUMNS) or len(lines) < 2:
+            return f"{ev_path.name} has no evaluations"
+        if int(float(last[0])) != int(total_steps) or not all(math.isfinite(float(v)) for v in last[1:3]):
+            return f"{ev_path.name} ends at step {last[0]}, not {total_steps}"
+    except FileNotFoundError:
+        return f"{ev_path.name} is missing"
+    except (OSError, ValueError, IndexError):
+        return f"{ev_path.name} is unreadable"
+    if not (Path(run_dir) / "metrics.csv").is_file():
+        return "metrics.csv is missing"
+    return None
 
 
 class Trial:
@@ -280,22 +327,47 @@ def run_trial(cfg: DictConfig | Mapping, progress: bool | None = None, on_evalua
         cfg = OmegaConf.to_container(cfg, resolve=True)
     run_dir = Path(cfg["run_dir"]) if cfg.get("run_dir") else default_run_dir(cfg)
     cfg = {**cfg, "run_dir": str(run_dir)}
-    run_dir.mkdir(parents=True, exist_ok=True)
-    with open(run_dir / ".lock", "w") as lock:  # one writer per run directory: a rerun waits for an orphaned worker
-        fcntl.flock(lock, fcntl.LOCK_EX)
+    resolve_device(cfg["device"])  # every check that needs no file comes before the first file is written
+    if run_dir.exists() and not run_dir.is_dir():
+        raise ConfigError(f"run_dir={str(run_dir)!r}: is a file, not a folder; choose another run_dir")
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        lock = open(run_dir / ".lock", "a+")
+    except OSError as e:
+        raise ConfigError(f"run_dir={str(run_dir)!r}: cannot write there ({e.strerror}); choose another run_dir") from None
+    with lock:  # one writer per run directory: a rerun waits for an orphaned worker
+        _acquire(lock, run_dir)
         return _run_trial_locked(cfg, run_dir, progress, on_evaluation)
+
+
+def _acquire(lock, run_dir: Path) -> None:
+    """The run dir's lock; says once, naming the holder's pid, when it has to wait for it."""
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        lock.seek(0)
+        holder = lock.read().strip() or "unknown"
+        print(f"waiting for {run_dir}: pid {holder} is training it (its lock is freed when it ends)", file=sys.stderr, flush=True)
+        fcntl.flock(lock, fcntl.LOCK_EX)
+    lock.seek(0)
+    lock.truncate()
+    lock.write(f"{os.getpid()}\n")
+    lock.flush()
 
 
 def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None, on_evaluation) -> Path:
     config_text = yaml.safe_dump(cfg, sort_keys=False)
     existing = run_dir / "config.yaml"
-    if existing.exists():
-        old = yaml.safe_load(existing.read_text())
+    old = read_config(run_dir)
+    if old is not None:
         if _comparable(old) != _comparable(cfg):
             raise ConfigError(f"run_dir={str(run_dir)!r}: holds a run with a different config; choose another run_dir or delete it")
         meta = read_meta(run_dir)
         if meta and meta.get("status") == "finished":
-            return run_dir
+            problem = finished_files_problem(run_dir, int(cfg["total_steps"]))
+            if problem is None:
+                return run_dir
+            print(f"warning: {run_dir} says finished but {problem}: training it again from step 0", file=sys.stderr, flush=True)
     atomic_write_text(existing, config_text)
     device = resolve_device(cfg["device"])
     meta = {"status": "running", "seed": cfg["seed"], "algo": cfg["algo"]["name"], "env": cfg["env"]["id"],
@@ -305,7 +377,10 @@ def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None, on_evalua
     atomic_write_json(run_dir / "meta.json", meta)
     trial = None
     try:
-        trial = Trial(cfg, run_dir, cfg["progress"] if progress is None else progress, on_evaluation)
+        from .outside import OUTSIDE_ALGOS, SB3Trial  # lazy: outside imports this module
+
+        trial_class = SB3Trial if cfg["algo"]["name"] in OUTSIDE_ALGOS else Trial
+        trial = trial_class(cfg, run_dir, cfg["progress"] if progress is None else progress, on_evaluation)
         trial.run()
     except BaseException as e:
         status = {KeyboardInterrupt: "interrupted", TrialStopped: "stopped"}.get(type(e), "failed")
@@ -314,7 +389,10 @@ def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None, on_evalua
         atomic_write_json(run_dir / "meta.json", meta)
         raise
     _write_csv(run_dir / "metrics.csv", trial.metrics, _metric_columns(trial.metrics) or ["step"])
-    save_agent(run_dir / "agent.pt", trial.agent, cfg, trial.env.observation_space, trial.env.action_space)
+    if isinstance(trial, Trial):
+        save_agent(run_dir / "agent.pt", trial.agent, cfg, trial.env.observation_space, trial.env.action_space)
+    else:
+        trial.save_model()  # an outside library's agent: its own file format (sb3_model.zip), not agent.pt
     meta.update(status="finished", wall_time_s=round(trial.wall, 3), steps=trial.step, episodes=trial.episode,
                 diverged=trial.diverged, finished=datetime.now(timezone.utc).isoformat(timespec="seconds"))
     atomic_write_json(run_dir / "meta.json", meta)

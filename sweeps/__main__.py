@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
 import time
 from pathlib import Path
 
-from algorithms.config import ConfigError
+from algorithms.config import ConfigError, OneLineParser
 
 HELP = """\
 Optuna sweeps of the paper's two new hyperparameters (objective: the Fig. 3 metric, the mean of the last
@@ -26,26 +27,27 @@ Examples:
   python -m sweeps beta --budget smoke
   python -m sweeps n --budget reduced --workers 2
   python -m sweeps beta --storage postgresql://me@db/sweeps --workers 4   # on each of several machines
-  optuna-dashboard sqlite:///sweeps/studies/beta-ant-reduced.db          # watch it
+  optuna-dashboard sqlite:///results/reduced/studies/beta-ant-reduced.db   # watch it
 """
 
 
 def parse(argv: list[str]) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m sweeps", description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = OneLineParser(prog="python -m sweeps", description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("sweep", help="beta | n")
-    p.add_argument("--budget", default="reduced", help="smoke | ci | reduced | paper (default: reduced)")
+    p.add_argument("--budget", default="reduced", help="smoke | ci | reduced | evidence | paper (default: reduced)")
     p.add_argument("--env", default=None, help="env alias or id (default: the budget's sweep env, Ant)")
     p.add_argument("--trials", type=int, default=None, help="finished Optuna trials to reach (default: the budget's)")
     p.add_argument("--seeds", type=int, default=None, help="seeds per trial (default: the budget's)")
     p.add_argument("--workers", type=int, default=1, help="worker processes on this machine (default: 1)")
     p.add_argument("--storage", default=None, help="RDB URL (default: sqlite:///<studies>/<study>.db)")
-    p.add_argument("--studies", default="sweeps/studies", help="folder of SQLite studies and their trial runs (default: sweeps/studies)")
+    p.add_argument("--studies", default=None, help="folder of SQLite studies and their trial runs (default: <out>/studies)")
     p.add_argument("--study-name", default=None, help="default: <sweep>-<env>-<budget>")
     p.add_argument("--pruner", default=None, help="median | none (default: median for beta, none for the n grid)")
     p.add_argument("--beta-range", nargs=2, type=float, default=None, metavar=("LOW", "HIGH"), help="beta sweep only (default: 1e-9 1e-2)")
     p.add_argument("--sampler-seed", type=int, default=0, help="seed of the TPE sampler (each worker launch draws from (seed, worker, trials so far))")
     p.add_argument("--heartbeat", type=int, default=10, help="seconds between trial heartbeats; a trial silent for twice this is retried")
-    p.add_argument("--out", default="reports", help="folder of the report sweep_<name>.md, figures/ and sweeps/<study>.csv (default: reports)")
+    p.add_argument("--out", default=None, help="folder of the report sweep_<name>.md, figures/ and sweeps/<study>.csv (default: "
+                   "results/<budget>, git-ignored; the committed results are reports/<budget>, written only when named here)")
     p.add_argument("--report-only", action="store_true", help="rewrite the report from the stored study, run nothing")
     p.add_argument("overrides", nargs="*", help="extra key=value overrides for every run (e.g. device=cuda)")
     return p.parse_intermixed_args(argv)
@@ -78,6 +80,14 @@ def settings_from(args: argparse.Namespace):
     pruner = args.pruner or space.default_pruner
     if pruner not in ("median", "none"):
         raise ConfigError(f"--pruner={pruner!r}: allowed are median, none")
+    if not (0 <= args.sampler_seed < 2**32):
+        raise ConfigError(f"--sampler-seed={args.sampler_seed}: allowed is a whole number in [0, 2^32)")
+    from harness import layout
+
+    args.out = args.out or str(layout.default_out(args.budget))
+    args.studies = args.studies or str(Path(args.out) / "studies")
+    layout.check_out(Path(args.out), args.budget)
+    layout.check_out(Path(args.studies), args.budget, "--studies")
     env = args.env or str(plan.env)
     harness_config.load([*space.base, f"env={env}", f"budget={args.budget}", *args.overrides])  # checks env and overrides
     name = args.study_name or f"{args.sweep}-{env}-{args.budget}"
@@ -98,20 +108,24 @@ def run(args: argparse.Namespace) -> int:
     if args.report_only:
         study = open_study(settings, create=False)
     else:
+        from harness import layout
+
+        layout.claim_out(Path(args.out), settings.budget)
+        layout.claim_out(Path(settings.studies_dir), settings.budget, "--studies")
         study = prepare_study(settings)
         wait_for_stale(study, settings)
         print(f"sweep {settings.sweep}: study {settings.study_name!r} at {settings.storage}; {settings.trials} trials x "
               f"{settings.seeds} seed(s) on {settings.env} ({settings.budget} budget), {settings.workers} worker(s)", flush=True)
         from joblib import Parallel, delayed
 
-        Parallel(n_jobs=settings.workers, backend="loky")(delayed(worker)(settings, k) for k in range(settings.workers))
+        Parallel(n_jobs=settings.workers, backend="loky")(delayed(worker)(settings, k, os.getpid()) for k in range(settings.workers))
     run_info = {"device": "cpu", "jobs": settings.workers, "wall_time_s": time.perf_counter() - t0,
                 "command": "python -m sweeps " + shlex.join(sys.argv[1:])}
     if args.report_only:  # nothing ran: the report says so instead of a wall time
         del run_info["wall_time_s"]
     path = write_report(study, settings, Path(args.out), run_info)
     failed = [t.number for t in study.get_trials(deepcopy=False) if t.state.name == "FAIL" and "error" in t.user_attrs]
-    print(f"wrote {path}" + (f"; failed trials: {failed}" if failed else ""))
+    print(f"report written: {path}" + (f"; failed trials: {failed}" if failed else ""))
     return 1 if failed else 0
 
 

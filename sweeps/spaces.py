@@ -56,8 +56,8 @@ class Space:
 def get_space(name: str, beta_range: tuple[float, float] | None = None) -> Space:
     if name == "beta":
         low, high = beta_range or BETA_RANGE
-        if not (0 < low < high):
-            raise ConfigError(f"--beta-range={low:g} {high:g}: allowed is 0 < low < high (a log-uniform range; beta = 0 is always tried first)")
+        if not (0 < low < high < float("inf")):
+            raise ConfigError(f"--beta-range={low:g} {high:g}: allowed is 0 < low < high < inf (a log-uniform range; beta = 0 is always tried first)")
         return Space("beta", "Potential penalty beta (Multi-TD3, N = 5)", "beta", ("algo=multi_td3", "algo.n_heads=5"),
                      options={"beta_range": (float(low), float(high))})
     if name == "n":

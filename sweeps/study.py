@@ -287,9 +287,12 @@ def objective(trial, settings: SweepSettings) -> float:
     return result
 
 
-def worker(settings: SweepSettings, worker_id: int) -> int:
+def worker(settings: SweepSettings, worker_id: int, launcher_pid: int | None = None) -> int:
     """One process: run trials until the study has `settings.trials` finished ones. Returns trials run here."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    from harness.isolate import exit_with_parent
+
+    exit_with_parent(launcher_pid)  # a killed sweep leaves no worker behind (its trial is retried on the next launch)
     import dataclasses
 
     import numpy as np

@@ -71,7 +71,7 @@ BAD = [
     (["algo=multi_td3", "algo.betta=1"], "algo.betta: unknown key; did you mean algo.beta?"),
     (["total_stpes=10"], "total_stpes: unknown key; did you mean total_steps?"),
     (["total_steps=ten"], "total_steps='ten': expected a whole number"),
-    (["algo=td4"], "algo='td4': unknown algo; known are dbddpg, ddpg, multi_td3, td3"),
+    (["algo=td4"], "algo='td4': unknown algo; known are dbddpg, ddpg, multi_td3, sb3_td3, td3"),
     (["env=NoSuchEnv-v9"], "env='NoSuchEnv-v9': not a registered Gymnasium id"),
     (["budget=huge"], "budget='huge': unknown budget; known are ci, evidence, paper, reduced, smoke"),
     (["device=gpu"], "device='gpu': allowed is cpu, cuda, cuda:<index> or auto"),

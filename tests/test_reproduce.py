@@ -20,6 +20,7 @@ from harness import report
 from harness.io import atomic_write_text
 from harness.report.stats import bootstrap_ci, iqm
 from harness.runner import TrialSpec, expand, run_trials
+from tests.conftest import default_sigint
 
 REPO = Path(__file__).resolve().parent.parent
 SMALL = ["algo.hidden=[32,32]", "algo.buffer_size=5000", "progress=false", "eval_episodes=1"]
@@ -27,7 +28,7 @@ SMALL = ["algo.hidden=[32,32]", "algo.buffer_size=5000", "progress=false", "eval
 
 def _cli(*args: str, **kw) -> subprocess.Popen:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    return subprocess.Popen([sys.executable, "-m", "harness", *args], cwd=REPO, env=env,
+    return subprocess.Popen([sys.executable, "-m", "harness", *args], cwd=REPO, env=env, preexec_fn=default_sigint,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, **kw)
 
 

@@ -13,6 +13,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from tests.conftest import default_sigint
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -110,7 +112,7 @@ def test_ctrl_c_stops_with_one_line_then_rerun_reaches_the_count(tmp_path):
     completes the study to its count, keeping what had completed."""
     args = ("beta", "--trials", "3", "--heartbeat", "1")
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen(sweep_cmd(tmp_path, *args), cwd=tmp_path, env=env, start_new_session=True,
+    proc = subprocess.Popen(sweep_cmd(tmp_path, *args), cwd=tmp_path, env=env, start_new_session=True, preexec_fn=default_sigint,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
         _wait_for_complete_and_running(tmp_path / "studies" / "beta-hopper-smoke.db", proc)

@@ -16,6 +16,7 @@ from algorithms import RECONSTRUCTION_NOTE
 
 from ..io import atomic_write_text
 from ..runner import TrialSpec, load_experiment
+from ..train import finished_files_problem
 from .stats import bootstrap_ci, iqm
 
 LAST_K = 5  # Fig. 3 metric: mean of the last five evaluations
@@ -27,6 +28,8 @@ def load_trials(specs: list[TrialSpec]) -> tuple[pd.DataFrame, pd.DataFrame]:
     for s in specs:
         meta_path, eval_path = s.run_dir / "meta.json", s.run_dir / "evaluations.csv"
         meta = json.loads(meta_path.read_text()) if meta_path.exists() else {"status": "missing"}
+        if meta.get("status") == "finished" and finished_files_problem(s.run_dir, int(s.config["total_steps"])):
+            meta = {**meta, "status": "missing", "error": "finished, but " + finished_files_problem(s.run_dir, int(s.config["total_steps"]))}
         ev = pd.read_csv(eval_path) if eval_path.exists() and meta.get("status") == "finished" else None
         row = {"experiment": s.experiment, "env": s.env, "variant": s.variant, "seed": s.seed, "status": meta.get("status"),
                "error": meta.get("error"), "wall_time_s": meta.get("wall_time_s", np.nan), "commit": meta.get("commit"),

@@ -1,4 +1,4 @@
-# DDPG, paper Sec. 4.1 hyperparameter set A (SPEC sec. 2); critic joins the action at the second layer.
+# DDPG, paper Sec. 4.1 hyperparameter set A (docs/method.md#hyperparameters); critic joins the action at the second layer (docs/method.md#ddpg).
 name: ddpg
 hidden: [512, 256]
 gamma: 0.95

@@ -1,4 +1,4 @@
-# Multi-TD3 (the paper's method): TD3's set B, unchanged, plus the bootstrap settings (SPEC sec. 2).
+# Multi-TD3 (the paper's method): TD3's set B, unchanged, plus the bootstrap settings (docs/method.md#multi-td3).
 defaults:
   - td3
   - _self_

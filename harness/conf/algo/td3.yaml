@@ -1,4 +1,4 @@
-# TD3, paper Sec. 4.1 hyperparameter set B (SPEC sec. 2).
+# TD3, paper Sec. 4.1 hyperparameter set B (docs/method.md#hyperparameters).
 name: td3
 hidden: [256, 256]
 gamma: 0.99

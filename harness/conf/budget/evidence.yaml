@@ -1,7 +1,7 @@
 # Evidence: the largest budget that 2 cores can finish in two sittings, designed so that its reports can decide
 # something. Not the paper's scale (1M steps); every report says so. Sized with `reproduce ... --dry-run`:
-#   reproduce fig2 --budget evidence   ~4.5 core-hours  (one sitting: 2 cores, ~2.3 h, beside the tests; the estimate's
-#                                      3.8 core-h of updates plus evaluations and two trials sharing the caches)
+#   reproduce fig2 --budget evidence   ~5 core-hours  (one sitting: 2 cores, ~2.5 h; the dry-run's 3.3 core-h of updates
+#                                      times the ~1.2x measured for evaluations and two trials sharing the caches)
 #   reproduce fig3 --budget evidence   ~5 core-hours    (its N=10 and DBDDPG runs are fig2's HalfCheetah twins)
 #   reproduce table1 --budget evidence  minutes
 # Each is resumable: rerun the same command after an interruption.
@@ -16,6 +16,11 @@ reproduce:
   trials: 5                  # seeds per algorithm: the fewest at which a rank test can reach p < 0.05 (3 v 3 cannot)
   fig2_envs: [halfcheetah, hopper]   # two of the paper's four: HalfCheetah (low seed-to-seed spread) and Hopper (learns
                                      # fastest early); Ant and Walker2D left out (two envs at 5 seeds beat four at 2)
+  fig2_outside:               # an outside reference: Stable-Baselines3's TD3 with our set B (harness/conf/algo/sb3_td3.yaml)
+    SB3 TD3: [algo=sb3_td3]    # at the same steps, seeds and evaluation protocol; needs the bench extra (pip install -e ".[bench]")
+  fig2_variants_on:           # DBDDPG on HalfCheetah only: measured trials ran at ~1.2x the dry-run estimate (two trials
+    hopper: [DDPG, TD3, Multi-TD3 (N=10)]   # sharing the caches, evaluations), and Hopper's 5 DBDDPG trials did not fit;
+    halfcheetah: [DDPG, TD3, DBDDPG (K=5), Multi-TD3 (N=10), SB3 TD3]   # SB3's TD3 on HalfCheetah only
   fig3_env: halfcheetah      # the paper uses Ant; HalfCheetah here so that fig3's N=10 and DBDDPG are fig2's runs
   fig3_n_variants:
     Multi-TD3 (N=2): [algo=multi_td3, algo.n_heads=2]

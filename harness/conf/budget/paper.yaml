@@ -1,4 +1,4 @@
-# The paper's scale (Sec. 4; SPEC sec. 3): for a cluster or GPU.
+# The paper's scale (Sec. 4; docs/method.md#budgets): for a cluster or GPU.
 name: paper
 total_steps: 1000000
 start_steps: 10000

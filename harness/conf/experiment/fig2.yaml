@@ -7,4 +7,6 @@ variants:                      # label: overrides of that variant's trials
   DBDDPG (K=5): [algo=dbddpg, algo.n_heads=5]
   Multi-TD3 (N=10): [algo=multi_td3, algo.n_heads=10]
 envs: ${budget.reproduce.fig2_envs}
+outside: ${oc.select:budget.reproduce.fig2_outside,null}   # label -> overrides: outside references (SB3's TD3), added to the variants
+variants_on: ${oc.select:budget.reproduce.fig2_variants_on,null}   # env -> the variants run there (default: all, on every env)
 run_first: [TD3, Multi-TD3 (N=10)]   # trials of these variants start first: a run cut short still answers Multi-TD3 vs TD3
