@@ -102,10 +102,11 @@ class MultiHeadActor(nn.Module):
         """All heads `[N, B, A]`, or only `head` (`[1, B, A]`) without computing the others."""
         *hidden, last = _layers(self._modules["layers"])
         h = obs
-        for layer in hidden:
+        for layer, following in zip(hidden, [*hidden[1:], last]):
             members = None if layer.ensemble_size == 1 or head is None else slice(head, head + 1)
             h = torch.relu_(ensemble_linear(h, *_operands(layer), members))  # in place: a linear's backward never needs its output
-            if layer.ensemble_size == 1 and self.shared_grad_scale != 1.0 and h.requires_grad:
+            boundary = layer.ensemble_size == 1 and following.ensemble_size > 1  # the heads' gradients join here, once
+            if boundary and self.shared_grad_scale != 1.0 and h.requires_grad:
                 h = h * self.shared_grad_scale + h.detach() * (1.0 - self.shared_grad_scale)  # scales grad only
         out = ensemble_linear(h, *_operands(last), None if head is None else slice(head, head + 1)).float()  # never shared; fp32 under bf16
         buffers = self._buffers

@@ -2,15 +2,31 @@
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 
+import algorithms
 from algorithms.base import adam
 from algorithms.buffer import Batch
 
-from .conftest import fill, make_agent
-from .slow_reference import actor_head, clip_action, q_concat, q_late
+from .conftest import OBS_DIM, algo_config, box, capture_steps, fill, make_agent
+from .slow_reference import (
+    actor_head,
+    clip_action,
+    dbddpg_actor_loss,
+    dbddpg_critic_loss,
+    ddpg_actor_loss,
+    ddpg_critic_loss,
+    ddpg_next_value,
+    multi_td3_penalty,
+    multi_td3_q_term,
+    q_concat,
+    q_late,
+    td3_critic_loss,
+    td3_next_value,
+)
 
 
 def sample_batch(agent, batch_size=8):
@@ -55,23 +71,94 @@ def test_td3_smoothing_noise_is_clipped_gaussian():
     assert abs(out.mean().item()) < 0.02
 
 
-def test_td3_policy_delay():
-    agent = make_agent("td3", policy_delay=2)
+def member_params(net, j):
+    """Member j's slice of every parameter of an ensemble network (Q1 = 0, Q2 = 1 of the twin critics)."""
+    return [p.detach()[j].clone() for p in net.parameters()]
+
+
+def snap(net):
+    return [p.detach().clone() for p in net.parameters()]
+
+
+def same(a, b):
+    return all(torch.equal(x, y) for x, y in zip(a, b))
+
+
+def assert_polyak(new, old, source, tau):
+    """theta' = (1 - tau) theta'_old + tau theta, every tensor, written out."""
+    for t_new, t_old, p in zip(new, old, source):
+        torch.testing.assert_close(t_new, (1 - tau) * t_old + tau * p, rtol=1e-6, atol=1e-7)
+
+
+@pytest.mark.parametrize("name,delay", [("td3", 2), ("td3", 3), ("multi_td3", 2)])
+def test_td3_policy_delay(name, delay):
+    """The critics (Q1 and Q2) step on every update; the actor and all three target networks (actor target,
+    Q1 target, Q2 target) change only on every `policy_delay`-th update, and then by Polyak averaging with
+    the freshly updated networks."""
+    agent = make_agent(name, policy_delay=delay, **({"n_heads": 3} if name == "multi_td3" else {}))
     fill(agent)
-    snap = lambda m: [p.detach().clone() for p in m.parameters()]  # noqa: E731
-    same = lambda a, b: all(torch.equal(x, y) for x, y in zip(a, b))  # noqa: E731
-    actor0, critic0, actor_t0, critic_t0 = snap(agent.actor), snap(agent.critic), snap(agent.actor_target), snap(agent.critic_target)
-    m1 = agent.update()
-    assert "actor_loss" not in m1
-    assert same(snap(agent.actor), actor0) and same(snap(agent.actor_target), actor_t0) and same(snap(agent.critic_target), critic_t0)
-    assert not same(snap(agent.critic), critic0)
-    m2 = agent.update()
-    assert "actor_loss" in m2
-    assert not same(snap(agent.actor), actor0) and not same(snap(agent.actor_target), actor_t0)
-    # Polyak: theta' = (1 - tau) theta'_old + tau theta
     tau = agent.cfg.tau
-    for t_new, t_old, p in zip(agent.actor_target.parameters(), actor_t0, agent.actor.parameters()):
-        torch.testing.assert_close(t_new, (1 - tau) * t_old + tau * p)
+    for step in range(1, 3 * delay + 1):
+        actor0, critic0 = snap(agent.actor), snap(agent.critic)
+        actor_t0 = snap(agent.actor_target)
+        q_t0 = [member_params(agent.critic_target, j) for j in range(2)]
+        metrics = agent.update()
+        for j in range(2):  # each of the twin critics on every update
+            assert not same(member_params(agent.critic, j), [p[j] for p in critic0]), (step, j)
+        q_t1 = [member_params(agent.critic_target, j) for j in range(2)]
+        if step % delay == 0:
+            assert "actor_loss" in metrics, step
+            assert not same(snap(agent.actor), actor0), step
+            assert not same(snap(agent.actor_target), actor_t0), step
+            assert_polyak(snap(agent.actor_target), actor_t0, snap(agent.actor), tau)
+            for j in range(2):
+                assert not same(q_t1[j], q_t0[j]), (step, j)
+                assert_polyak(q_t1[j], q_t0[j], member_params(agent.critic, j), tau)
+        else:
+            assert "actor_loss" not in metrics, step
+            assert same(snap(agent.actor), actor0), step
+            assert same(snap(agent.actor_target), actor_t0), step
+            for j in range(2):
+                assert same(q_t1[j], q_t0[j]), (step, j)
+
+
+@pytest.mark.parametrize("name", ["td3", "multi_td3"])
+def test_td3_critic_loss_is_whole_batch_and_ignores_masks(name):
+    """TD3's critic loss sum_j mean_b (Q_j(s, a) - y)^2 on the whole minibatch, for TD3 and Multi-TD3 alike:
+    the loss stepped (value and gradients) equals the loop over the batch, and an agent whose stored masks are
+    the complement of another's takes exactly the same critic steps (while its actor, which the masks do reach,
+    moves differently)."""
+    extra = {"n_heads": 4, "mask_prob": 0.5} if name == "multi_td3" else {}
+    a, b = make_agent(name, seed=5, policy_delay=2, **extra), make_agent(name, seed=5, policy_delay=2, **extra)
+    fill(a)
+    fill(b)
+    if name == "multi_td3":
+        masks = a.buffer._arrays["mask"]
+        assert 0 < masks[:64].mean() < 1
+        b.buffer._arrays["mask"][:] = 1.0 - masks  # every bit flipped
+    batch = sample_batch(a)
+    n = a.actor.n_heads
+    _, noise = smoothing_noise(a, (n, 8, a.act_dim))
+    calls = capture_steps(a)
+    a.update()
+    b.update()
+    critic_call = calls[0]
+    assert critic_call["name"] == "critic"
+    nets = critic_call["nets"]
+    with torch.no_grad():
+        y = [batch.reward[i] + a.cfg.gamma * (1 - batch.terminated[i])
+             * td3_next_value(nets["actor_target"], nets["critic_target"], batch.next_obs[i], noise[:, i], a.action_low, a.action_high)
+             for i in range(8)]
+    slow = td3_critic_loss(nets["critic"], y, batch.obs, batch.action)
+    torch.testing.assert_close(critic_call["loss"], slow.detach(), rtol=1e-5, atol=1e-6)
+    for got, expected in zip(critic_call["grads"], torch.autograd.grad(slow, list(nets["critic"].parameters()))):
+        torch.testing.assert_close(got, expected, rtol=1e-4, atol=1e-6)
+    assert same(snap(a.critic), snap(b.critic))  # the masks did not touch the critic step
+    a.update()
+    b.update()  # the second critic step, then the (delayed) actor step
+    assert same(snap(a.critic), snap(b.critic))
+    if name == "multi_td3":
+        assert not same(snap(a.actor), snap(b.actor))  # ... while they did reach the actor
 
 
 # --- Multi-TD3 ------------------------------------------------------------------------------------
@@ -92,17 +179,8 @@ def test_multi_td3_target_eq5():
 
 
 def eq6_slow(agent, obs, mask, beta, delta):
-    N, B = agent.cfg.n_heads, obs.shape[0]
-    acts = [[actor_head(agent.actor, i, obs[b]) for b in range(B)] for i in range(N)]
-    loss = torch.zeros(())
-    for i in range(N):
-        q_sum = sum(mask[b, i] * q_concat(agent.critic, 0, obs[b], acts[i][b]) for b in range(B))
-        loss = loss - q_sum / max(1.0, float(mask[:, i].sum()))
-    for i in range(N):
-        for j in range(N):
-            if i != j:
-                loss = loss + beta * sum(1.0 / torch.clamp(((acts[i][b] - acts[j][b]) ** 2).sum(), min=delta) for b in range(B)) / B
-    return loss
+    N = agent.cfg.n_heads
+    return multi_td3_q_term(agent.actor, agent.critic, obs, mask, N) + multi_td3_penalty(agent.actor, obs, N, beta, delta)
 
 
 def test_multi_td3_actor_loss_eq6_value_and_gradients():
@@ -127,16 +205,64 @@ def test_multi_td3_actor_loss_eq6_value_and_gradients():
         torch.testing.assert_close(gf, gs, rtol=1e-4, atol=1e-5)
 
 
-def test_empty_mask_head_gets_no_q_gradient():
-    agent = make_agent("multi_td3", n_heads=3, beta=0.0)
+def head_slices(actor, grads, head):
+    """Head `head`'s own slices of gradients aligned with `actor.parameters()` (layers with one member per head)."""
+    return [g[head] for g, p in zip(grads, actor.parameters()) if p.shape[0] == actor.n_heads and p.shape[0] > 1]
+
+
+@pytest.mark.parametrize("shared_layers", [0, 1])
+@pytest.mark.parametrize("beta", [0.0, 0.05])
+def test_empty_mask_head_gets_no_q_gradient(shared_layers, beta):
+    """A head whose mask is all zero in the minibatch: every one of its own parameters (hidden and output
+    layers, weights and biases) gets exactly zero gradient with beta = 0, and with beta > 0 exactly the gradient
+    of the penalty term alone, computed by the slow loop."""
+    N, delta = 3, 1e-2
+    agent = make_agent("multi_td3", n_heads=N, beta=beta, penalty_delta=delta, shared_layers=shared_layers)
     fill(agent)
     batch = sample_batch(agent)
-    mask = torch.ones(8, 3)
-    mask[:, 2] = 0
+    mask = torch.ones(8, N)
+    mask[::2, 1] = 0  # head 1 on half the batch
+    mask[:, 2] = 0  # head 2 on nothing
     loss, _ = agent.actor_loss(batch._replace(mask=mask))
-    loss.backward()
-    out = agent.actor.layers[-1]
-    assert torch.count_nonzero(out.weight.grad[2]) == 0 and torch.count_nonzero(out.weight.grad[0]) > 0
+    params = list(agent.actor.parameters())
+    grads = torch.autograd.grad(loss, params)
+    n_own = len(agent.actor.layers) - shared_layers
+    own = head_slices(agent.actor, grads, 2)
+    assert len(own) == 2 * n_own  # weight and bias of every layer the head owns
+    for other in (0, 1):
+        assert all(torch.count_nonzero(g) > 0 for g in head_slices(agent.actor, grads, other)[-2:])
+    q_for_head_2 = torch.autograd.grad(multi_td3_q_term(agent.actor, agent.critic, batch.obs, torch.ones(8, N), N), params)
+    assert all(g.abs().max() > 1e-4 for g in head_slices(agent.actor, q_for_head_2, 2)[-2:])  # a Q gradient would show
+    if beta == 0:
+        for g in own:
+            assert torch.count_nonzero(g) == 0
+    else:
+        penalty_only = head_slices(agent.actor, torch.autograd.grad(multi_td3_penalty(agent.actor, batch.obs, N, beta, delta), params), 2)
+        assert all(g.abs().max() > 1e-4 for g in penalty_only[-2:])
+        for got, expected in zip(own, penalty_only):
+            torch.testing.assert_close(got, expected, rtol=1e-4, atol=1e-7)
+
+
+def test_shared_grad_scale_scales_only_the_shared_layer_gradient():
+    """`shared_grad_scale = 1/N` from the config: the Eq. (6) loss value and every head parameter's gradient are
+    those of the slow loop (which knows nothing of the option); only the shared layer's gradient is scaled."""
+    N, beta, delta, scale = 4, 0.05, 1e-2, 0.25
+    agent = make_agent("multi_td3", n_heads=N, beta=beta, penalty_delta=delta, shared_layers=1, shared_grad_scale=scale)
+    fill(agent)
+    batch = sample_batch(agent)
+    mask = torch.tensor(np.random.default_rng(1).random((8, N)) < 0.5, dtype=torch.float32)
+    batch = batch._replace(mask=mask)
+    loss, _ = agent.actor_loss(batch)
+    params = list(agent.actor.parameters())
+    grads = torch.autograd.grad(loss, params)
+    slow = eq6_slow(agent, batch.obs, mask, beta, delta)
+    slow_grads = torch.autograd.grad(slow, params)
+    torch.testing.assert_close(loss, slow, rtol=1e-5, atol=1e-6)
+    shared = [layer.ensemble_size == 1 for layer in agent.actor.layers for _ in (0, 1)]  # weight, bias
+    assert shared == [True, True, False, False, False, False]
+    for is_shared, got, expected in zip(shared, grads, slow_grads):
+        assert expected.abs().max() > 1e-4
+        torch.testing.assert_close(got, scale * expected if is_shared else expected, rtol=1e-4, atol=1e-7)
 
 
 def test_multi_td3_greedy_eq4():
@@ -211,6 +337,66 @@ def test_ddpg_target():
         torch.testing.assert_close(y[0, b], batch.reward[b] + agent.cfg.gamma * (1 - batch.terminated[b]) * q, rtol=1e-5, atol=1e-5)
 
 
+def test_ddpg_critic_and_actor_losses():
+    """DDPG steps its critic on mean_b (Q(s, a) - y)^2 and then its actor on -mean_b Q(s, pi(s)), on every update:
+    values and gradients of both stepped losses equal the slow loops (on the networks as they were at each step)."""
+    agent = make_agent("ddpg")
+    fill(agent)
+    calls = capture_steps(agent)
+    for update in range(2):
+        batch = sample_batch(agent)
+        metrics = agent.update()
+        critic_call, actor_call = calls[2 * update:]
+        assert (critic_call["name"], actor_call["name"]) == ("critic", "actor")  # the actor steps every update
+        nets = critic_call["nets"]
+        slow = ddpg_critic_loss(nets["critic"], nets["critic_target"], nets["actor_target"], batch, agent.cfg.gamma)
+        torch.testing.assert_close(critic_call["loss"], slow.detach(), rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(metrics["critic_loss"], slow.detach(), rtol=1e-5, atol=1e-6)
+        for got, expected in zip(critic_call["grads"], torch.autograd.grad(slow, list(nets["critic"].parameters()))):
+            torch.testing.assert_close(got, expected, rtol=1e-4, atol=1e-6)
+        nets = actor_call["nets"]
+        slow = ddpg_actor_loss(nets["actor"], nets["critic"], batch.obs)
+        torch.testing.assert_close(actor_call["loss"], slow.detach(), rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(metrics["actor_loss"], slow.detach(), rtol=1e-5, atol=1e-6)
+        for got, expected in zip(actor_call["grads"], torch.autograd.grad(slow, list(nets["actor"].parameters()))):
+            assert expected.abs().max() > 0
+            torch.testing.assert_close(got, expected, rtol=1e-4, atol=1e-7)
+
+
+def test_dbddpg_per_head_masked_losses_actor_k_through_critic_k():
+    """DBDDPG: critic head k on its own masked subset with its own target, and actor k through critic k,
+    -sum_b m_bk Q_k(s_b, pi_k(s_b)) / max(1, sum_b m_bk), summed over heads: values and gradients against the slow
+    loops; a head with an empty subset gets no gradient in its own actor and critic parameters."""
+    K = 3
+    agent = make_agent("dbddpg", n_heads=K, mask_prob=0.5)
+    fill(agent)
+    masks = agent.buffer._arrays["mask"]
+    masks[:, 2] = 0.0  # head 2 trains on nothing
+    batch = sample_batch(agent)
+    assert 0 < batch.mask[:, :2].sum() < 16 and batch.mask[:, 2].sum() == 0
+    calls = capture_steps(agent)
+    metrics = agent.update()
+    critic_call, actor_call = calls
+    assert (critic_call["name"], actor_call["name"]) == ("critic", "actor")
+    nets = critic_call["nets"]
+    slow = dbddpg_critic_loss(nets["critic"], nets["critic_target"], nets["actor_target"], batch, agent.cfg.gamma, K)
+    torch.testing.assert_close(critic_call["loss"], slow.detach(), rtol=1e-5, atol=1e-6)
+    for got, expected in zip(critic_call["grads"], torch.autograd.grad(slow, list(nets["critic"].parameters()))):
+        torch.testing.assert_close(got, expected, rtol=1e-4, atol=1e-6)
+    assert [n for n, _ in nets["critic"].named_parameters()][:2] == ["state_layer.weight", "state_layer.bias"]
+    head_grads = critic_call["grads"][2:]  # the K-member head layers, after the shared state layer
+    assert all(torch.count_nonzero(g[2]) == 0 for g in head_grads) and all(torch.count_nonzero(g[0]) > 0 for g in head_grads)
+    nets = actor_call["nets"]
+    slow = dbddpg_actor_loss(nets["actor"], nets["critic"], batch.obs, batch.mask, K)
+    torch.testing.assert_close(actor_call["loss"], slow.detach(), rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(metrics["actor_loss"], slow.detach(), rtol=1e-5, atol=1e-6)
+    for got, expected in zip(actor_call["grads"], torch.autograd.grad(slow, list(nets["actor"].parameters()))):
+        torch.testing.assert_close(got, expected, rtol=1e-4, atol=1e-7)
+    own = head_slices(nets["actor"], actor_call["grads"], 2)
+    assert len(own) == 4 and all(torch.count_nonzero(g) == 0 for g in own)
+    assert all(torch.count_nonzero(g) > 0 for g in head_slices(nets["actor"], actor_call["grads"], 0))
+
+
 def test_dbddpg_selection_uses_confidence_weighted_k_by_k():
     agent = make_agent("dbddpg", n_heads=4, confidence_temperature=0.5)
     agent.td_ema.copy_(torch.tensor([0.3, 0.1, 2.0, 0.7]))
@@ -265,16 +451,42 @@ def test_coupled_l2_equals_explicit_penalty():
         torch.testing.assert_close(p, q, rtol=1e-5, atol=1e-6)
 
 
+def next_values_slow(agent, batch, noise):
+    """The bootstrap value each target adds, from the slow loops: `[K, B]` for DDPG / DBDDPG (per head),
+    `[B]` for TD3 / Multi-TD3; `noise` is the smoothing noise the next `compute_target` call draws."""
+    nets, B = agent.networks(), batch.obs.shape[0]
+    with torch.no_grad():
+        if agent.name in ("ddpg", "dbddpg"):
+            K = agent.actor.n_heads
+            return torch.stack([torch.stack([ddpg_next_value(nets["actor_target"], nets["critic_target"], k, batch.next_obs[b])
+                                             for b in range(B)]) for k in range(K)])
+        noise = noise.reshape(agent.actor.n_heads, B, agent.act_dim)
+        return torch.stack([td3_next_value(nets["actor_target"], nets["critic_target"], batch.next_obs[b], noise[:, b],
+                                           agent.action_low, agent.action_high) for b in range(B)])
+
+
+def noise_shape(agent, B=8):
+    return (B, agent.act_dim) if agent.name == "td3" else (agent.actor.n_heads, B, agent.act_dim)
+
+
 @pytest.mark.parametrize("name", ["ddpg", "td3", "dbddpg", "multi_td3"])
 def test_termination_drops_bootstrap_truncation_keeps_it(name):
-    agent = make_agent(name)
-    fill(agent)
+    """y = r exactly on `terminated`; a truncated transition (stored as not terminated, as the env loop does)
+    keeps its bootstrap term: y = r + gamma * next value, the next value from the slow loops. Checked on a
+    sampled minibatch holding both kinds and with `terminated` forced to all ones and all zeros."""
+    agent = make_agent(name, **({"n_heads": 3} if name in ("dbddpg", "multi_td3") else {}))
+    fill(agent, terminal_every=2)  # half the stored transitions terminated, half truncated-or-running
     batch = sample_batch(agent)
-    ones, zeros = torch.ones_like(batch.terminated), torch.zeros_like(batch.terminated)
-    y_term = agent.compute_target(batch._replace(terminated=ones))
-    torch.testing.assert_close(y_term, batch.reward.expand_as(y_term))  # y = r
-    y_trunc = agent.compute_target(batch._replace(terminated=zeros))  # a truncated transition is stored as not terminated
-    assert (y_trunc - batch.reward).abs().min() > 0
+    assert 0 < batch.terminated.sum() < 8
+    g = agent.cfg.gamma
+    for terminated in (batch.terminated, torch.ones_like(batch.terminated), torch.zeros_like(batch.terminated)):
+        forced = batch._replace(terminated=terminated)
+        noise = smoothing_noise(agent, noise_shape(agent))[1] if agent.name in ("td3", "multi_td3") else None
+        v = next_values_slow(agent, forced, noise)
+        assert (g * v).abs().min() > 1e-3  # a dropped bootstrap term would show
+        y = agent.compute_target(forced)
+        expected = torch.where(terminated.bool(), batch.reward, batch.reward + g * v)  # terminated: r; otherwise r + gamma v
+        torch.testing.assert_close(y, expected, rtol=1e-5, atol=1e-5)
 
 
 @pytest.mark.parametrize("name", ["ddpg", "td3", "dbddpg", "multi_td3"])
@@ -293,7 +505,105 @@ def test_state_dict_round_trip_continues_identically(name):
 
 
 def test_batch_fields():
-    assert Batch._fields == ("obs", "action", "reward", "next_obs", "terminated", "mask")
+    """`buffer.sample` returns exactly the stored transitions (every field, mask bits and `terminated` included)
+    at the indices the trial's generator draws (uniform with replacement over the filled part of the ring)."""
+    N, capacity, n = 4, 50, 70
+    agent = make_agent("multi_td3", n_heads=N, mask_prob=0.5, buffer_size=capacity)
+    drawn_masks = []
+    draw = agent.bootstrap_mask
+    agent.bootstrap_mask = lambda: (drawn_masks.append(draw()), drawn_masks[-1])[1]
+    rng = np.random.default_rng(7)
+    stored = []
+    for t in range(n):  # transition t is recognisable by obs[0] == t
+        obs = np.concatenate([[t], rng.normal(size=OBS_DIM - 1)])
+        row = (obs, rng.uniform(-2, 2, agent.act_dim), float(rng.normal()), rng.normal(size=OBS_DIM), bool(rng.random() < 0.3))
+        agent.store(*row)
+        stored.append(row)
+    masks = np.stack(drawn_masks)
+    assert 0 < masks.mean() < 1 and len({tuple(m) for m in masks}) > 4
+    # the ring holds transitions 20..69: slot i holds t = 50 + i for i < 20, t = i otherwise
+    slot_to_t = [capacity + i if i < n - capacity else i for i in range(capacity)]
+    assert len(agent.buffer) == capacity
+    for _ in range(3):
+        gen = torch.Generator().set_state(agent.sample_gen.get_state())
+        batch = agent.buffer.sample(32, agent.sample_gen)
+        idx = torch.randint(0, capacity, (32,), generator=gen)  # the draw from the generator's state
+        assert isinstance(batch, Batch)
+        assert all(v.dtype == torch.float32 for v in batch)
+        assert [tuple(v.shape) for v in batch] == [(32, OBS_DIM), (32, agent.act_dim), (32,), (32, OBS_DIM), (32,), (32, N)]
+        for b in range(32):
+            t = slot_to_t[int(idx[b])]
+            obs, action, reward, next_obs, terminated = stored[t]
+            f32 = lambda x: torch.as_tensor(np.asarray(x, np.float32))  # noqa: E731
+            assert torch.equal(batch.obs[b], f32(obs)), (b, t)
+            assert torch.equal(batch.action[b], f32(action)), (b, t)
+            assert torch.equal(batch.reward[b], f32(reward)), (b, t)
+            assert torch.equal(batch.next_obs[b], f32(next_obs)), (b, t)
+            assert batch.terminated[b].item() == (1.0 if terminated else 0.0), (b, t)
+            assert torch.equal(batch.mask[b], f32(masks[t])), (b, t)
+    # uniform with replacement over all 50 slots (and only those)
+    big = agent.buffer.sample(25000, torch.Generator().manual_seed(0))
+    counts = np.bincount(big.obs[:, 0].numpy().astype(int), minlength=n)
+    assert counts[:n - capacity].sum() == 0  # overwritten transitions are gone
+    counts = counts[n - capacity:]
+    chi2 = ((counts - 500) ** 2 / 500).sum()
+    assert chi2 < 85.35, counts  # chi-square, 49 dof, p = 0.001
+
+
+EXPLORE_LOW, EXPLORE_HIGH = np.array([-1.0, 0.0, -10.0], np.float32), np.array([1.0, 4.0, 30.0], np.float32)
+
+
+def centred_agent(name, **overrides):
+    """An agent on bounds whose half-range differs per dimension (1, 2, 20), its actor's output layer zeroed so
+    that every head's greedy action is exactly the centre of the box."""
+    extra = {"n_heads": 3} if name in ("dbddpg", "multi_td3") else {}
+    space = gym.spaces.Box(EXPLORE_LOW, EXPLORE_HIGH, dtype=np.float32)
+    agent = algorithms.make(name, box(OBS_DIM, -10, 10), space, algo_config(name, **extra, **overrides), 0)
+    with torch.no_grad():
+        agent.actor.layers[-1].weight.zero_()
+        agent.actor.layers[-1].bias.zero_()
+    agent.begin_episode()
+    return agent
+
+
+@pytest.mark.parametrize("name", ["ddpg", "td3", "dbddpg", "multi_td3"])
+def test_exploration_noise_scale_per_dimension(name):
+    """act(obs, explore=True) - greedy action ~ N(0, expl_noise * max_action), max_action = (high - low) / 2 per
+    dimension (here 1, 2, 20), with the configured expl_noise (0.2 or 0.1): the bounds are 5 sigma or more away,
+    so clipping does not bias the std. 2000 samples give the std to about 1.6%; the tolerance is 6%, which 2x,
+    the full range, one scalar max_action or a missing max_action all fail."""
+    agent = centred_agent(name)
+    max_action = (EXPLORE_HIGH - EXPLORE_LOW) / 2
+    obs = np.random.default_rng(0).normal(size=OBS_DIM).astype(np.float32)
+    greedy = agent.act(obs, explore=False)
+    np.testing.assert_allclose(greedy, (EXPLORE_HIGH + EXPLORE_LOW) / 2, atol=1e-6)
+    n = 2000
+    deltas = np.stack([agent.act(obs, explore=True) for _ in range(n)]) - greedy
+    sigma = agent.cfg.expl_noise * max_action
+    assert agent.cfg.expl_noise in (0.1, 0.2)  # the shipped configs
+    np.testing.assert_allclose(deltas.std(0), sigma, rtol=0.06)
+    assert (np.abs(deltas.mean(0)) < 4 * sigma / np.sqrt(n)).all()
+    assert (np.abs(deltas) < 5.5 * sigma).all() and (np.abs(deltas) > 2 * sigma).any(0).all()  # Gaussian tails, per dimension
+
+
+@pytest.mark.parametrize("name", ["td3", "multi_td3"])
+def test_exploration_noise_is_clipped_to_the_bounds(name):
+    """With expl_noise = 1 the noise std is the half-range, so a centred action lands on each bound with
+    probability P(Z > 1) = 0.1587 and the clipped noise has std 0.7183 * max_action (written out below)."""
+    from math import erf, exp, pi, sqrt
+
+    agent = centred_agent(name, expl_noise=1.0)
+    max_action = (EXPLORE_HIGH - EXPLORE_LOW) / 2
+    obs = np.zeros(OBS_DIM, np.float32)
+    n = 3000
+    acts = np.stack([agent.act(obs, explore=True) for _ in range(n)])
+    assert (acts >= EXPLORE_LOW).all() and (acts <= EXPLORE_HIGH).all()
+    tail = 0.5 * (1 - erf(1 / sqrt(2)))  # P(Z > 1)
+    np.testing.assert_allclose((acts == EXPLORE_HIGH).mean(0), tail, atol=0.025)
+    np.testing.assert_allclose((acts == EXPLORE_LOW).mean(0), tail, atol=0.025)
+    inner = (1 - 2 * tail) - 2 * exp(-0.5) / sqrt(2 * pi)  # E[Z^2; |Z| < 1]
+    clipped_std = sqrt(inner + 2 * tail)  # Var of clip(Z, -1, 1), mean 0
+    np.testing.assert_allclose(acts.std(0), clipped_std * max_action, rtol=0.06)
 
 
 @pytest.mark.parametrize("name", ["td3", "multi_td3", "ddpg", "dbddpg"])

@@ -10,6 +10,8 @@ from torch import nn
 
 from algorithms.nets import EnsembleCritic, EnsembleLinear, LateActionCritic, MultiHeadActor
 
+from .slow_reference import actor_head
+
 
 def as_linears(layer: EnsembleLinear) -> list[nn.Linear]:
     """One nn.Linear per member, with the member's parameters copied in."""
@@ -84,18 +86,42 @@ def test_actor_shares_first_layer_and_head_slice_matches():
     torch.testing.assert_close(shared_grad, per_head)
 
 
-def test_shared_grad_scale_scales_only_the_shared_gradient():
+def head_weighted_loss_slow(actor, obs):
+    """sum_h (h + 1) sum_b ||pi_h(s_b) - 0.3||^2 from the slow per-sample reference (which knows no gradient scale)."""
+    return sum((h + 1) * sum(((actor_head(actor, h, obs[b]) - 0.3) ** 2).sum() for b in range(obs.shape[0]))
+               for h in range(actor.n_heads))
+
+
+def check_shared_grad_scale(shared_layers, scale=0.25):
     g = torch.Generator().manual_seed(0)
-    actor = MultiHeadActor(5, 2, [8, 8], 4, 1, -torch.ones(2), torch.ones(2), g)
+    actor = MultiHeadActor(5, 2, [8, 8, 8], 4, shared_layers, -torch.ones(2), torch.ones(2) * 2, g)
     obs = torch.randn(7, 5)
-    actor(obs).sum().backward()
-    full_shared, full_head = actor.layers[0].weight.grad.clone(), actor.layers[1].weight.grad.clone()
-    actor.zero_grad()
-    actor.shared_grad_scale = 0.25
+    params = list(actor.parameters())
+    expected = torch.autograd.grad(head_weighted_loss_slow(actor, obs), params)
+    actor.shared_grad_scale = scale
     out = actor(obs)
-    out.sum().backward()
-    torch.testing.assert_close(actor.layers[0].weight.grad, 0.25 * full_shared)
-    torch.testing.assert_close(actor.layers[1].weight.grad, full_head)
+    w = torch.arange(1, 5, dtype=torch.float32)[:, None, None]
+    torch.testing.assert_close(out, torch.stack([torch.stack([actor_head(actor, h, o) for o in obs]) for h in range(4)]))  # forward unchanged
+    got = torch.autograd.grad((w * (out - 0.3).pow(2)).sum(), params)
+    shared = [layer.ensemble_size == 1 for layer in actor.layers for _ in (0, 1)]  # weight, bias per layer
+    assert sum(shared) == 2 * shared_layers
+    for (name, _), is_shared, gg, ge in zip(actor.named_parameters(), shared, got, expected):
+        assert ge.abs().max() > 0, name
+        torch.testing.assert_close(gg, scale * ge if is_shared else ge, rtol=1e-4, atol=1e-6, msg=lambda m, n=name: f"{n}: {m}")
+
+
+def test_shared_grad_scale_scales_only_the_shared_gradient():
+    """One shared layer (the paper's layout): its weight and bias get `scale` times the summed head gradients of
+    the slow reference, every head layer (hidden and output, weights and biases) exactly the unscaled gradient."""
+    check_shared_grad_scale(shared_layers=1)
+
+
+def test_shared_grad_scale_with_two_shared_layers_scales_each_once():
+    """KNOWN BUG (algorithms/nets.py, MultiHeadActor.forward): the scale is applied after every shared layer, so
+    with shared_layers = 2 the gradient reaching the first layer is scaled twice (scale**2 = 1/16 for 0.25),
+    not once. Bootstrapped DQN's 1/N normalises the gradient entering the shared trunk, so every shared layer
+    should get `scale` times the summed head gradient. This test fails until that is fixed."""
+    check_shared_grad_scale(shared_layers=2)
 
 
 def test_critics_fold_leading_dims():
