@@ -72,3 +72,17 @@ def bench(session: nox.Session) -> None:
     """Speed table beside Stable-Baselines3 (`python -m harness bench`); posargs go to it, e.g. `-- --threads 2`."""
     install(session, "bench")
     session.run("python", "-m", "harness", "bench", *session.posargs)
+
+
+@nox.session
+def crosscheck(session: nox.Session) -> None:
+    """stats.py against rliable 1.2.0 itself, in a venv of its own: `nox -s crosscheck -- [runs.csv ...] [--perturb iqm]`.
+
+    The venv has rliable==1.2.0, pandas<3, arch==7.2.0, numpy, scipy; no torch and not this project (the script loads
+    harness/report/stats.py by file path). Point estimates must agree within 1e-9, the 95% CIs (20000 samples each) within a
+    Monte-Carlo tolerance stated in the script. posargs go to tests/crosscheck_rliable.py: CSV files (columns
+    algorithm,task,run,score), --reps, --seed, --no-synthetic, --perturb NAME (a wrong definition: must exit non-zero).
+    Several minutes on 2 cores (rliable bootstraps in a Python loop)."""
+    # rliable 1.2.0 does not import with pandas 3, hence pandas<3 here (the project itself is on pandas 3).
+    session.install("rliable==1.2.0", "pandas<3", "arch==7.2.0", "numpy", "scipy")
+    session.run("python", "tests/crosscheck_rliable.py", *session.posargs)

@@ -1,0 +1,227 @@
+"""What a newcomer runs into: run files that are not this run's, broken or unreadable; divergence with finite
+numbers; a killed launcher; a locked run dir; file modes. Each case behaves as the README says, in one line."""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import shutil
+import signal
+import stat
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from harness import config as harness_config
+from harness.__main__ import main
+from harness.config import ConfigError
+from harness.runner import expand, status_of
+from harness.train import Trial, TrialStopped, run_trial
+
+REPO = Path(__file__).resolve().parent.parent
+SMOKE = ["env=pendulum", "budget=smoke", "algo.hidden=[16,16]", "algo.buffer_size=2000", "progress=false", "eval_episodes=1"]
+
+
+def _cfg(run_dir: Path, *extra: str):
+    return harness_config.load([*SMOKE, f"run_dir={run_dir}", *extra])
+
+
+def _stopped_run(run_dir: Path, *extra: str) -> Path:
+    """A run stopped after its first checkpoint (step 200 of 300 at the smoke budget): it leaves checkpoint.pt."""
+    with pytest.raises(TrialStopped):
+        run_trial(_cfg(run_dir, *extra), on_evaluation=lambda step, ev: step >= 300 - 100 and (run_dir / "checkpoint.pt").exists())
+    assert (run_dir / "checkpoint.pt").exists()
+    return run_dir / "checkpoint.pt"
+
+
+def _one_line_error(capsys, argv: list[str], code: int = 2) -> str:
+    assert main(argv) == code
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and len(err.splitlines()) == 1, err
+    return err
+
+
+def test_a_checkpoint_of_another_run_is_refused_and_says_how_to_start_afresh(tmp_path, capsys):
+    ckpt = _stopped_run(tmp_path / "seed0", "seed=0")
+    other = tmp_path / "seed1"
+    other.mkdir()
+    shutil.copy(ckpt, other / "checkpoint.pt")
+    err = _one_line_error(capsys, ["train", *SMOKE, f"run_dir={other}", "seed=1"])
+    assert "a checkpoint of another run" in err and "seed=0 (this run: 1)" in err and f"rm {other / 'checkpoint.pt'}" in err
+    (other / "checkpoint.pt").unlink()  # the way out the message names
+    assert main(["train", *SMOKE, f"run_dir={other}", "seed=1"]) == 0
+    # and a changed hyperparameter is another run too
+    lr = tmp_path / "lr"
+    lr.mkdir()
+    shutil.copy(ckpt, lr / "checkpoint.pt")
+    assert "another run" in _one_line_error(capsys, ["train", *SMOKE, f"run_dir={lr}", "seed=0", "algo.tau=0.02"])
+
+
+@pytest.mark.parametrize("damage", ["garbage", "truncated", "empty", "pickle_with_code"])
+def test_an_unreadable_checkpoint_is_one_line_naming_the_file(tmp_path, capsys, damage):
+    run_dir = tmp_path / "run"
+    ckpt = _stopped_run(run_dir)
+    data = ckpt.read_bytes()
+    if damage == "garbage":
+        ckpt.write_bytes(os.urandom(4096))
+    elif damage == "truncated":
+        ckpt.write_bytes(data[: len(data) // 2])
+    elif damage == "empty":
+        ckpt.write_bytes(b"")
+    else:  # a file that would run code if loaded without weights_only
+        import torch
+
+        torch.save({"format": 2, "payload": Path("x")}, ckpt)
+    err = _one_line_error(capsys, ["train", *SMOKE, f"run_dir={run_dir}"])
+    assert str(ckpt) in err and "delete it" in err
+
+
+@pytest.mark.parametrize("name,content", [("config.yaml", "a: [unclosed\n"), ("meta.json", "{not json"), ("config.yaml", "- a list\n")])
+def test_unparseable_run_files_are_one_line(tmp_path, capsys, name, content):
+    run_dir = tmp_path / "run"
+    assert main(["train", *SMOKE, f"run_dir={run_dir}"]) == 0
+    (run_dir / name).write_text(content)
+    err = _one_line_error(capsys, ["train", *SMOKE, f"run_dir={run_dir}"])
+    assert str(run_dir / name) in err and "rm -r" in err
+
+
+def test_a_finished_run_with_missing_evaluations_is_trained_again_not_counted(tmp_path):
+    out = tmp_path / "out"
+    specs = expand(["fig2"], "smoke", out, extra=["algo.hidden=[16,16]", "algo.buffer_size=2000", "eval_episodes=1"])[:1]
+    run_trial(specs[0].config)
+    ev = specs[0].run_dir / "evaluations.csv"
+    before = ev.read_bytes()
+    assert status_of(specs[0]) == "finished"
+    ev.unlink()
+    assert status_of(specs[0]) == "broken"
+    from harness.report import load_trials
+
+    _, trials = load_trials(specs)
+    assert trials.status.iloc[0] == "missing" and "evaluations.csv is missing" in trials.error.iloc[0]
+    run_trial(specs[0].config)  # trains it again: a trial is a pure function of (config, seed)
+    assert ev.read_bytes() == before and status_of(specs[0]) == "finished"
+    ev.write_text("step,mean_return,std_return\n0,1.0,0.0\n")  # cut short: it must reach total_steps
+    assert status_of(specs[0]) == "broken"
+
+
+def test_divergence_with_finite_numbers_is_flagged_by_the_stated_rule(tmp_path, capsys):
+    cfg = harness_config.to_container(_cfg(tmp_path / "run"))
+    trial = Trial(cfg, tmp_path / "run", progress=False)
+    trial.reward_abs_max = 2.0  # so no true return exceeds 2 / (1 - gamma)
+    bound = 10 * 2.0 / (1 - cfg["algo"]["gamma"])
+    trial.record_metrics({"critic_loss": 1.0, "q_mean": -0.99 * bound}, 1.0)
+    assert trial.diverged is None
+    trial.record_metrics({"critic_loss": 7e23, "q_mean": -1.01 * bound}, 1.0)
+    assert trial.diverged == {"step": 0, "q_mean": -1.01 * bound, "bound": pytest.approx(bound)}
+    assert "diverged at step 0" in capsys.readouterr().err
+    trial.env.close()
+
+
+@pytest.mark.parametrize("overrides,message", [
+    (["env=CartPole-v1"], "env='CartPole-v1': its action space is Discrete(2)"),
+    (["device=cuda:0"], "no CUDA device is available here"),
+    (["seed=1e30"], "seed=1e+30: allowed is a whole number in [0, 2^32)"),
+])
+def test_refused_before_any_file_is_written(tmp_path, capsys, overrides, message):
+    if "cuda" in overrides[0]:
+        import torch
+
+        if torch.cuda.is_available():
+            pytest.skip("a GPU is here")
+    run_dir = tmp_path / "run"
+    assert message in _one_line_error(capsys, ["train", *SMOKE, f"run_dir={run_dir}", *overrides])
+    assert not run_dir.exists()
+
+
+def test_run_dir_that_is_a_file_and_an_unwritable_one(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("keep me\n")
+    assert "is a file, not a folder" in _one_line_error(capsys, ["train", *SMOKE, f"run_dir={f}"])
+    assert f.read_text() == "keep me\n"
+    assert "cannot write there" in _one_line_error(capsys, ["train", *SMOKE, "run_dir=/proc/harness-test/run"])
+
+
+def _children(pid: int) -> list[int]:
+    kids = []
+    for p in Path("/proc").iterdir():
+        if p.name.isdigit():
+            try:
+                if int((p / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                    kids.append(int(p.name))
+            except (OSError, IndexError, ValueError):
+                pass
+    return kids
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        return state != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_sigkill_of_reproduce_leaves_no_worker_behind_and_the_rerun_resumes(tmp_path, jobs):
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "harness", "reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--jobs", jobs,
+           "total_steps=3000", "checkpoint_every=500", "algo.hidden=[16,16]", "algo.buffer_size=4000", "eval_episodes=1"]
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        end = time.time() + 120
+        while time.time() < end and not list(out.glob("runs/fig2/*/*/seed0/checkpoint.pt")):
+            time.sleep(0.2)
+        assert list(out.glob("runs/fig2/*/*/seed0/checkpoint.pt")), "no trial checkpointed in time"
+        descendants = _children(proc.pid)
+        descendants += [g for c in descendants for g in _children(c)]
+        assert descendants
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        end = time.time() + 20
+        while time.time() < end and any(_alive(p) for p in descendants):
+            time.sleep(0.2)
+        assert not [p for p in descendants if _alive(p)], "workers or trackers outlived the killed launcher"
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert main(["reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--jobs", jobs, *cmd[9:]]) == 0
+
+
+def test_a_waiting_command_says_for_which_pid(tmp_path):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    with open(run_dir / ".lock", "a+") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        lock.write(f"{os.getpid()}\n")
+        lock.flush()
+        proc = subprocess.Popen([sys.executable, "-m", "harness", "train", *SMOKE, f"run_dir={run_dir}"], cwd=REPO,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        line = proc.stderr.readline()
+        assert f"waiting for {run_dir}: pid {os.getpid()} is training it" in line
+        assert proc.poll() is None  # still waiting
+    assert proc.wait(timeout=120) == 0  # the lock is free: it runs
+
+
+def test_run_files_follow_the_umask(tmp_path):
+    run_dir = tmp_path / "run"
+    code = f"import os; os.umask(0o027); from harness.__main__ import main; raise SystemExit(main({['train', *SMOKE, f'run_dir={run_dir}']!r}))"
+    assert subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True).returncode == 0
+    for name in ("config.yaml", "meta.json", "evaluations.csv", "metrics.csv", "agent.pt"):
+        assert stat.S_IMODE((run_dir / name).stat().st_mode) == 0o640, name
+
+
+def test_check_out_refuses_another_budgets_folder_and_a_file(tmp_path):
+    from harness.layout import check_out, claim_out
+
+    claim_out(tmp_path / "reduced", "reduced")
+    assert (tmp_path / "reduced" / "BUDGET").read_text() == "reduced\n"
+    check_out(tmp_path / "reduced", "reduced")
+    with pytest.raises(ConfigError, match="holds results of budget 'reduced', not 'ci'"):
+        check_out(tmp_path / "reduced", "ci")
+    (tmp_path / "f").write_text("")
+    with pytest.raises(ConfigError, match="is a file"):
+        check_out(tmp_path / "f", "ci")
