@@ -4,7 +4,6 @@ numbers; a killed launcher; a locked run dir; file modes. Each case behaves as t
 from __future__ import annotations
 
 import fcntl
-import json
 import os
 import shutil
 import signal
