@@ -1,4 +1,4 @@
-"""Command line: `python -m harness train|reproduce|profile|bench ...` (see `--help` of each)."""
+"""Command line: `python -m harness train|reproduce|evaluate|profile|bench ...` (see `--help` of each)."""
 
 from __future__ import annotations
 
@@ -129,7 +129,13 @@ def cmd_bench(argv: list[str]) -> int:
     return run_bench(args)
 
 
-COMMANDS = {"train": cmd_train, "reproduce": cmd_reproduce, "profile": cmd_profile, "bench": cmd_bench}
+def cmd_evaluate(argv: list[str]) -> int:
+    from .evaluate import cli
+
+    return cli(argv)
+
+
+COMMANDS = {"train": cmd_train, "reproduce": cmd_reproduce, "evaluate": cmd_evaluate, "profile": cmd_profile, "bench": cmd_bench}
 
 
 def main(argv: list[str] | None = None) -> int:
