@@ -39,8 +39,9 @@ def _profile_job(cfg: dict, iterations: int, actions: int) -> dict:
     return result
 
 
-def run_table1(budget: str, out: Path, extra: list[str], report_only: bool) -> dict[str, dict]:
-    """Profile each variant in its own process, one after another (timings are not shared with other work)."""
+def run_table1(budget: str, out: Path, extra: list[str], report_only: bool, refuse_stale: bool = True) -> dict[str, dict]:
+    """Profile each variant in its own process, one after another (timings are not shared with other work).
+    `report_only`: profile nothing; `refuse_stale=False`: read profiles of another config too (a re-rendered report)."""
     from .isolate import in_fresh_process
     from .train import _comparable
 
@@ -49,7 +50,8 @@ def run_table1(budget: str, out: Path, extra: list[str], report_only: bool) -> d
     results = {}
     for variant, cfg in specs.items():
         path = Path(cfg["run_dir"]) / "profile.json"
-        if path.exists() and _comparable(json.loads(path.read_text()).get("config") or {}) != _comparable(cfg):  # as trials compare
+        stale = path.exists() and _comparable(json.loads(path.read_text()).get("config") or {}) != _comparable(cfg)  # as trials compare
+        if stale and refuse_stale:
             raise ConfigError(f"run_dir={cfg['run_dir']!r}: holds a profile with a different config; choose another --out or delete it")
         if not path.exists() and not report_only:
             print(f"table1: profiling {variant} ({exp.iterations} iterations, {exp.actions} actions)", flush=True)
@@ -136,7 +138,7 @@ def reproduce(args) -> int:
         layout.claim_out(out, args.budget)
     t0 = time.perf_counter()
     results = [] if args.report_only else run_trials(specs, jobs, args.backend, args.scheduler)
-    profiles = run_table1(args.budget, out, args.overrides, args.report_only) if do_table1 else {}
+    profiles = run_table1(args.budget, out, args.overrides, args.report_only, refuse_stale=not args.report_only) if do_table1 else {}
     info_path = out / "reproduce.json"
     previous = json.loads(info_path.read_text()) if info_path.exists() else {}
     command = "python -m harness " + shlex.join(sys.argv[1:]) if sys.argv[1:] else "reproduce"

@@ -33,6 +33,7 @@ def load_trials(specs: list[TrialSpec]) -> tuple[pd.DataFrame, pd.DataFrame]:
         ev = pd.read_csv(eval_path) if eval_path.exists() and meta.get("status") == "finished" else None
         row = {"experiment": s.experiment, "env": s.env, "variant": s.variant, "seed": s.seed, "status": meta.get("status"),
                "error": meta.get("error"), "wall_time_s": meta.get("wall_time_s", np.nan), "commit": meta.get("commit"),
+               "diverged": meta.get("diverged"),
                "final_return": np.nan, "last5_return": np.nan, "run_dir": str(s.run_dir)}
         if ev is not None and len(ev):
             row["final_return"] = float(ev["mean_return"].iloc[-1])
@@ -94,6 +95,9 @@ BUDGET_NOTE = {
     "ci": "Minutes of training, to exercise the code: these numbers are not evidence about the paper's claims.",
     "reduced": "A reduced budget (a few percent of the paper's 1M steps, few trials): early-training evidence only, "
                "NOT paper-scale evidence. Read the curves as a check that the harness runs, not as a verdict.",
+    "evidence": "The evidence budget: 25,000 steps (2.5% of the paper's 1M; 10% warm-up), 5 seeds per algorithm, 5 evaluation "
+                "episodes, two of the paper's four envs. Verdicts here are about early learning (the first 25k steps), NOT about "
+                "the paper's 1M-step results; an undecided verdict means these runs cannot tell, not that there is no effect.",
     "paper": "The paper's scale (1M steps, 4 trials, evaluation every 5,000 steps over 10 episodes).",
 }
 
@@ -144,31 +148,165 @@ def _variant(summary: pd.DataFrame, prefix: str) -> str | None:
 
 
 def fig2_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dict) -> Path:
-    from . import figures
+    from . import evidence, figures
 
     curves, trials = load_trials(specs)
     summary = summarise(trials)
     envs = list(dict.fromkeys(s.env for s in specs))
-    fig = figures.curves(curves, envs, out / "figures" / "fig2.png", "Fig. 2: evaluation return (mean, 95% bootstrap CI; dashed: best trial)")
-    parts = [provenance_block("Fig. 2: return over training (DDPG, TD3, DBDDPG, Multi-TD3)", budget, trials, run_info,
-                              [f"- DBDDPG: {RECONSTRUCTION_NOTE}"]),
+    variants = list(dict.fromkeys(s.variant for s in specs))
+    refs = {f"RL Zoo {algo}, 1M steps (1 run)": by_env for algo, by_env in evidence.RL_ZOO.items()}
+    fig = figures.curves(curves, envs, out / "figures" / "fig2.png",
+                         "Fig. 2: evaluation return (mean, 95% bootstrap CI; dashed: best trial; dotted: RL Zoo at 1M steps)", refs)
+    cfg0 = specs[0].config if specs else {}
+    extra = [f"- DBDDPG: {RECONSTRUCTION_NOTE}"] + _dbddpg_rules(specs)
+    if cfg0:
+        extra.append(f"- per trial: {cfg0['total_steps']:,} steps ({cfg0['start_steps']:,} random warm-up), evaluation every "
+                     f"{cfg0['eval_every']:,} steps over {cfg0['eval_episodes']} seeded greedy episodes, precision {cfg0['precision']}")
+    extra += _outside_notes(specs)
+    parts = [provenance_block("Fig. 2: return over training (DDPG, TD3, DBDDPG, Multi-TD3)", budget, trials, run_info, extra),
              "Solid lines: mean over trials with a 95% bootstrap CI band (the honest view). Dashed lines: the best trial, "
-             "which is what the paper plots (\"the best trials are compared in Fig. 2\").", "",
+             "which is what the paper plots (\"the best trials are compared in Fig. 2\"). Dotted: RL Zoo's published TD3 and DDPG "
+             "returns after 1M steps (one run each, gym's `pybullet_envs` v0 tasks), for scale.", "",
              f"![Fig. 2]({fig.relative_to(out)})", "",
-             "## Final return (last evaluation)", "", summary_table(summary, "final return"), "",
-             "## Claims check", "",
-             "The paper claims: Multi-TD3 outperforms TD3, TD3 clearly outperforms DDPG, and Multi-TD3 outperforms DBDDPG "
-             "(absolute and relative to its unbootstrapped base).", ""]
-    mt, td3, ddpg, db = (_variant(summary, p) for p in ("Multi-TD3", "TD3", "DDPG", "DBDDPG"))
-    for env in envs:
-        parts.append(f"**{env}**")
-        parts.append("")
-        for a, b in ((mt, td3), (td3, ddpg), (mt, db), (db, ddpg)):
-            if a and b:
-                parts.append(f"- {compare(summary, env, a, b, budget)}")
-        parts.append("")
+             "## Final return (last evaluation)", "", summary_table(summary, "final return"), ""]
+    scores = evidence.run_scores(curves, trials)
+    if len(scores):
+        learn_lines, learned = evidence.learning_table(scores)
+        parts += ["## Has learning happened?", "",
+                  f"Each run's score is the mean of its last {evidence.FINAL_EVALS} evaluations; its step-0 return is that of the "
+                  "untrained policy. Gain: score minus step-0 return, per run, with a 95% bootstrap CI over runs.", "",
+                  *learn_lines, ""]
+        parts += _statistics_section(scores, variants, out)
+        parts += _claims_section(scores, variants, envs, learned, budget)
+    parts.append(_diverged_section(trials))
     parts.append(failures_section(trials))
     return _write(out / "fig2.md", parts)
+
+
+def _dbddpg_rules(specs: list[TrialSpec]) -> list[str]:
+    """Which confidence rule the DBDDPG runs on disk used (runs made before the rule was a config key used `absolute`)."""
+    from ..train import read_config
+
+    rules = {}
+    for s in specs:
+        if s.config["algo"]["name"] == "dbddpg":
+            stored = read_config(s.run_dir)
+            if stored is None:
+                continue
+            rules.setdefault(stored["algo"].get("confidence_rule", "absolute (the earlier rule, softmax(-e / T))"), []).append(s.trial_id)
+    return [f"- DBDDPG runs here use confidence_rule={rule} ({len(ids)} runs)" for rule, ids in rules.items()]
+
+
+def _outside_notes(specs: list[TrialSpec]) -> list[str]:
+    if any(s.config["algo"]["name"] == "sb3_td3" for s in specs):
+        return ["- SB3 TD3: Stable-Baselines3's TD3 with our set B where SB3 allows (harness/conf/algo/sb3_td3.yaml), at the same "
+                "steps, seeds and evaluation protocol: an outside reference for our TD3 (a lockstep test shows the two updates agree "
+                "to float32 rounding from the same weights and batches, so a difference in the curves lies in the loop, not the update)"]
+    return []
+
+
+def _statistics_section(scores: pd.DataFrame, variants: list[str], out: Path) -> list[str]:
+    from . import evidence, figures, stats
+
+    norm = evidence.normalised(scores)
+    parts = ["## Statistics (Agarwal et al. 2021)", "", evidence.NORMALISATION_NOTE,
+             f"IQM: interquartile mean of the normalised scores, with a 95% stratified bootstrap CI ({evidence.REPS} samples; runs "
+             "resampled within each env). The same definitions as the `rliable` package, checked against it by `nox -s crosscheck`.", "",
+             *evidence.iqm_table(norm, variants), ""]
+    everywhere = [v for v in variants if evidence.envs_of(norm, v) == list(dict.fromkeys(norm.env))]
+    mats = {v: evidence.score_matrix(norm, v, list(dict.fromkeys(norm.env))) for v in everywhere}
+    mats = {v: m for v, m in mats.items() if m is not None and len(m) >= 2}
+    if mats:
+        profiles = stats.performance_profile(mats, reps=evidence.REPS, seed=0)
+        fig = figures.performance_profiles(profiles, out / "figures" / "fig2_profiles.png",
+                                           f"Performance profiles over {', '.join(dict.fromkeys(norm.env))}")
+        parts += [f"![performance profiles]({fig.relative_to(out)})", "",
+                  "Performance profile: the fraction of runs (over every env) whose normalised score exceeds tau, with 95% "
+                  "stratified bootstrap bands; variants that ran on every env only.", ""]
+    return parts
+
+
+def _claims_section(scores: pd.DataFrame, variants: list[str], envs: list[str], learned: dict, budget: str) -> list[str]:
+    from . import evidence
+
+    norm = evidence.normalised(scores)
+    mt, td3, ddpg, db = (_first(variants, p) for p in ("Multi-TD3", "TD3", "DDPG", "DBDDPG"))
+    sb3 = _first(variants, "SB3")
+    lines = ["## Claims check", "",
+             "One line per claim of the paper: **supported**, **contradicted** or **undecided** at this budget, by the rule in "
+             "`harness/report/evidence.py`: P(X > Y), the probability that a run of X scores higher than a run of Y, with its 95% "
+             "stratified bootstrap CI over the envs both ran on; supported if the CI lies above 0.5, contradicted if below, "
+             "undecided otherwise.", ""]
+    if td3:
+        not_learned = [e for e in envs if not learned.get((e, td3), False)]
+        lines.append(f"- Precondition, TD3 has learned on every env: {'yes' if not not_learned else 'NO on ' + ', '.join(not_learned)} "
+                     "(the gain's 95% CI above 0, table above). " + ("" if not not_learned else "Verdicts on those envs say little."))
+
+    def claim(title: str, x: str | None, y: str | None) -> None:
+        if not (x and y):
+            lines.append(f"- {title}: undecided (not run at this budget)")
+            return
+        on = evidence.envs_of(norm, x, y)
+        if not on:
+            lines.append(f"- {title}: undecided (no finished runs of both yet)")
+            return
+        iv = evidence.poi(norm, x, y, on)
+        per_env = "; ".join(f"{e}: {_poi_text(evidence.poi(norm, x, y, [e]))}" for e in on)
+        n = [len(norm[(norm.variant == v) & (norm.env == e)]) for v in (x, y) for e in on]
+        lines.append(f"- {title}: **{evidence.verdict_poi(iv)}**. P({x} > {y}) = {_poi_text(iv)} over {', '.join(on)} "
+                     f"({min(n) if n else 0}-{max(n) if n else 0} runs per algorithm and env); per env: {per_env}")
+
+    claim("(1) Multi-TD3 beats TD3", mt, td3)
+    claim("(2) TD3 beats DDPG", td3, ddpg)
+    claim("(3a) Multi-TD3 beats DBDDPG", mt, db)
+    if mt and td3 and db and ddpg:
+        on = evidence.envs_of(norm, mt, td3, db, ddpg)
+        g = evidence.gain_difference(norm, mt, td3, db, ddpg, on) if on else None
+        if g is None:
+            lines.append(f"- (3b) Multi-TD3 gains more over TD3 than DBDDPG over DDPG: undecided (fewer than {evidence.MIN_RUNS} runs per algorithm)")
+        else:
+            lines.append(f"- (3b) Multi-TD3 gains more over TD3 than DBDDPG over DDPG: **{evidence.verdict_interval(g[1], g[2])}**. "
+                         f"(IQM(Multi-TD3) - IQM(TD3)) - (IQM(DBDDPG) - IQM(DDPG)) = {g[0]:+.3f} [95% CI {g[1]:+.3f}, {g[2]:+.3f}] in "
+                         f"normalised score, over {', '.join(on)}")
+    else:
+        lines.append("- (3b) Multi-TD3 gains more over TD3 than DBDDPG over DDPG: undecided (not run at this budget)")
+    lines.append("- (4) return grows with N, (5) beta has an interior optimum: fig3.md; (6) the runtime order of Table 1: table1.md")
+    if sb3 and td3:
+        on = evidence.envs_of(norm, td3, sb3)
+        iv = evidence.poi(norm, td3, sb3, on)
+        same = iv is not None and iv.low <= 0.5 <= iv.high
+        lines.append(f"- Outside reference: P(our TD3 > SB3 TD3) = {_poi_text(iv)} on {', '.join(on)}: "
+                     + ("no difference detected at this budget (the CI contains 0.5)" if same else
+                        "the two differ at this budget" if iv is not None else "too few runs"))
+    scope = BUDGET_NOTE.get(budget, "")
+    lines += ["", f"Budget `{budget}`: {scope}" if scope else "", ""]
+    return lines
+
+
+def _first(variants: list[str], prefix: str) -> str | None:
+    return next((v for v in variants if v.startswith(prefix)), None)
+
+
+def _poi_text(iv) -> str:
+    from .evidence import MIN_RUNS
+
+    if iv is None:
+        return "n/a"
+    if not np.isfinite(iv.low):
+        return f"{iv.point:.2f} (no CI: fewer than {MIN_RUNS} runs)"
+    return f"{iv.point:.2f} [{iv.low:.2f}, {iv.high:.2f}]"
+
+
+def _diverged_section(trials: pd.DataFrame) -> str:
+    from ..train import DIVERGENCE_RULE
+
+    bad = [r for r in trials.itertuples() if isinstance(getattr(r, "diverged", None), dict)]
+    if not bad:
+        return f"No run was flagged as diverged ({DIVERGENCE_RULE})\n"
+    lines = ["## Diverged runs", "", DIVERGENCE_RULE, "", "| trial | step | q_mean | bound |", "|---|---|---|---|"]
+    for r in bad:
+        lines.append(f"| `{r.run_dir}` | {r.diverged['step']} | {r.diverged['q_mean']:.3g} | {r.diverged['bound']:.3g} |")
+    return "\n".join(lines) + "\n"
 
 
 def fig3_report(specs_n: list[TrialSpec], specs_beta: list[TrialSpec], budget: str, out: Path, run_info: dict) -> Path:
@@ -205,8 +343,63 @@ def fig3_report(specs_n: list[TrialSpec], specs_beta: list[TrialSpec], budget: s
             best = summary_b.loc[summary_b["mean"].idxmax()]
             parts += ["", f"Highest mean here: beta = {best.beta:g} ({_fmt(best['mean'])}). " + BUDGET_NOTE.get(budget, "")]
         parts.append("")
+    parts += _fig3_claims(specs_n, specs_beta, budget)
     parts.append(failures_section(all_trials))
     return _write(out / "fig3.md", parts)
+
+
+def _raw_scores(specs: list[TrialSpec]) -> pd.DataFrame:
+    """Fig. 3's metric per run (mean of the last LAST_K evaluations), as evidence.run_scores' frame."""
+    curves, trials = load_trials(specs)
+    scores = []
+    for r in trials[trials.status == "finished"].itertuples():
+        c = curves[(curves.env == r.env) & (curves.variant == r.variant) & (curves.seed == r.seed)]
+        if len(c):
+            scores.append({"env": r.env, "variant": r.variant, "seed": r.seed, "score": float(r.last5_return), "norm": float(r.last5_return)})
+    return pd.DataFrame(scores, columns=["env", "variant", "seed", "score", "norm"])
+
+
+def _fig3_claims(specs_n: list[TrialSpec], specs_beta: list[TrialSpec], budget: str) -> list[str]:
+    """Claims (4) and (5), by the rule of harness/report/evidence.py (P(X > Y) on the Fig. 3 metric, one env)."""
+    from . import evidence
+
+    lines = ["## Claims check", "", "By the rule of `harness/report/evidence.py`: P(X > Y) on the Fig. 3 metric with its 95% "
+             "bootstrap CI; supported above 0.5, contradicted below, undecided otherwise.", ""]
+    ns = {int(v.split("N=")[1].rstrip(")")): v for v in dict.fromkeys(s.variant for s in specs_n) if v.startswith("Multi-TD3 (N=")}
+    if len(ns) >= 2:
+        sc = _raw_scores(specs_n)
+        lo_n, hi_n = min(ns), max(ns)
+        iv = evidence.poi(sc, ns[hi_n], ns[lo_n], evidence.envs_of(sc, ns[hi_n], ns[lo_n])) if len(sc) else None
+        iqms = ", ".join(f"N={n}: {_fmt(iqm(sc[sc.variant == v].score))}" for n, v in sorted(ns.items())) if len(sc) else "n/a"
+        lines.append(f"- (4) return grows with N: **{evidence.verdict_poi(iv)}**. P(N={hi_n} > N={lo_n}) = {_poi_text(iv)}; "
+                     f"IQM of the metric by N: {iqms}")
+    else:
+        lines.append("- (4) return grows with N: undecided (fewer than two N at this budget)")
+    if specs_beta:
+        exp = load_experiment("fig3_beta", budget)
+        betas = {f"beta={b:g}": float(b) for b in exp.beta_grid}
+        sc = _raw_scores(specs_beta)
+        have = [v for v in betas if len(sc) and ((sc.variant == v).sum() >= 2)]
+        if len(have) >= 3:
+            by_iqm = {v: iqm(sc[sc.variant == v].score) for v in have}
+            best = max(by_iqm, key=by_iqm.get)
+            ends = [have[0], have[-1]]
+            envs = list(dict.fromkeys(sc.env))
+            if best in ends:
+                others = [v for v in have if v != best]
+                ivs = [evidence.poi(sc, best, o, envs) for o in others]
+                verdict = "contradicted" if all(iv is not None and iv.low > 0.5 for iv in ivs) else "undecided"
+                detail = "; ".join(f"P({best} > {o}) = {_poi_text(iv)}" for o, iv in zip(others, ivs))
+                lines.append(f"- (5) beta has an interior optimum: **{verdict}**. The highest IQM is at the end of the grid, {best}; {detail}")
+            else:
+                ivs = [evidence.poi(sc, best, e, envs) for e in ends]
+                verdict = "supported" if all(iv is not None and iv.low > 0.5 for iv in ivs) else "undecided"
+                detail = "; ".join(f"P({best} > {e}) = {_poi_text(iv)}" for e, iv in zip(ends, ivs))
+                lines.append(f"- (5) beta has an interior optimum: **{verdict}**. The highest IQM is at {best}, inside the grid; {detail}")
+        else:
+            lines.append("- (5) beta has an interior optimum: undecided (fewer than three beta values with two finished runs)")
+    lines += ["", BUDGET_NOTE.get(budget, ""), ""]
+    return lines
 
 
 def table1_report(results: dict, budget: str, out: Path, run_info: dict) -> Path:
@@ -236,8 +429,30 @@ def table1_report(results: dict, budget: str, out: Path, run_info: dict) -> Path
         parts.append(f"| {variant} | {t['mean']:.2f} ± {t['std']:.2f} | {t['mean'] / base_t:.3f} | {'-' if pt is None else pt} "
                      f"| {i['mean']:.3f} ± {i['std']:.3f} | {i['mean'] / base_i:.3f} | {'-' if pi is None else pi} |")
     fig = figures.timing_bars(results, list(exp.variants), ref, dict(exp.paper.training), dict(exp.paper.inference), out / "figures" / "table1.png")
-    parts += ["", f"![Table 1]({fig.relative_to(out)})", ""]
+    parts += ["", f"![Table 1]({fig.relative_to(out)})", "", *_table1_claim(results, exp)]
     return _write(out / "table1.md", parts)
+
+
+def _table1_claim(results: dict, exp) -> list[str]:
+    """Claim (6): the paper's runtime order holds here. A pair counts as ordered when the means differ by more than
+    four standard errors (the std over the timed iterations / sqrt(iterations))."""
+    lines = ["## Claims check", ""]
+    for key, paper, label in (("training_ms", dict(exp.paper.training), "training"), ("inference_ms", dict(exp.paper.inference), "inference")):
+        names = [v for v in sorted(paper, key=paper.get) if v in results]
+        if len(names) < 2:
+            lines.append(f"- (6) {label} order of Table 1: undecided (not profiled)")
+            continue
+        n = {"training_ms": int(exp.iterations), "inference_ms": int(exp.actions)}[key]
+        m = {v: results[v][key]["mean"] for v in names}
+        se = {v: results[v][key]["std"] / np.sqrt(n) for v in names}
+        flipped = [(a, b) for a, b in zip(names, names[1:]) if m[a] > m[b] + 4 * np.hypot(se[a], se[b])]
+        tied = [(a, b) for a, b in zip(names, names[1:]) if abs(m[a] - m[b]) <= 4 * np.hypot(se[a], se[b])]
+        verdict = "contradicted" if flipped else ("undecided" if tied else "supported")
+        order = " < ".join(f"{v} ({m[v]:.3f} ms)" for v in names)
+        why = (f"; out of order: {', '.join(f'{a} > {b}' for a, b in flipped)}" if flipped else
+               f"; too close to order: {', '.join(f'{a} ~ {b}' for a, b in tied)}" if tied else "")
+        lines.append(f"- (6) {label} order of Table 1 (paper: {' < '.join(names)}): **{verdict}** here: {order}{why}")
+    return lines + [""]
 
 
 def precision_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dict) -> Path:

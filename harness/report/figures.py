@@ -21,8 +21,9 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def curves(df: pd.DataFrame, envs: list[str], path: Path, title: str) -> Path:
-    """Per env: mean return over trials with a 95% bootstrap CI band; the best trial (by final return) dashed."""
+def curves(df: pd.DataFrame, envs: list[str], path: Path, title: str, references: dict | None = None) -> Path:
+    """Per env: mean return over trials with a 95% bootstrap CI band; the best trial (by final return) dashed.
+    `references`: {label: {env: return}} drawn as dotted horizontal lines (outside results, e.g. RL Zoo at 1M steps)."""
     fig, axes = plt.subplots(1, len(envs), figsize=(4.6 * len(envs), 3.6), squeeze=False)
     variants = list(dict.fromkeys(df["variant"])) if len(df) else []
     colors = {v: f"C{i}" for i, v in enumerate(variants)}
@@ -40,6 +41,9 @@ def curves(df: pd.DataFrame, envs: list[str], path: Path, title: str) -> Path:
                 ax.fill_between(mean.index, ci[:, 0], ci[:, 1], color=colors[variant], alpha=0.2, linewidth=0)
             best_seed = wide.ffill().iloc[-1].idxmax()
             ax.plot(wide.index, wide[best_seed].values, color=colors[variant], linestyle="--", linewidth=0.8)
+        for k, (label, by_env) in enumerate((references or {}).items()):
+            if env in by_env:
+                ax.axhline(by_env[env], color=f"C{7 + k}", linestyle=":", linewidth=1.2, label=label)
         ax.set_title(env)
         ax.set_xlabel("environment steps")
         ax.set_ylabel("evaluation return")
@@ -47,6 +51,21 @@ def curves(df: pd.DataFrame, envs: list[str], path: Path, title: str) -> Path:
     if variants:
         axes[0][0].legend(fontsize=7, loc="best")
     fig.suptitle(title, fontsize=10)
+    return _save(fig, path)
+
+
+def performance_profiles(profiles: dict, path: Path, title: str) -> Path:
+    """Fraction of runs with normalised score > tau, with 95% stratified-bootstrap bands (Agarwal et al. 2021, Fig. 5)."""
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    for i, (variant, prof) in enumerate(profiles.items()):
+        ax.plot(prof.taus, prof.values, color=f"C{i}", label=variant)
+        ax.fill_between(prof.taus, prof.low, prof.high, color=f"C{i}", alpha=0.15, linewidth=0)
+    ax.set_xlabel("normalised score tau (0 = untrained, 1 = RL Zoo TD3 at 1M steps)")
+    ax.set_ylabel("fraction of runs with score > tau")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(title, fontsize=10)
     return _save(fig, path)
 
 

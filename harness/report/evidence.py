@@ -1,0 +1,159 @@
+"""What the runs can and cannot say: has learning happened, rliable-style statistics, one verdict per claim.
+
+Scores. A run's score is the mean of its last `FINAL_EVALS` evaluations (the last fifth of training at the evidence
+budget): one evaluation is the mean of a few seeded greedy episodes, and single evaluations of early training swing by
+hundreds (TD3 on HalfCheetah went 557, -876, 242 at 20k, 22.5k, 25k steps in one run). Its step-0 return is its first
+evaluation (the untrained policy).
+
+Normalisation (for aggregating over envs): per env, `(score - low) / (high - low)` with `low` the mean step-0 return of every
+run on that env (untrained policies) and `high` RL Zoo's published TD3 return at 1M steps on that env's PyBullet task
+(`RL_ZOO`, one run each, gym's `pybullet_envs` v0 tasks, a sibling of today's gymnasium port). 0 = untrained, 1 = a
+well-tuned TD3 after 1M steps. Stated in every report that uses it.
+
+Verdicts. A claim "X beats Y" is judged on the probability of improvement P(X > Y) (Agarwal et al. 2021) and its 95%
+stratified-bootstrap interval: supported when the interval lies above 0.5, contradicted when it lies below 0.5, undecided
+otherwise. "Beats relative to its base" compares normalised IQM gains (X - X's base vs Y - Y's base) by the 95% bootstrap
+interval of the difference of gains: supported above 0, contradicted below 0. A verdict is never stronger than this rule.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from . import stats
+
+FINAL_EVALS = 3
+RL_ZOO = {  # RL Zoo (rl-baselines3-zoo) benchmark, 1M steps, one run each, `*BulletEnv-v0` under gym's pybullet_envs
+    "TD3": {"halfcheetah": 2822.0, "ant": 3300.0, "walker2d": 2214.0, "hopper": 2682.0},
+    "DDPG": {"halfcheetah": 2078.0, "ant": 2399.0, "walker2d": 1388.0, "hopper": 1157.0},
+}
+NORMALISATION_NOTE = (
+    "Normalised score per env: (score - mean step-0 return of all runs on that env) / (RL Zoo's TD3 at 1M steps - that), "
+    "so 0 = untrained and 1 = RL Zoo's published TD3 after 1M steps (one run, gym's pybullet_envs v0 tasks).")
+REPS = 2000
+MIN_RUNS = 5  # a pair is decided only with at least this many runs of each: with 3 v 3 no rank test reaches p < 0.05, and a
+              # bootstrap over 2 runs gives intervals like [0, 0] that look certain and mean nothing
+
+
+def run_scores(curves: pd.DataFrame, trials: pd.DataFrame) -> pd.DataFrame:
+    """One row per finished trial: env, variant, seed, step0 (first evaluation), score (mean of the last FINAL_EVALS)."""
+    rows = []
+    fin = trials[trials.status == "finished"]
+    for r in fin.itertuples():
+        c = curves[(curves.env == r.env) & (curves.variant == r.variant) & (curves.seed == r.seed)].sort_values("step")
+        if len(c) < 2:
+            continue
+        rows.append({"env": r.env, "variant": r.variant, "seed": r.seed, "step0": float(c.mean_return.iloc[0]),
+                     "score": float(c.mean_return.iloc[-FINAL_EVALS:].mean()), "final_step": int(c.step.iloc[-1])})
+    return pd.DataFrame(rows, columns=["env", "variant", "seed", "step0", "score", "final_step"])
+
+
+def learning_table(scores: pd.DataFrame) -> tuple[list[str], dict]:
+    """Per (env, variant): mean step-0 return, mean score, the paired difference with a 95% bootstrap CI, learned?"""
+    lines = [f"| env | variant | runs | step-0 return | score (last {FINAL_EVALS} evals) | gain, 95% CI | learned? |",
+             "|---|---|---|---|---|---|---|"]
+    learned = {}
+    for (env, variant), g in scores.groupby(["env", "variant"], sort=False):
+        diff = (g.score - g.step0).to_numpy()
+        lo, hi = stats.bootstrap_ci(diff)
+        ok = bool(np.isfinite(lo) and lo > 0)
+        learned[(env, variant)] = ok
+        verdict = "yes (CI above 0)" if ok else ("no (CI below 0)" if np.isfinite(hi) and hi < 0 else "not shown (CI includes 0)")
+        lines.append(f"| {env} | {variant} | {len(g)} | {g.step0.mean():.1f} | {g.score.mean():.1f} | {diff.mean():+.1f} "
+                     f"[{lo:+.1f}, {hi:+.1f}] | {verdict} |")
+    return lines, learned
+
+
+def normalised(scores: pd.DataFrame) -> pd.DataFrame:
+    out = scores.copy()
+    low = scores.groupby("env").step0.mean()
+    out["low"] = out.env.map(low)
+    out["high"] = out.env.map(RL_ZOO["TD3"])
+    out["norm"] = (out.score - out.low) / (out.high - out.low)
+    return out
+
+
+def score_matrix(norm: pd.DataFrame, variant: str, envs: list[str]) -> np.ndarray | None:
+    """`[runs, tasks]` over `envs` with the runs every env has (seeds in common), or None if an env has none."""
+    g = norm[norm.variant == variant]
+    seeds = None
+    for env in envs:
+        s = set(g[g.env == env].seed)
+        seeds = s if seeds is None else seeds & s
+    if not seeds:
+        return None
+    seeds = sorted(seeds)
+    return np.array([[float(g[(g.env == env) & (g.seed == sd)].norm.iloc[0]) for env in envs] for sd in seeds])
+
+
+def envs_of(norm: pd.DataFrame, *variants: str) -> list[str]:
+    envs = [e for e in dict.fromkeys(norm.env) if all(((norm.env == e) & (norm.variant == v)).any() for v in variants)]
+    return envs
+
+
+def poi(norm: pd.DataFrame, x: str, y: str, envs: list[str]) -> stats.Interval | None:
+    mx, my = score_matrix(norm, x, envs), score_matrix(norm, y, envs)
+    if mx is None or my is None:
+        return None
+    if min(len(mx), len(my)) < MIN_RUNS:  # the point estimate, no interval and no verdict
+        return stats.Interval(stats.probability_of_improvement(mx, my), float("nan"), float("nan"))
+    return stats.probability_of_improvement_ci(mx, my, reps=REPS, seed=0)
+
+
+def verdict_poi(iv: stats.Interval | None) -> str:
+    if iv is None:
+        return "undecided (no runs)"
+    if not np.isfinite(iv.low):
+        return f"undecided (fewer than {MIN_RUNS} runs per algorithm)"
+    if iv.low > 0.5:
+        return "supported"
+    if iv.high < 0.5:
+        return "contradicted"
+    return "undecided"
+
+
+def gain_difference(norm: pd.DataFrame, x: str, x_base: str, y: str, y_base: str, envs: list[str]) -> tuple[float, float, float] | None:
+    """IQM(x) - IQM(x_base) - (IQM(y) - IQM(y_base)) over `envs`, with a 95% stratified bootstrap interval."""
+    mats = [score_matrix(norm, v, envs) for v in (x, x_base, y, y_base)]
+    if any(m is None or len(m) < MIN_RUNS for m in mats):
+        return None
+    rng = np.random.default_rng(0)
+
+    def stat(ms):
+        a, b, c, d = (stats.aggregate_iqm(m) for m in ms)
+        return (a - b) - (c - d)
+
+    point = stat(mats)
+    boot = [stat([stats.stratified_bootstrap(m, 1, rng)[0] for m in mats]) for _ in range(REPS)]
+    lo, hi = np.quantile(boot, [0.025, 0.975])
+    return float(point), float(lo), float(hi)
+
+
+def verdict_interval(lo: float, hi: float, null: float = 0.0) -> str:
+    return "supported" if lo > null else ("contradicted" if hi < null else "undecided")
+
+
+def iqm_table(norm: pd.DataFrame, variants: list[str]) -> list[str]:
+    """Per env (one task: the stratified bootstrap is the plain one) and aggregated over the envs each variant ran on."""
+    envs = list(dict.fromkeys(norm.env))
+    head = "| variant | " + " | ".join(f"{e}: IQM [95% CI]" for e in envs) + " | all envs it ran on: IQM [95% CI] |"
+    lines = [head, "|---|" + "---|" * (len(envs) + 1)]
+    for v in variants:
+        cells = []
+        for e in envs:
+            m = score_matrix(norm, v, [e])
+            if m is None:
+                cells.append("not run")
+                continue
+            iv = stats.aggregate_metrics({v: m}, reps=REPS, seed=0)[v]["iqm"]
+            cells.append(f"{iv.point:.3f} [{iv.low:.3f}, {iv.high:.3f}]")
+        ran = envs_of(norm, v)
+        m = score_matrix(norm, v, ran)
+        if m is None:
+            cells.append("n/a")
+        else:
+            iv = stats.aggregate_metrics({v: m}, reps=REPS, seed=0)[v]["iqm"]
+            cells.append(f"{iv.point:.3f} [{iv.low:.3f}, {iv.high:.3f}] ({', '.join(ran)})")
+        lines.append(f"| {v} | " + " | ".join(cells) + " |")
+    return lines

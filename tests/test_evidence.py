@@ -1,0 +1,73 @@
+"""The evidence report's verdicts on synthetic runs whose answer is known: supported, contradicted, undecided."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from harness import report
+from harness.report import evidence
+from harness.runner import expand
+
+
+def _write_runs(tmp_path, level: dict[str, float], spread: float = 10.0, seeds: int = 5):
+    specs = expand(["fig2"], "smoke", tmp_path, seeds=seeds)
+    rng = np.random.default_rng(0)
+    for s in specs:
+        s.run_dir.mkdir(parents=True)
+        final = level[s.variant] + spread * rng.normal()
+        steps = list(range(0, int(s.config["total_steps"]) + 1, int(s.config["eval_every"])))
+        returns = [0.0] + [final] * (len(steps) - 1)  # step 0: untrained, then the run's level
+        pd.DataFrame({"step": steps, "mean_return": returns, "std_return": 0.0}).to_csv(s.run_dir / "evaluations.csv", index=False)
+        (s.run_dir / "metrics.csv").write_text("step\n")
+        (s.run_dir / "config.yaml").write_text(yaml.safe_dump(s.config))
+        (s.run_dir / "meta.json").write_text(json.dumps({"status": "finished", "commit": "abc", "wall_time_s": 1.0}))
+    return specs
+
+
+def _claims(path) -> dict[str, str]:
+    out = {}
+    for line in path.read_text().splitlines():
+        if line.startswith("- (") and "**" in line:
+            out[line[2:5]] = line.split("**")[1]
+    return out
+
+
+def test_clear_gaps_are_supported_or_contradicted(tmp_path):
+    specs = _write_runs(tmp_path, {"Multi-TD3 (N=10)": 300.0, "TD3": 200.0, "DDPG": 250.0, "DBDDPG (K=5)": 100.0})
+    path = report.fig2_report(specs, "smoke", tmp_path, {"command": "test"})
+    claims = _claims(path)
+    assert claims["(1)"] == "supported"        # 300 vs 200, spread 10: every pair ordered
+    assert claims["(2)"] == "contradicted"     # TD3 200 below DDPG 250
+    assert claims["(3a"] == "supported"        # 300 vs 100
+    # (3b): gains 300 - 200 = +100 against 100 - 250 = -150, i.e. +250 return: supported
+    assert claims["(3b"] == "supported"
+    text = path.read_text()
+    assert "yes (CI above 0)" in text  # every variant left step 0 (0 -> its level)
+
+
+def test_overlapping_runs_are_undecided_and_few_runs_decide_nothing(tmp_path):
+    specs = _write_runs(tmp_path / "a", {"Multi-TD3 (N=10)": 200.0, "TD3": 200.0, "DDPG": 200.0, "DBDDPG (K=5)": 200.0}, spread=50.0)
+    claims = _claims(report.fig2_report(specs, "smoke", tmp_path / "a", {"command": "test"}))
+    assert claims["(1)"] == "undecided" and claims["(2)"] == "undecided"
+    specs = _write_runs(tmp_path / "b", {"Multi-TD3 (N=10)": 900.0, "TD3": 100.0, "DDPG": 100.0, "DBDDPG (K=5)": 100.0}, seeds=4)
+    claims = _claims(report.fig2_report(specs, "smoke", tmp_path / "b", {"command": "test"}))
+    assert claims["(1)"].startswith("undecided (fewer than 5 runs")  # a huge gap, but 4 v 4 runs: no verdict
+
+
+def test_normalisation_uses_step0_and_rl_zoo(tmp_path):
+    scores = pd.DataFrame({"env": ["hopper"] * 2, "variant": ["TD3", "TD3"], "seed": [0, 1], "step0": [10.0, 30.0],
+                           "score": [20.0 + 2662.0, 20.0], "final_step": [300, 300]})
+    norm = evidence.normalised(scores)
+    assert norm.norm.tolist() == pytest.approx([1.0, 0.0])  # low = mean step-0 (20), high = RL Zoo TD3 on Hopper (2682)
+
+
+def test_run_score_is_the_mean_of_the_last_evaluations():
+    curves = pd.DataFrame({"env": "e", "variant": "v", "seed": 0, "step": [0, 1, 2, 3, 4], "mean_return": [5.0, 1.0, 2.0, 3.0, 7.0]})
+    trials = pd.DataFrame({"env": ["e"], "variant": ["v"], "seed": [0], "status": ["finished"]})
+    s = evidence.run_scores(curves, trials).iloc[0]
+    assert s.step0 == 5.0 and s.score == pytest.approx((2.0 + 3.0 + 7.0) / 3)
