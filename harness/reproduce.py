@@ -13,8 +13,8 @@ from . import config as harness_config
 from . import report
 from .config import ConfigError
 from .io import atomic_write_json
-from .runner import TARGETS, expand, load_experiment, refuse_stale, run_trials, slug, status_of
 from .outside import OUTSIDE_ALGOS
+from .runner import TARGETS, expand, load_experiment, refuse_stale, run_trials, slug, status_of
 from .train import resolve_device
 
 
