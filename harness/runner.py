@@ -69,10 +69,7 @@ def expand(targets: list[str], budget: str, out: Path, seeds: int | None = None,
     for target in targets:
         for name in TARGETS[target]:
             exp = load_experiment(name, budget)
-            first = list(exp.get("run_first") or [])
-            unknown = [v for v in first if v not in exp.variants]
-            if unknown:
-                raise ConfigError(f"experiment {name}: run_first={unknown[0]!r}: not a variant; variants are {', '.join(exp.variants)}")
+            first = [v for v in exp.get("run_first") or [] if v in exp.variants]  # a budget may leave some out (SB3 TD3)
             n_seeds = seeds or int(exp.get("seeds") or OmegaConf.load(harness_config.CONF_DIR / "budget" / f"{budget}.yaml").reproduce.trials)
             only = exp.get("variants_on") or {}
             for env_name, labels in only.items():
