@@ -165,7 +165,9 @@ def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", schedul
     from .isolate import in_fresh_process
 
     refuse_stale(specs)
-    todo = sorted((s for s in specs if status_of(s) != "finished"), key=lambda s: s.priority)  # stable: listed order within
+    env_rank = {env: i for i, env in enumerate(dict.fromkeys(s.env for s in specs))}
+    # one env at a time, its `run_first` variants first: a command cut short leaves whole envs, not a little of each
+    todo = sorted((s for s in specs if status_of(s) != "finished"), key=lambda s: (env_rank[s.env], s.priority))
     results = [{"trial_id": s.trial_id, "status": "finished", "error": None, "seconds": 0.0} for s in specs if s not in todo]
     todo, twins = _dedupe(specs, todo)  # the same config in two experiments (fig2 Ant N=10 = fig3 N=10) trains once
     for s in todo:
