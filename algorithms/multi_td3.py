@@ -82,13 +82,26 @@ class MultiTD3(TD3):
         q1 = self.critic(batch.obs, actions, members=slice(0, 1))[0]  # [N, B]
         m = batch.mask.T  # [N, B]; a head with an empty subset gets no Q-term gradient
         q_term = -((m * q1).sum(1) / m.sum(1).clamp(min=1.0)).sum()
-        if self.cfg.beta == 0 or self.cfg.n_heads == 1:
+        if self.cfg.n_heads == 1:
             return q_term, {"penalty": torch.zeros(())}
+        if self.cfg.beta == 0:
+            with torch.no_grad():
+                spread = self.head_spread((actions[:, None] - actions[None, :]).pow(2).sum(-1))
+            return q_term, {"penalty": torch.zeros(()), "head_spread": spread}
         sq_dist = (actions[:, None] - actions[None, :]).pow(2).sum(-1)  # [N, N, B]
         inv = 1.0 / sq_dist.clamp(min=self.cfg.penalty_delta)
         off_diagonal = 1.0 - torch.eye(self.cfg.n_heads, device=inv.device)
         penalty = self.cfg.beta * (inv.mean(-1) * off_diagonal).sum()
-        return q_term + penalty, {"penalty": penalty.detach()}
+        with torch.no_grad():
+            spread = self.head_spread(sq_dist.detach())
+        return q_term + penalty, {"penalty": penalty.detach(), "head_spread": spread}
+
+    @staticmethod
+    def head_spread(sq_dist: torch.Tensor) -> torch.Tensor:
+        """Mean pairwise L2 distance between the heads' actions, over heads i != j and the minibatch, from the squared
+        distances `[N, N, B]` (a logged metric, `head_spread`: how far apart the heads act; no gradient, no random numbers)."""
+        n = sq_dist.shape[0]
+        return sq_dist.float().sqrt().mean(-1).sum() / (n * (n - 1))  # the diagonal is 0: summing it adds nothing
 
     def train_step(self):
         return {**super().train_step(), "head": torch.tensor(float(self.thompson_head))}

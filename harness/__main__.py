@@ -50,6 +50,7 @@ Regenerate the paper's figures and table as reports/<name>.md with PNG figures.
   fig3    Multi-TD3's N ablation and beta curve on Ant
   table1  training and inference time, normalised by Multi-TD3 N=5
   all     all of the above
+  explore deep exploration on MountainCarContinuous: success rates, first success, visited states (not in all)
 Trials run one process each (joblib); rerunning the same command skips finished trials and resumes
 unfinished ones from their last checkpoint. Budgets: smoke, ci (default), reduced, paper.
 """
@@ -58,8 +59,8 @@ unfinished ones from their last checkpoint. Budgets: smoke, ci (default), reduce
 def cmd_reproduce(argv: list[str]) -> int:
     parser = OneLineParser(prog="python -m harness reproduce", description=REPRODUCE_HELP,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("target", choices=["fig2", "fig3", "table1", "all", "precision"],
-                        help="all = fig2 + fig3 + table1; precision = bf16 against fp32 returns (not in all)")
+    parser.add_argument("target", choices=["fig2", "fig3", "table1", "all", "precision", "explore"],
+                        help="all = fig2 + fig3 + table1; precision = bf16 against fp32 returns, explore = deep exploration (neither in all)")
     parser.add_argument("--budget", default="ci", help="smoke | ci | reduced | evidence | paper (default: ci)")
     parser.add_argument("--jobs", type=int, default=None, help="parallel trials (default: number of cores)")
     parser.add_argument("--out", default=None, help="output folder for reports, figures and runs/ (default: results/<budget>, "

@@ -38,6 +38,8 @@ class RunConfig:
     precision: str = spec("fp32 or bf16", lambda v: v in ("fp32", "bf16"))
     threads: int = positive("a whole number >= 1")
     progress: bool = spec("true or false")
+    logger: str = spec("none, or tensorboard once installed (pip install -e '.[tensorboard]')",
+                       lambda v: v == "none" or v == "tensorboard" and __import__("importlib.util").util.find_spec(v) is not None)
 
 
 def group_options(group: str) -> list[str]:

@@ -158,6 +158,11 @@ def reproduce(args) -> int:
     precision_specs = [s for s in specs if s.experiment == "precision"]
     if precision_specs:
         written.append(report.precision_report(precision_specs, args.budget, out, run_info))
+    explore_specs = [s for s in specs if s.experiment == "explore"]
+    if explore_specs:
+        from .report.explore import explore_report
+
+        written.append(explore_report(explore_specs, args.budget, out, run_info))
     failed = [r for r in results if r["status"] != "finished"]
     for r in failed:
         print(f"FAILED {r['trial_id']}: {r['error']}", file=sys.stderr)

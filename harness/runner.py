@@ -24,7 +24,7 @@ from . import config as harness_config
 from .config import ConfigError
 
 EXPERIMENTS = ("fig2", "fig3_n", "fig3_beta")
-TARGETS = {"fig2": ("fig2",), "fig3": ("fig3_n", "fig3_beta"), "table1": (), "all": EXPERIMENTS, "precision": ("precision",)}
+TARGETS = {"fig2": ("fig2",), "fig3": ("fig3_n", "fig3_beta"), "table1": (), "all": EXPERIMENTS, "precision": ("precision",), "explore": ("explore",)}
 
 
 @dataclass

@@ -2,9 +2,17 @@
 
 Run directory (the unit of truth for every report):
   config.yaml        fully resolved config
-  evaluations.csv    step,mean_return,std_return (first row at step 0, one row per evaluation)
+  evaluations.csv    step,mean_return,std_return (first row at step 0, one row per evaluation); for an env whose config
+                     says `env.success: terminated` (MountainCarContinuous), also success_rate: the fraction of the
+                     evaluation's episodes that terminated (reached the goal) before the time limit
   metrics.csv        training losses, Q means, penalty, head, episode returns (every `log_every` steps)
-  meta.json          status, git commit, package versions, machine, device, wall time (error if failed)
+  meta.json          status, git commit, package versions, machine, device, wall time (error if failed); for a
+                     success env, first_success_step (the step at which the first training episode reached the goal;
+                     null if none did: censored at total_steps) and train_successes (training episodes that did)
+  visits.npz         where the training data lies: a 2D histogram of the replay buffer's observations over their
+                     first two dimensions, on fixed bins over the observation space's bounds (envs whose first two
+                     dimensions are bounded, e.g. MountainCar's position and velocity), at each checkpoint and at the end
+  tb/                with `logger=tensorboard`: the same scalars as TensorBoard events (harness/tblog.py)
   checkpoint.pt      agent + optimisers + replay buffer + every generator, at episode boundaries, with its
                      format and the run's config and seed (a checkpoint of another run is refused)
   agent.pt           once finished: the networks and what rebuilds the agent (`harness.agent_file`)
@@ -44,6 +52,10 @@ from .envs import make_env
 from .io import atomic_write, atomic_write_json, atomic_write_text
 
 EVAL_COLUMNS = ("step", "mean_return", "std_return")
+SUCCESS_COLUMN = "success_rate"  # evaluations.csv, only for envs whose config says env.success: terminated
+SUCCESS_RULES = ("terminated",)  # env.success: an episode succeeds if it terminates (reaches the goal) before truncation
+LOGGERS = ("none", "tensorboard")
+VISIT_BINS = 50  # per axis of visits.npz
 
 DIVERGENCE_FACTOR = 10.0
 DIVERGENCE_RULE = (
@@ -85,20 +97,54 @@ def default_run_dir(cfg: Mapping) -> Path:
     return Path("runs") / f"{cfg['env']['name']}__{cfg['algo']['name']}__{cfg['seed']}__{stamp}"
 
 
-def evaluate(agent: algorithms.Agent, env_id: str, seed: int, episodes: int) -> tuple[float, float]:
-    """Mean and std of the greedy policy's return over `episodes` seeded episodes on a fresh env."""
+def evaluate_episodes(agent: algorithms.Agent, env_id: str, seed: int, episodes: int) -> tuple[list[float], list[bool]]:
+    """The greedy policy's return and whether it terminated (rather than hit the time limit), for each of `episodes`
+    seeded episodes on a fresh env. An episode whose last step both terminates and truncates counts as terminated."""
     env = make_env(env_id)
-    returns = []
+    returns, terminations = [], []
     for ep in range(episodes):
         obs, _ = env.reset(seed=episode_seed(seed, ep, stream=1))
-        total, done = 0.0, False
+        total, done, terminated = 0.0, False, False
         while not done:
             obs, reward, terminated, truncated, _ = env.step(agent.act(obs, explore=False))
             total += float(reward)
             done = terminated or truncated
         returns.append(total)
+        terminations.append(bool(terminated))
     env.close()
+    return returns, terminations
+
+
+def evaluate(agent: algorithms.Agent, env_id: str, seed: int, episodes: int) -> tuple[float, float]:
+    """Mean and std of the greedy policy's return over `episodes` seeded episodes on a fresh env."""
+    returns, _ = evaluate_episodes(agent, env_id, seed, episodes)
     return float(np.mean(returns)), float(np.std(returns))
+
+
+def success_rule(cfg: Mapping) -> str | None:
+    """`env.success` of a config (None: the env has no success notion); any other value than SUCCESS_RULES is refused."""
+    rule = (cfg.get("env") or {}).get("success")
+    if rule is not None and rule not in SUCCESS_RULES:
+        raise ConfigError(f"env.success={rule!r}: allowed is {' or '.join(SUCCESS_RULES)} (an episode succeeds if it terminates "
+                          "before the time limit), or no key")
+    return rule
+
+
+def visit_bounds(observation_space) -> tuple[np.ndarray, np.ndarray] | None:
+    """(low, high) of the first two observation dimensions, None unless both are finite (no fixed bins otherwise)."""
+    low, high = np.asarray(observation_space.low, np.float64), np.asarray(observation_space.high, np.float64)
+    if low.shape[0] < 2 or not (np.all(np.isfinite(low[:2])) and np.all(np.isfinite(high[:2]))):
+        return None
+    return low[:2], high[:2]
+
+
+def visit_histogram(obs: np.ndarray, low: np.ndarray, high: np.ndarray, bins: int = VISIT_BINS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(counts [bins, bins], edges of dim 0, edges of dim 1) of `obs[:, :2]` on fixed bins over [low, high] (values
+    outside the bounds fall in the edge bins)."""
+    x_edges, y_edges = np.linspace(low[0], high[0], bins + 1), np.linspace(low[1], high[1], bins + 1)
+    pts = np.clip(np.asarray(obs, np.float64)[:, :2], low, high)
+    counts, _, _ = np.histogram2d(pts[:, 0], pts[:, 1], bins=[x_edges, y_edges])
+    return counts.astype(np.int64), x_edges, y_edges
 
 
 def _csv_text(rows: list[dict], columns: list[str]) -> str:
@@ -194,6 +240,12 @@ class Trial:
         self.last_checkpoint = 0
         self.reward_abs_max = 0.0
         self.diverged: dict | None = None  # {step, q_mean, bound} the first time DIVERGENCE_RULE fires
+        self.success = success_rule(cfg) is not None  # env.success: terminated -> success_rate, first_success_step
+        self.first_success_step: int | None = None  # step at which the first training episode terminated (success envs)
+        self.train_successes = 0  # training episodes that terminated (success envs)
+        self.visit_bounds = visit_bounds(self.env.observation_space)
+        self.logger = cfg.get("logger", "none")
+        self.tb = None  # harness.tblog.TensorBoardLog while run() runs, with logger=tensorboard
 
     # --- checkpoints ------------------------------------------------------------------------------
     @property
@@ -208,9 +260,13 @@ class Trial:
         state = {"format": CHECKPOINT_FORMAT, "identity": self.identity(),
                  "agent": tensors_for_weights_only(self.agent.state_dict()), "step": self.step, "episode": self.episode,
                  "wall": self.wall, "evaluations": self.evaluations, "metrics": self.metrics,
-                 "episode_returns": self.episode_returns, "reward_abs_max": self.reward_abs_max, "diverged": self.diverged}
+                 "episode_returns": self.episode_returns, "reward_abs_max": self.reward_abs_max, "diverged": self.diverged,
+                 "first_success_step": self.first_success_step, "train_successes": self.train_successes}
         atomic_write(self.checkpoint_path, lambda tmp: torch.save(state, tmp))
         self.last_checkpoint = self.step
+        self.save_visits()
+        if self.tb is not None:
+            self.tb.flush()  # what TensorBoard holds up to this step survives a crash (a resume purges what follows)
         self.env.close()
         self.env = make_env(self.env_id)  # see the module docstring: no env state crosses a checkpoint
 
@@ -233,7 +289,39 @@ class Trial:
         self.evaluations, self.metrics = state["evaluations"], state["metrics"]
         self.episode_returns = state["episode_returns"]
         self.reward_abs_max, self.diverged = state["reward_abs_max"], state["diverged"]
+        self.first_success_step, self.train_successes = state.get("first_success_step"), state.get("train_successes", 0)
         self.last_checkpoint = self.step
+
+    def save_visits(self) -> None:
+        """`visits.npz`: the replay buffer's observations, first two dimensions, on fixed bins (see the module docstring)."""
+        if self.visit_bounds is None:
+            return
+        buffer = self.agent.buffer
+        obs = buffer._arrays["obs"][: buffer.size]  # a read of the buffer's storage, no copy of the whole buffer
+        counts, x_edges, y_edges = visit_histogram(obs, *self.visit_bounds)
+        arrays = {"counts": counts, "x_edges": x_edges, "y_edges": y_edges, "dims": np.array([0, 1]), "step": np.array(self.step),
+                  "transitions": np.array(buffer.size), "capacity": np.array(buffer.capacity)}
+
+        def write(tmp: Path) -> None:
+            with open(tmp, "wb") as f:  # a file object: np.savez would append .npz to the temporary's name
+                np.savez_compressed(f, **arrays)
+
+        atomic_write(self.run_dir / "visits.npz", write)
+
+    def open_logger(self) -> None:
+        """logger=tensorboard: a writer that purges what an interrupted process wrote at or after this step, then the rows at
+        this step that the checkpoint restored (see harness/tblog.py)."""
+        if self.logger != "tensorboard":
+            return
+        from .tblog import TensorBoardLog
+
+        self.tb = TensorBoardLog(self.run_dir, purge_step=self.step)
+        for row in self.metrics:
+            if row["step"] >= self.step:
+                self.tb.metrics(row, self.episode_returns)
+        for row in self.evaluations:
+            if row["step"] >= self.step:
+                self.tb.evaluation(row)
 
     # --- the loop ---------------------------------------------------------------------------------
     def run(self) -> None:
@@ -242,6 +330,16 @@ class Trial:
         ckpt_every, log_every = int(cfg["checkpoint_every"]), int(cfg["log_every"])
         if self.checkpoint_path.exists():
             self.load_checkpoint()
+        self.open_logger()
+        try:
+            self._loop(total, start_steps, eval_every, ckpt_every, log_every)
+        finally:
+            if self.tb is not None:
+                self.tb.close()
+                self.tb = None
+
+    def _loop(self, total: int, start_steps: int, eval_every: int, ckpt_every: int, log_every: int) -> None:
+        cfg = self.cfg
         bar = _progress_bar(total, self.step, f"{cfg['algo']['name']} {cfg['env']['name']} s{self.seed}", self.progress)
         t0, obs, ep_return, last_metrics = time.perf_counter() - self.wall, None, 0.0, {}
         while True:
@@ -269,6 +367,10 @@ class Trial:
                 obs = None
                 self.episode += 1
                 self.episode_returns.append(ep_return)
+                if self.success and terminated:
+                    self.train_successes += 1
+                    if self.first_success_step is None:
+                        self.first_success_step = self.step
                 if ckpt_every and self.step - self.last_checkpoint >= ckpt_every and self.step < total:
                     self.wall = time.perf_counter() - t0
                     self.save_checkpoint()
@@ -278,13 +380,20 @@ class Trial:
         self.wall = time.perf_counter() - t0
         bar.close()
         self.env.close()
+        self.save_visits()
 
     def record_evaluation(self, bar) -> None:
-        mean, std = evaluate(self.agent, self.env_id, self.seed, int(self.cfg["eval_episodes"]))
+        returns, terminations = evaluate_episodes(self.agent, self.env_id, self.seed, int(self.cfg["eval_episodes"]))
+        mean, std = float(np.mean(returns)), float(np.std(returns))  # exactly `evaluate`'s
         if not math.isfinite(mean):
             raise TrialFailed(f"non-finite evaluation return at step {self.step}")
-        self.evaluations.append({"step": self.step, "mean_return": mean, "std_return": std})
-        _write_csv(self.run_dir / "evaluations.csv", self.evaluations, list(EVAL_COLUMNS))
+        row = {"step": self.step, "mean_return": mean, "std_return": std}
+        if self.success:
+            row[SUCCESS_COLUMN] = float(np.mean(terminations))
+        self.evaluations.append(row)
+        _write_csv(self.run_dir / "evaluations.csv", self.evaluations, [*EVAL_COLUMNS, *([SUCCESS_COLUMN] if self.success else [])])
+        if self.tb is not None:
+            self.tb.evaluation(row)
         _write_csv(self.run_dir / "metrics.csv", self.metrics, _metric_columns(self.metrics) or ["step"])
         bar.set_postfix(eval=f"{mean:.1f}", refresh=False)
         if self.on_evaluation is not None and self.on_evaluation(self.step, list(self.evaluations)):
@@ -299,6 +408,8 @@ class Trial:
                 raise TrialFailed(f"non-finite {key} ({row[key]}) at step {self.step}")
         row["reward_abs_max"] = self.reward_abs_max
         self.metrics.append(row)
+        if self.tb is not None:
+            self.tb.metrics(row, self.episode_returns)
         bound = DIVERGENCE_FACTOR * self.reward_abs_max / max(1e-8, 1.0 - float(self.cfg["algo"]["gamma"]))
         if self.diverged is None and "q_mean" in row and abs(row["q_mean"]) > bound > 0:
             self.diverged = {"step": self.step, "q_mean": row["q_mean"], "bound": bound}
@@ -328,6 +439,8 @@ def run_trial(cfg: DictConfig | Mapping, progress: bool | None = None, on_evalua
     run_dir = Path(cfg["run_dir"]) if cfg.get("run_dir") else default_run_dir(cfg)
     cfg = {**cfg, "run_dir": str(run_dir)}
     resolve_device(cfg["device"])  # every check that needs no file comes before the first file is written
+    success_rule(cfg)
+    _check_logger(cfg.get("logger", "none"))
     if run_dir.exists() and not run_dir.is_dir():
         raise ConfigError(f"run_dir={str(run_dir)!r}: is a file, not a folder; choose another run_dir")
     try:
@@ -380,6 +493,9 @@ def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None, on_evalua
         from .outside import OUTSIDE_ALGOS, SB3Trial  # lazy: outside imports this module
 
         trial_class = SB3Trial if cfg["algo"]["name"] in OUTSIDE_ALGOS else Trial
+        if trial_class is SB3Trial and cfg.get("logger", "none") != "none":
+            print(f"warning: {run_dir}: logger={cfg['logger']} is not written for algo={cfg['algo']['name']} (an outside library's "
+                  "loop); its CSVs are the record", file=sys.stderr, flush=True)
         trial = trial_class(cfg, run_dir, cfg["progress"] if progress is None else progress, on_evaluation)
         trial.run()
     except BaseException as e:
@@ -395,12 +511,28 @@ def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None, on_evalua
         trial.save_model()  # an outside library's agent: its own file format (sb3_model.zip), not agent.pt
     meta.update(status="finished", wall_time_s=round(trial.wall, 3), steps=trial.step, episodes=trial.episode,
                 diverged=trial.diverged, finished=datetime.now(timezone.utc).isoformat(timespec="seconds"))
+    if getattr(trial, "success", False):  # null first_success_step: no training episode reached the goal (censored at steps)
+        meta.update(first_success_step=trial.first_success_step, train_successes=trial.train_successes, success_rule=success_rule(cfg))
     atomic_write_json(run_dir / "meta.json", meta)
     trial.checkpoint_path.unlink(missing_ok=True)  # the run is complete; its files are the record
     return run_dir
 
 
+def _check_logger(logger: str) -> None:
+    """`logger` of a config that did not come through harness.config (a plain mapping): the same rule, before any file."""
+    if logger not in LOGGERS:
+        raise ConfigError(f"logger={logger!r}: allowed is {' or '.join(LOGGERS)}")
+    if logger == "tensorboard":
+        import importlib.util
+
+        if importlib.util.find_spec("tensorboard") is None:
+            from .tblog import INSTALL_HINT
+
+            raise ConfigError(f"logger=tensorboard: the tensorboard package is not installed; {INSTALL_HINT}, or logger=none")
+
+
 def _comparable(cfg: Mapping) -> dict:
-    """Config keys that change results: not where progress is shown or where the run lives, nor the budget block (its values that
-    matter are already resolved into the top-level keys; its `reproduce`/`sweep` plans do not touch a trial)."""
-    return {k: v for k, v in cfg.items() if k not in ("progress", "run_dir", "budget")}
+    """Config keys that change results: not where progress is shown, where the scalars are also logged (`logger`) or where the
+    run lives, nor the budget block (its values that matter are already resolved into the top-level keys; its
+    `reproduce`/`sweep` plans do not touch a trial)."""
+    return {k: v for k, v in cfg.items() if k not in ("progress", "logger", "run_dir", "budget")}

@@ -18,3 +18,4 @@ device: cpu              # cpu | cuda | cuda:N | auto
 precision: fp32          # fp32 | bf16 (bfloat16 autocast in updates; weights, optimisers, losses and acting stay fp32)
 threads: 1               # torch intra-op threads per trial
 progress: true           # progress bar on the terminal
+logger: none             # none | tensorboard: also write metrics and evaluations as TensorBoard events to <run_dir>/tb/ (pip install -e ".[tensorboard]"); the CSVs stay the record

@@ -34,6 +34,10 @@ reproduce:
   table1_actions: 10000
   precision_env: pendulum
   precision_seeds: 3
+  explore_env: mountaincar        # `reproduce explore` (not in all; ~5-6 core-hours, ~3 h on 2 cores): MountainCarContinuous-v0
+  explore_seeds: 10              # seeds per variant (5 variants): success is yes/no per seed, and Fisher's test needs many
+  explore_run:                   # the explore trials' own run keys (harness/conf/experiment/explore.yaml); the others are the
+    eval_episodes: 10            # budget's (25,000 steps = 25 episodes of 999, 2,500 warm-up): final success rate in 10% steps
 sweep:                     # what `python -m sweeps` runs at this budget
   env: halfcheetah
   seeds: 3

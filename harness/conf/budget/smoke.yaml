@@ -19,6 +19,8 @@ reproduce:                 # what `python -m harness reproduce` runs at this bud
   table1_actions: 100         # paper: 10,000
   precision_env: hopper          # `reproduce precision`: bf16 against fp32 returns
   precision_seeds: 2
+  explore_env: mountaincar        # `reproduce explore`: deep exploration (MountainCarContinuous-v0; not in all)
+  explore_seeds: 1               # seeds per variant; the run keys are this budget's (no explore_run block)
 sweep:                     # what `python -m sweeps` runs at this budget
   env: hopper
   seeds: 1                   # seeds per Optuna trial; the objective is their mean

@@ -1,0 +1,29 @@
+# Deep exploration (issue 13): does Multi-TD3's Thompson sampling over bootstrapped heads find the sparse goal of
+# MountainCarContinuous-v0 where TD3's Gaussian noise does not, and does the potential penalty add to it?
+# Not part of `all`. Every variant keeps the paper's settings (the algo YAMLs).
+name: explore
+title: "Deep exploration on MountainCarContinuous"
+envs: ["${oc.select:budget.reproduce.explore_env,mountaincar}"]
+seeds: ${oc.select:budget.reproduce.explore_seeds,${budget.reproduce.trials}}
+# The run keys of every explore trial: the budget's `reproduce.explore_run` mapping where it sets a key (this
+# experiment's own overrides: MountainCar's 999-step episodes want other steps than fig2 at the same budget), else
+# the budget's own value. They follow each variant's algo overrides; command-line overrides still come last.
+run_keys:
+  - &total_steps "total_steps=${oc.select:budget.reproduce.explore_run.total_steps,${budget.total_steps}}"
+  - &start_steps "start_steps=${oc.select:budget.reproduce.explore_run.start_steps,${budget.start_steps}}"
+  - &eval_every "eval_every=${oc.select:budget.reproduce.explore_run.eval_every,${budget.eval_every}}"
+  - &eval_episodes "eval_episodes=${oc.select:budget.reproduce.explore_run.eval_episodes,${budget.eval_episodes}}"
+  - &checkpoint_every "checkpoint_every=${oc.select:budget.reproduce.explore_run.checkpoint_every,${budget.checkpoint_every}}"
+  - &log_every "log_every=${oc.select:budget.reproduce.explore_run.log_every,${budget.log_every}}"
+variants:                      # label: overrides of that variant's trials (then the run keys above)
+  TD3: [algo=td3, *total_steps, *start_steps, *eval_every, *eval_episodes, *checkpoint_every, *log_every]
+  DDPG: [algo=ddpg, *total_steps, *start_steps, *eval_every, *eval_episodes, *checkpoint_every, *log_every]
+  Multi-TD3 (N=10, beta=1e-6): [algo=multi_td3, algo.n_heads=10, algo.beta=1.0e-6,
+                                *total_steps, *start_steps, *eval_every, *eval_episodes, *checkpoint_every, *log_every]
+  Multi-TD3 (N=10, beta=0): [algo=multi_td3, algo.n_heads=10, algo.beta=0.0,
+                             *total_steps, *start_steps, *eval_every, *eval_episodes, *checkpoint_every, *log_every]
+  DBDDPG (K=5): [algo=dbddpg, algo.n_heads=5, *total_steps, *start_steps, *eval_every, *eval_episodes, *checkpoint_every, *log_every]
+run_first: ["Multi-TD3 (N=10, beta=1e-6)", TD3, "Multi-TD3 (N=10, beta=0)"]   # a run cut short still answers both claims
+claims:                        # the report's verdicts: (a, b) = "a reaches the goal in more seeds than b"
+  - {a: "Multi-TD3 (N=10, beta=1e-6)", b: TD3, text: Multi-TD3 reaches the goal in more seeds than TD3}
+  - {a: "Multi-TD3 (N=10, beta=1e-6)", b: "Multi-TD3 (N=10, beta=0)", text: the penalty adds to Thompson sampling}

@@ -1,0 +1,388 @@
+"""`<out>/explore.md`: deep exploration on MountainCarContinuous (issue 13), recomputed from run directories only.
+
+What each trial's run directory gives (harness/train.py):
+  evaluations.csv  success_rate: the fraction of an evaluation's greedy episodes that terminated (reached the flag)
+                   before the 999-step limit (envs whose config says env.success: terminated)
+  meta.json        first_success_step: the env step at which the first *training* episode reached the flag; null when
+                   none did, i.e. censored at the run's total_steps (never a number for such a seed)
+  visits.npz       a 2D histogram of the replay buffer's observations (position, velocity) on fixed bins
+  metrics.csv      head_spread (Multi-TD3): mean pairwise L2 distance between the heads' actions on the minibatch
+
+Definitions used below:
+  - a seed *reaches the goal* (final policy) when at least SOLVED_FRACTION of its last evaluation's episodes do;
+  - a seed *reaches the goal in training* when first_success_step is not null;
+  - the Wilson score interval (`wilson_interval`) for a proportion k/n;
+  - a claim "A reaches the goal in more seeds than B" is *supported* when the one-sided Fisher exact test of A's
+    against B's seed counts gives p < ALPHA, *contradicted* when the reverse one-sided test does, else *undecided*.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from algorithms import RECONSTRUCTION_NOTE
+
+from ..io import atomic_write, atomic_write_text
+from ..runner import TrialSpec, load_experiment
+from . import failures_section, load_trials, provenance_block
+from .stats import bootstrap_ci
+
+Z95 = 1.959963984540054  # the standard normal's 97.5% quantile
+ALPHA = 0.05
+SOLVED_FRACTION = 0.5
+VARIABLE_NAMES = {"MountainCarContinuous": ("position", "velocity")}
+
+
+# --- statistics ---------------------------------------------------------------------------------------
+def wilson_interval(k: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval of a proportion k/n: (p + z²/2n ± z sqrt(p(1-p)/n + z²/4n²)) / (1 + z²/n); (nan, nan) for n = 0."""
+    if n <= 0:
+        return float("nan"), float("nan")
+    if not 0 <= k <= n:
+        raise ValueError(f"k={k} successes of n={n}: need 0 <= k <= n")
+    p, z2 = k / n, z * z
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = z / (1 + z2 / n) * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
+    return (0.0 if k == 0 else max(0.0, centre - half)), (1.0 if k == n else min(1.0, centre + half))  # exact at the ends
+
+
+def fisher_verdict(k_a: int, n_a: int, k_b: int, n_b: int, alpha: float = ALPHA) -> tuple[str, float, float]:
+    """(verdict, p of "A more often than B", p of the reverse): one-sided Fisher exact tests on the 2x2 table of successes."""
+    from scipy.stats import fisher_exact
+
+    if n_a == 0 or n_b == 0:
+        return "undecided", float("nan"), float("nan")
+    table = [[k_a, n_a - k_a], [k_b, n_b - k_b]]
+    p_more = float(fisher_exact(table, alternative="greater")[1])
+    p_less = float(fisher_exact(table, alternative="less")[1])
+    verdict = "supported" if p_more < alpha else "contradicted" if p_less < alpha else "undecided"
+    return verdict, p_more, p_less
+
+
+def kaplan_meier(times: list[float], observed: list[bool]) -> tuple[np.ndarray, np.ndarray]:
+    """(event times, fraction of seeds that have reached the goal by each): 1 - the Kaplan-Meier survival estimate, with
+    `observed[i]` False for a seed censored at `times[i]` (it never reached the goal up to its last step)."""
+    times, observed = np.asarray(times, float), np.asarray(observed, bool)
+    steps, reached, survival = [], [], 1.0
+    for t in np.unique(times[observed]):
+        at_risk = int((times >= t).sum())
+        events = int(((times == t) & observed).sum())
+        survival *= 1.0 - events / at_risk
+        steps.append(float(t))
+        reached.append(1.0 - survival)
+    return np.array(steps), np.array(reached)
+
+
+def km_median(times: list[float], observed: list[bool]) -> float | None:
+    """The first step by which half the seeds (Kaplan-Meier) have reached the goal; None if that never happens."""
+    steps, reached = kaplan_meier(times, observed)
+    hit = np.nonzero(reached >= 0.5)[0]
+    return float(steps[hit[0]]) if len(hit) else None
+
+
+# --- reading the runs ---------------------------------------------------------------------------------
+def load_explore(specs: list[TrialSpec]) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(curves, trials): `report.load_trials` plus, per trial, the final success rate, its episodes, first_success_step."""
+    curves, trials = load_trials(specs)
+    extra = []
+    for s, row in zip(specs, trials.itertuples()):
+        rec = {"final_success": np.nan, "eval_episodes": int(s.config["eval_episodes"]), "total_steps": int(s.config["total_steps"]),
+               "first_success_step": np.nan, "reached_in_training": False, "train_successes": np.nan}
+        if row.status == "finished":
+            ev = pd.read_csv(s.run_dir / "evaluations.csv")
+            if "success_rate" in ev and len(ev):
+                rec["final_success"] = float(ev["success_rate"].iloc[-1])
+            meta = json.loads((s.run_dir / "meta.json").read_text())
+            first = meta.get("first_success_step")
+            rec["reached_in_training"] = first is not None
+            rec["first_success_step"] = float(first) if first is not None else np.nan
+            rec["train_successes"] = meta.get("train_successes", np.nan)
+        extra.append(rec)
+    return curves, pd.concat([trials, pd.DataFrame(extra, index=trials.index)], axis=1)
+
+
+def summarise_success(trials: pd.DataFrame, variants: list[str]) -> pd.DataFrame:
+    """Per variant: seeds finished, seeds whose final policy reaches the goal, pooled final-episode successes (Wilson CIs),
+    seeds that reached the goal in training, median first success among them, KM median, censoring step."""
+    rows = []
+    for variant in variants:
+        g = trials[(trials.variant == variant) & (trials.status == "finished")]
+        has = g.final_success.notna()
+        n, fs = int(has.sum()), g.final_success[has]
+        solved = int((fs >= SOLVED_FRACTION).sum())
+        episodes = int(g.eval_episodes[has].sum())
+        successes = int(np.rint(fs * g.eval_episodes[has]).sum())
+        reached = g[g.reached_in_training]
+        times = [float(t) if r else float(T) for t, r, T in zip(g.first_success_step, g.reached_in_training, g.total_steps)]
+        rows.append({
+            "variant": variant, "finished": len(g), "n": n, "solved": solved, "solved_ci": wilson_interval(solved, n),
+            "successes": successes, "episodes": episodes, "success_ci": wilson_interval(successes, episodes),
+            "mean_final_success": float(fs.mean()) if n else np.nan,
+            "reached": len(reached), "median_first": float(reached.first_success_step.median()) if len(reached) else None,
+            "km_median": km_median(times, list(g.reached_in_training)) if len(g) else None,
+            "censored": len(g) - len(reached), "censored_at": sorted({int(t) for t in g.total_steps[~g.reached_in_training]}),
+            "first_steps": sorted(int(t) for t in reached.first_success_step)})
+    return pd.DataFrame(rows)
+
+
+def load_visits(trials: pd.DataFrame, variants: list[str]) -> dict[str, dict]:
+    """Per variant: the visits.npz counts summed over its finished seeds (same bins), with the edges and the seed count."""
+    out = {}
+    for variant in variants:
+        total, edges, n = None, None, 0
+        for run_dir in trials[(trials.variant == variant) & (trials.status == "finished")].run_dir:
+            path = Path(run_dir) / "visits.npz"
+            if not path.exists():
+                continue
+            with np.load(path) as z:
+                counts, these = z["counts"], (z["x_edges"], z["y_edges"])
+            if edges is not None and not all(np.array_equal(a, b) for a, b in zip(edges, these)):
+                raise ValueError(f"{path}: other bins than the variant's other seeds")
+            total, edges, n = (counts if total is None else total + counts), these, n + 1
+        if total is not None:
+            out[variant] = {"counts": total, "x_edges": edges[0], "y_edges": edges[1], "seeds": n}
+    return out
+
+
+def load_head_spread(trials: pd.DataFrame) -> pd.DataFrame:
+    """Rows (variant, seed, step, head_spread) from the metrics.csv of every finished trial that logs it."""
+    frames = []
+    for r in trials[trials.status == "finished"].itertuples():
+        path = Path(r.run_dir) / "metrics.csv"
+        if not path.exists():
+            continue
+        m = pd.read_csv(path)
+        if "head_spread" in m:
+            m = m[["step", "head_spread"]].dropna()
+            frames.append(m.assign(variant=r.variant, seed=r.seed))
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=["step", "head_spread", "variant", "seed"])
+
+
+# --- figures ------------------------------------------------------------------------------------------
+def _plt():
+    from .figures import plt  # the reports' pyplot, on the Agg backend
+
+    return plt
+
+
+def _save(fig, path: Path) -> Path:
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight"))
+    _plt().close(fig)
+    return path
+
+
+def _env_facts(env_id: str) -> tuple[tuple[str, str], float | None]:
+    """(names of observation dims 0 and 1, the goal position if the env has one)."""
+    names = next((v for k, v in VARIABLE_NAMES.items() if env_id.startswith(k)), ("obs[0]", "obs[1]"))
+    try:
+        from ..envs import make_env
+
+        env = make_env(env_id)
+        goal = getattr(env.unwrapped, "goal_position", None)
+        env.close()
+    except Exception:  # a report never fails on a figure's decoration
+        goal = None
+    return names, (float(goal) if goal is not None else None)
+
+
+def heatmaps(visits: dict[str, dict], variants: list[str], env_id: str, path: Path) -> Path:
+    from matplotlib.colors import LogNorm
+
+    plt = _plt()
+    shown = [v for v in variants if v in visits]
+    fig, axes = plt.subplots(1, max(1, len(shown)), figsize=(3.3 * max(1, len(shown)), 3.2), squeeze=False, sharey=True)
+    (xname, yname), goal = _env_facts(env_id)
+    vmax = max([int(visits[v]["counts"].max()) for v in shown] + [1])
+    image = None
+    for ax, variant in zip(axes[0], shown):
+        v = visits[variant]
+        counts = np.ma.masked_equal(v["counts"].T.astype(float), 0)  # rows: dim 1 (velocity); unvisited bins blank
+        image = ax.imshow(counts, origin="lower", aspect="auto", norm=LogNorm(vmin=1, vmax=max(vmax, 2)), cmap="viridis",
+                          extent=[v["x_edges"][0], v["x_edges"][-1], v["y_edges"][0], v["y_edges"][-1]])
+        if goal is not None:
+            ax.axvline(goal, color="red", linestyle="--", linewidth=0.8)
+        ax.set_title(f"{variant}\n({v['seeds']} seed(s), {int(v['counts'].sum()):,} transitions)", fontsize=7)
+        ax.set_xlabel(xname)
+    axes[0][0].set_ylabel(yname)
+    if image is not None:
+        fig.colorbar(image, ax=list(axes[0]), shrink=0.8, label="transitions in the replay buffer (log scale)")
+    fig.suptitle("Where the training data lies (replay buffer, summed over seeds; dashed: the goal)", fontsize=9, y=1.08)
+    return _save(fig, path)
+
+
+def first_success_plot(trials: pd.DataFrame, variants: list[str], path: Path) -> Path:
+    """Per variant: the fraction of seeds that have reached the goal in training by each step (1 - Kaplan-Meier), with
+    the censored seeds marked at the step where their runs ended."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.0, 3.6))
+    for i, variant in enumerate(variants):
+        g = trials[(trials.variant == variant) & (trials.status == "finished")]
+        if g.empty:
+            continue
+        times = [float(t) if r else float(T) for t, r, T in zip(g.first_success_step, g.reached_in_training, g.total_steps)]
+        steps, reached = kaplan_meier(times, list(g.reached_in_training))
+        end = float(g.total_steps.max())
+        xs = np.concatenate([[0.0], steps, [end]])
+        ys = np.concatenate([[0.0], reached, [reached[-1] if len(reached) else 0.0]])
+        ax.step(xs, ys, where="post", color=f"C{i}", label=f"{variant} ({int(g.reached_in_training.sum())} of {len(g)})")
+        censored = g[~g.reached_in_training]
+        if len(censored):
+            ax.plot(censored.total_steps.astype(float), [ys[-1]] * len(censored), "|", color=f"C{i}", markersize=12, markeredgewidth=1.5)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("fraction of seeds that reached the goal in training")
+    ax.set_ylim(-0.03, 1.03)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    ax.set_title("First success in training (1 - Kaplan-Meier; |: seeds censored at the end of their run)", fontsize=9)
+    return _save(fig, path)
+
+
+def head_spread_plot(spread: pd.DataFrame, variants: list[str], path: Path) -> Path:
+    """Per variant that logs it: head_spread over training, mean over seeds with a 95% bootstrap CI band (colours as in the
+    other figures: the variant's place in `variants`)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.0, 3.6))
+    for variant, g in spread.groupby("variant", sort=False):
+        i = variants.index(variant) if variant in variants else len(variants)
+        wide = g.pivot_table(index="step", columns="seed", values="head_spread")
+        mean = wide.mean(1)
+        ci = np.array([bootstrap_ci(row.dropna().to_numpy()) for _, row in wide.iterrows()])
+        ax.plot(mean.index, mean.values, color=f"C{i}", label=f"{variant} (n={wide.shape[1]})")
+        if np.isfinite(ci).any():
+            ax.fill_between(mean.index, ci[:, 0], ci[:, 1], color=f"C{i}", alpha=0.2, linewidth=0)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("mean pairwise L2 distance of the heads' actions")
+    ax.grid(alpha=0.3)
+    if len(spread):
+        ax.legend(fontsize=7)
+    ax.set_title("Head spread on the training minibatch (mean over seeds, 95% bootstrap CI)", fontsize=9)
+    return _save(fig, path)
+
+
+# --- the report ---------------------------------------------------------------------------------------
+def _fmt(x: float, digits: int = 1) -> str:
+    return "n/a" if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
+
+
+def _write(path: Path, parts: list[str]) -> Path:
+    atomic_write_text(path, "\n".join(parts).rstrip() + "\n")
+    return path
+
+
+def _pct(x: float) -> str:
+    return "n/a" if x is None or not np.isfinite(x) else f"{100 * x:.0f}%"
+
+
+def _ci(ci: tuple[float, float]) -> str:
+    return "n/a" if not np.isfinite(ci[0]) else f"[{_pct(ci[0])}, {_pct(ci[1])}]"
+
+
+def _steps(x) -> str:
+    return f"{int(x):,}"
+
+
+def _missing(x) -> bool:
+    """None or NaN (pandas turns a None in a numeric column into NaN)."""
+    return x is None or (isinstance(x, float) and math.isnan(x))
+
+
+def claim_line(text: str, a: str, b: str, summary: pd.DataFrame, measure: str, budget: str) -> str:
+    """One verdict line: "supported / contradicted / undecided at this budget", with the counts and p-values it rests on.
+    `measure`: "solved" (final policy) or "reached" (training), counted over the variants' finished seeds."""
+    ra, rb = summary[summary.variant == a], summary[summary.variant == b]
+    what = {"solved": f"final policy reaches the goal (>= {SOLVED_FRACTION:.0%} of the last evaluation's episodes)",
+            "reached": "reached the goal at least once in training"}[measure]
+    if ra.empty or rb.empty:
+        return f"- **{text}** ({what}): **undecided at this budget**: {a if ra.empty else b} has no trials here."
+    ra, rb = ra.iloc[0], rb.iloc[0]
+    n_a, n_b = (int(r.n) if measure == "solved" else int(r.finished) for r in (ra, rb))
+    k_a, k_b = int(ra[measure]), int(rb[measure])
+    verdict, p_more, p_less = fisher_verdict(k_a, n_a, k_b, n_b)
+    nums = (f"{a}: {k_a} of {n_a} seeds, {b}: {k_b} of {n_b}; one-sided Fisher exact p = {_fmt(p_more, 3)} ({a} more often), "
+            f"p = {_fmt(p_less, 3)} ({b} more often); p < {ALPHA} decides")
+    if n_a == 0 or n_b == 0:
+        nums = f"{a}: {k_a} of {n_a} seeds, {b}: {k_b} of {n_b}: no finished seeds to compare"
+    return f"- **{text}** ({what}): **{verdict} at this budget**. {nums}."
+
+
+def explore_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dict) -> Path:
+    from . import figures
+
+    exp = load_experiment("explore", budget)
+    variants = list(dict.fromkeys(s.variant for s in specs))
+    envs = list(dict.fromkeys(s.env for s in specs))
+    env_id = specs[0].config["env"]["id"] if specs else "?"
+    curves, trials = load_explore(specs)
+    summary = summarise_success(trials, variants)
+    steps = sorted({int(s.config["total_steps"]) for s in specs})
+    run_keys = sorted({(int(s.config["total_steps"]), int(s.config["start_steps"]), int(s.config["eval_every"]), int(s.config["eval_episodes"]))
+                       for s in specs})
+    fig_dir = out / "figures"
+    parts = [provenance_block(exp.title, budget, trials, run_info, [
+        f"- env: `{env_id}` (+100 on reaching the flag, minus 0.1 x action^2 each step, 999 steps per episode); "
+        + "; ".join(f"{t:,} steps, {w:,} random warm-up steps, an evaluation every {e:,} steps over {n} episode(s)" for t, w, e, n in run_keys),
+        f"- DBDDPG: {RECONSTRUCTION_NOTE}"]),
+        "Every variant has the paper's settings (harness/conf/algo). An evaluation episode *succeeds* when it terminates, "
+        "i.e. reaches the flag, before the time limit. A seed's *final policy reaches the goal* when at least "
+        f"{SOLVED_FRACTION:.0%} of its last evaluation's episodes do. *First success* is the step at which a training "
+        "episode first reached the flag (warm-up episodes included: their actions are uniform random for every variant); a seed "
+        "where none did is *censored* at its last step: it is counted as censored, never as a number. Intervals for proportions "
+        "are Wilson 95% score intervals.", ""]
+
+    parts += ["## Final success rate", "",
+              "| variant | seeds finished | seeds whose final policy reaches the goal | 95% CI | final-evaluation episodes that reach it "
+              "(pooled over seeds) | 95% CI | mean over seeds |", "|---|---|---|---|---|---|---|"]
+    for r in summary.itertuples():
+        parts.append(f"| {r.variant} | {r.finished} | {r.solved} of {r.n} | {_ci(r.solved_ci)} | {r.successes} of {r.episodes} "
+                     f"| {_ci(r.success_ci)} | {_pct(r.mean_final_success)} |")
+    parts += ["", "The pooled-episode interval treats the episodes as independent; episodes of one seed share one policy, so the "
+              "seed interval is the one to read.", ""]
+
+    fig_first = first_success_plot(trials, variants, fig_dir / "explore_first_success.png")
+    parts += ["## First success in training", "",
+              f"![first success]({fig_first.relative_to(out)})", "",
+              "| variant | seeds that reached the goal in training | median first-success step among them | Kaplan-Meier median "
+              "| censored seeds | first-success steps |", "|---|---|---|---|---|---|"]
+    for r in summary.itertuples():
+        censored_at = ", ".join(_steps(t) for t in r.censored_at)
+        km = _steps(r.km_median) if not _missing(r.km_median) else (f"not reached (> {censored_at})" if r.censored else "n/a")
+        seeds = ", ".join(_steps(t) for t in r.first_steps) or "none"
+        parts.append(f"| {r.variant} | {r.reached} of {r.finished} | {'n/a' if _missing(r.median_first) else _steps(r.median_first)} | {km} "
+                     f"| {r.censored}" + (f" (censored at {censored_at})" if r.censored else "") + f" | {seeds} |")
+    parts.append("")
+
+    fig_curves = figures.curves(curves, envs, fig_dir / "explore_returns.png",
+                                "Evaluation return (mean, 95% bootstrap CI; dashed: best trial)")
+    parts += ["## Return over training", "", f"![returns]({fig_curves.relative_to(out)})", ""]
+
+    visits = load_visits(trials, variants)
+    if visits:
+        fig_heat = heatmaps(visits, variants, env_id, fig_dir / "explore_visits.png")
+        parts += ["## Where the training data lies", "",
+                  "Each panel: the replay buffer's observations at the end of training (warm-up included), summed over the "
+                  "variant's seeds, on the same bins and the same logarithmic colour scale; blank bins were never visited.", "",
+                  f"![visits]({fig_heat.relative_to(out)})", ""]
+    spread = load_head_spread(trials)
+    if len(spread):
+        fig_spread = head_spread_plot(spread, variants, fig_dir / "explore_head_spread.png")
+        parts += ["## Head spread (Multi-TD3)", "",
+                  "How far apart the heads act: the mean pairwise L2 distance between the N heads' actions on each training "
+                  "minibatch (from the actor loss's own actions; logged every `log_every` steps). Thompson sampling can only "
+                  "explore as far as the heads disagree; the penalty (beta > 0) pushes them apart.", "",
+                  f"![head spread]({fig_spread.relative_to(out)})", ""]
+
+    parts += ["## Claims", "",
+              f"Each claim compares two variants' seed counts with one-sided Fisher exact tests: *supported* when p < {ALPHA} in "
+              "its direction, *contradicted* when p < {ALPHA} the other way, *undecided* otherwise.".replace("{ALPHA}", str(ALPHA)), ""]
+    for c in exp.get("claims") or []:
+        for measure in ("solved", "reached"):
+            parts.append(claim_line(c.text, c.a, c.b, summary, measure, budget))
+    parts += ["", f"Steps per trial: {', '.join(_steps(t) for t in steps)}. With this few steps and seeds, *undecided* is the "
+              "expected verdict unless the variants differ a lot; it says this budget cannot tell, not that they are equal.", "",
+              failures_section(trials)]
+    return _write(out / "explore.md", parts)

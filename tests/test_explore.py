@@ -1,0 +1,254 @@
+"""`reproduce explore` (issue 13): success in evaluation and training, visits, head spread, the report's statistics and verdicts."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from harness import config as harness_config
+from harness.__main__ import main
+from harness.report.explore import explore_report, fisher_verdict, kaplan_meier, km_median, load_explore, summarise_success, wilson_interval
+from harness.runner import expand
+from harness.train import EVAL_COLUMNS, Trial, episode_seed, evaluate_episodes, visit_histogram
+
+MC = "MountainCarContinuous-v0"
+
+
+class BangBang:
+    """A scripted MountainCar policy: full force in the direction of motion (pushing left from rest), which pumps energy
+    into the swing and reaches the flag well within the 999-step limit. With `only_left_of`, it acts only in episodes
+    that start left of that position, and otherwise does nothing (and so never reaches the flag)."""
+
+    def __init__(self, only_left_of: float | None = None):
+        self.only_left_of, self.active = only_left_of, True
+
+    def act(self, obs, explore):
+        position, velocity = float(obs[0]), float(obs[1])
+        if velocity == 0.0 and self.only_left_of is not None:  # an episode's first state (starts at rest)
+            self.active = position < self.only_left_of
+        if not self.active:
+            return np.zeros(1, np.float32)
+        return np.array([1.0 if velocity > 0 else -1.0], np.float32)
+
+
+def _rollout(policy, reset_seed: int) -> tuple[int, bool]:
+    """(steps, terminated) of one MountainCar episode under `policy`, written out plainly (the reference)."""
+    import gymnasium as gym
+
+    env = gym.make(MC)
+    obs, _ = env.reset(seed=reset_seed)
+    for t in range(1, 10_000):
+        obs, _, terminated, truncated, _ = env.step(policy.act(obs, explore=False))
+        if terminated or truncated:
+            env.close()
+            return t, bool(terminated)
+    raise AssertionError("no time limit")
+
+
+def test_success_rate_counts_the_episodes_that_reach_the_flag():
+    steps, reached = _rollout(BangBang(), episode_seed(0, 0, stream=1))
+    assert reached and steps < 999  # the scripted policy does reach the flag, before the time limit
+    returns, terminated = evaluate_episodes(BangBang(), MC, seed=0, episodes=3)
+    assert terminated == [True, True, True] and all(r > 90 for r in returns)  # +100 minus the action cost
+    returns, terminated = evaluate_episodes(type("Idle", (), {"act": lambda self, o, explore: np.zeros(1, np.float32)})(), MC, 0, 2)
+    assert terminated == [False, False] and returns == [0.0, 0.0]  # truncated at 999 steps: no success
+    # a policy that acts only from some start states: the fraction is exactly that of the episodes that terminate
+    policy = BangBang(only_left_of=-0.5)
+    expected = [_rollout(BangBang(only_left_of=-0.5), episode_seed(0, ep, stream=1))[1] for ep in range(8)]
+    assert 0 < sum(expected) < 8  # both kinds of episode are among the eight
+    assert evaluate_episodes(policy, MC, 0, 8)[1] == expected
+
+
+def _mountaincar_cfg(tmp_path, *extra):
+    return harness_config.to_container(harness_config.load(
+        ["algo=td3", "env=mountaincar", "total_steps=1200", "start_steps=0", "eval_every=600", "eval_episodes=4", "log_every=100",
+         "checkpoint_every=0", "algo.hidden=[16,16]", "algo.buffer_size=2000", "progress=false", f"run_dir={tmp_path}", *extra]))
+
+
+def test_trial_records_success_rate_and_first_success_step(tmp_path, monkeypatch):
+    """A trial on MountainCar driven by the scripted policy: evaluations.csv's success_rate is the fraction of evaluation
+    episodes that terminate, and first_success_step is the step at which the first training episode did."""
+    from harness.train import run_trial
+
+    policy = BangBang(only_left_of=-0.5)
+    seen = []
+
+    def scripted(self):
+        self.agent.act = policy.act
+        self.agent.update = lambda: {}
+        seen.append(self)
+        return original(self)
+
+    original = Trial.run
+    monkeypatch.setattr(Trial, "run", scripted)
+    run_trial(_mountaincar_cfg(tmp_path))
+    ev = pd.read_csv(tmp_path / "evaluations.csv")
+    assert list(ev.columns) == [*EVAL_COLUMNS, "success_rate"]
+    expected = np.mean([_rollout(BangBang(only_left_of=-0.5), episode_seed(0, ep, stream=1))[1] for ep in range(4)])
+    assert ev.success_rate.tolist() == [expected] * 3  # the same scripted policy at steps 0, 600 and 1200
+    # training: the first episode that terminates ends at the first success step
+    t, first, ep = 0, None, 0
+    while t < 1200:
+        steps, reached = _rollout(BangBang(only_left_of=-0.5), episode_seed(0, ep, stream=0))
+        if reached and first is None and t + steps <= 1200:
+            first = t + steps
+        t, ep = t + steps, ep + 1
+    meta = json.loads((tmp_path / "meta.json").read_text())
+    assert first is not None and meta["first_success_step"] == first
+    assert meta["train_successes"] == sum(1 for r in seen[0].episode_returns if r > 50)
+    with np.load(tmp_path / "visits.npz") as z:
+        assert z["counts"].sum() == 1200 and z["counts"].shape == (50, 50)  # every transition of the buffer, in bounds
+        assert z["x_edges"][0] == pytest.approx(-1.2) and z["x_edges"][-1] == pytest.approx(0.6)
+        assert z["y_edges"][0] == pytest.approx(-0.07) and z["y_edges"][-1] == pytest.approx(0.07)
+
+
+def test_no_success_column_or_field_for_envs_without_a_success_rule(tmp_path):
+    from harness.train import run_trial
+
+    cfg = harness_config.to_container(harness_config.load(
+        ["algo=td3", "env=pendulum", "total_steps=200", "start_steps=100", "eval_every=100", "eval_episodes=1", "log_every=50",
+         "algo.hidden=[16,16]", "algo.buffer_size=1000", "progress=false", f"run_dir={tmp_path}"]))
+    run_trial(cfg)
+    assert (tmp_path / "evaluations.csv").read_text().splitlines()[0] == ",".join(EVAL_COLUMNS)
+    assert "first_success_step" not in json.loads((tmp_path / "meta.json").read_text())
+
+
+def test_env_success_rule_is_checked_before_any_file(tmp_path):
+    from harness.config import ConfigError
+    from harness.train import run_trial
+
+    cfg = _mountaincar_cfg(tmp_path / "run")
+    with pytest.raises(ConfigError, match="env.success='reached': allowed is terminated"):
+        run_trial({**cfg, "env": {**cfg["env"], "success": "reached"}})
+    assert not (tmp_path / "run").exists()
+
+
+def test_visit_histogram_uses_fixed_bins_over_the_bounds():
+    low, high = np.array([-1.2, -0.07]), np.array([0.6, 0.07])
+    obs = np.array([[-1.2, -0.07], [0.6, 0.07], [-0.5, 0.01], [5.0, 0.0]])  # the corners, the middle, one outside
+    counts, xe, ye = visit_histogram(obs, low, high, bins=4)
+    assert counts.sum() == 4 and counts[0, 0] == 1 and counts[3, 3] == 1 and counts[3, 2] == 1  # outside: into the edge bin
+    assert counts[1, 2] == 1 and np.allclose(xe, np.linspace(-1.2, 0.6, 5)) and np.allclose(ye, np.linspace(-0.07, 0.07, 5))
+
+
+def test_head_spread_is_the_mean_pairwise_distance_of_the_heads_actions():
+    import torch
+
+    from tests.conftest import fill, make_agent
+
+    for beta in (0.0, 1e-6):
+        agent = make_agent("multi_td3", n_heads=4, beta=beta, mask_prob=0.5, policy_delay=1)
+        fill(agent)
+        batch = agent.buffer.sample(8, torch.Generator().manual_seed(0))
+        _, metrics = agent.actor_loss(batch)
+        with torch.no_grad():
+            a = agent.actor(batch.obs)  # [N, B, A]
+            pairs = [(a[i] - a[j]).norm(dim=-1).mean() for i in range(4) for j in range(4) if i < j]
+        torch.testing.assert_close(metrics["head_spread"], torch.stack(pairs).mean())
+        assert not metrics["head_spread"].requires_grad
+    one = make_agent("multi_td3", n_heads=1)
+    fill(one)
+    assert "head_spread" not in one.actor_loss(one.buffer.sample(8, torch.Generator().manual_seed(0)))[1]
+
+
+# --- the report's statistics --------------------------------------------------------------------------
+def test_wilson_interval_matches_newcombes_worked_values():
+    """Newcombe (1998), Statistics in Medicine 17:857, Table I, method 3 (Wilson score, no continuity correction)."""
+    for k, n, lo, hi in [(81, 263, 0.2553, 0.3662), (15, 148, 0.0624, 0.1605), (0, 20, 0.0, 0.1611), (1, 29, 0.0061, 0.1718)]:
+        got = wilson_interval(k, n)
+        assert got == pytest.approx((lo, hi), abs=5e-5), (k, n, got)
+    assert wilson_interval(10, 10)[1] == 1.0 and wilson_interval(0, 10)[0] == 0.0
+    assert all(np.isnan(wilson_interval(0, 0)))
+
+
+def test_verdicts_follow_one_sided_fisher_tests():
+    assert fisher_verdict(5, 5, 0, 5)[0] == "supported"  # p = 1/252
+    assert fisher_verdict(0, 5, 5, 5)[0] == "contradicted"
+    assert fisher_verdict(3, 5, 1, 5)[0] == "undecided"  # p = 0.26: this few seeds cannot tell
+    assert fisher_verdict(1, 1, 0, 1)[0] == "undecided"
+    verdict, p_more, p_less = fisher_verdict(5, 5, 0, 5)
+    assert p_more == pytest.approx(1 / 252) and p_less == 1.0
+
+
+def test_kaplan_meier_counts_censored_seeds_as_censored_not_as_events():
+    times, observed = [100, 300, 300, 200], [True, False, False, True]  # two seeds never succeeded: censored at T = 300
+    steps, reached = kaplan_meier(times, observed)
+    assert steps.tolist() == [100, 200] and reached.tolist() == [0.25, 0.5]  # no event at 300
+    assert km_median(times, observed) == 200
+    assert km_median([100, 300, 300], [True, False, False]) is None  # a third of the seeds: the median is never reached
+
+
+def _synthetic(tmp_path, outcome):
+    """Run directories for every explore trial at the smoke budget (300 steps), with 5 seeds and 4 evaluation episodes:
+    `outcome[variant]` = per seed (final success_rate, first_success_step or None)."""
+    specs = expand(["explore"], "smoke", tmp_path, seeds=5, extra=["eval_episodes=4"])
+    for s in specs:
+        s.run_dir.mkdir(parents=True)
+        final, first = outcome[s.variant][s.seed]
+        pd.DataFrame({"step": range(0, 400, 100), "mean_return": [-1.0, -1.0, -1.0, 90 * final], "std_return": 0.0,
+                      "success_rate": [0.0, 0.0, 0.0, final]}).to_csv(s.run_dir / "evaluations.csv", index=False)
+        pd.DataFrame({"step": [100, 200, 300], "head_spread": [0.3, 0.2, 0.1]}).to_csv(s.run_dir / "metrics.csv", index=False)
+        counts = np.zeros((50, 50), np.int64)
+        counts[10 + s.seed, 25] = 300
+        np.savez_compressed(s.run_dir / "visits.npz", counts=counts, x_edges=np.linspace(-1.2, 0.6, 51), y_edges=np.linspace(-0.07, 0.07, 51))
+        (s.run_dir / "meta.json").write_text(json.dumps({"status": "finished", "wall_time_s": 1.0, "commit": "abc",
+                                                         "first_success_step": first, "train_successes": 0 if first is None else 1}))
+    return specs
+
+
+def test_report_counts_successes_censors_and_judges_the_claims(tmp_path):
+    """Multi-TD3 (beta=1e-6) reaches the goal in all five seeds, TD3 in none: supported. The penalty: beta=1e-6 vs beta=0
+    at 5 and 4 of 5: undecided. A seed that never succeeded in training is censored at T = 300, never counted as 300."""
+    solved = [(1.0, 120), (1.0, 250), (0.75, 180), (1.0, 60), (1.0, 200)]
+    outcome = {"Multi-TD3 (N=10, beta=1e-6)": solved, "Multi-TD3 (N=10, beta=0)": [*solved[:4], (0.25, None)],
+               "TD3": [(0.0, None)] * 4 + [(0.25, 120)], "DDPG": [(0.0, None)] * 5, "DBDDPG (K=5)": [(0.0, None)] * 5}
+    specs = _synthetic(tmp_path, outcome)
+    _, trials = load_explore(specs)
+    summary = summarise_success(trials, list(outcome)).set_index("variant")
+    mt, td3, beta0 = summary.loc["Multi-TD3 (N=10, beta=1e-6)"], summary.loc["TD3"], summary.loc["Multi-TD3 (N=10, beta=0)"]
+    assert (mt.solved, mt.n, mt.successes, mt.episodes) == (5, 5, 19, 20)  # 0.75 of 4 episodes: 3 successes, and solved
+    assert (mt.median_first, mt.km_median) == (180, 180)
+    assert (td3.solved, td3.successes, td3.reached, td3.censored, td3.censored_at) == (0, 1, 1, 4, [300])
+    assert td3.median_first == 120  # the one success, not the median of [120, 300, 300, 300, 300]
+    assert np.isnan(td3.km_median)  # 1 of 5 seeds: the Kaplan-Meier median is never reached
+    assert (beta0.solved, beta0.reached, beta0.median_first, beta0.km_median) == (4, 4, 150, 180)
+    text = explore_report(specs, "smoke", tmp_path, {"jobs": 1, "wall_time_s": 1.0}).read_text()
+    lines = text.splitlines()
+
+    def claim(start):
+        return next(x for x in lines if x.startswith(start))
+
+    final = claim("- **Multi-TD3 reaches the goal in more seeds than TD3** (final policy")
+    assert "**supported at this budget**" in final and "5 of 5 seeds, TD3: 0 of 5" in final and "p = 0.004" in final
+    training = claim("- **Multi-TD3 reaches the goal in more seeds than TD3** (reached")
+    assert "**supported at this budget**" in training and "5 of 5 seeds, TD3: 1 of 5" in training and "p = 0.024" in training
+    penalty = claim("- **the penalty adds to Thompson sampling** (final policy")
+    assert "**undecided at this budget**" in penalty and "5 of 5 seeds, Multi-TD3 (N=10, beta=0): 4 of 5" in penalty
+    assert "p = 0.500" in penalty
+    td3_row = claim("| TD3 | 1 of 5 |")
+    assert td3_row == "| TD3 | 1 of 5 | 120 | not reached (> 300) | 4 (censored at 300) | 120 |"  # never 300 as a first success
+    assert "| TD3 | 5 | 0 of 5 | [0%, 43%] | 1 of 20 |" in text  # Wilson 95% for 0 of 5
+    for fig in ("explore_first_success.png", "explore_returns.png", "explore_visits.png", "explore_head_spread.png"):
+        assert (tmp_path / "figures" / fig).stat().st_size > 0
+
+
+def test_explore_end_to_end_at_smoke(tmp_path):
+    """The real command, tiny: every variant trains on MountainCar, writes visits.npz and success columns; the report exists."""
+    out = tmp_path / "out"
+    code = main(["reproduce", "explore", "--budget", "smoke", "--out", str(out), "--jobs", "1", "algo.hidden=[16,16]",
+                 "algo.buffer_size=1000", "total_steps=200", "eval_every=200"])
+    assert code == 0
+    runs = sorted(out.glob("runs/explore/mountaincar/*/seed0"))
+    assert [r.parent.name for r in runs] == ["dbddpg_k_5", "ddpg", "multi_td3_n_10_beta_0", "multi_td3_n_10_beta_1e_6", "td3"]
+    for r in runs:
+        with np.load(r / "visits.npz") as z:
+            assert z["counts"].sum() == 200
+        assert pd.read_csv(r / "evaluations.csv").columns.tolist() == [*EVAL_COLUMNS, "success_rate"]
+        assert "first_success_step" in json.loads((r / "meta.json").read_text())
+    assert "head_spread" in pd.read_csv(out / "runs/explore/mountaincar/multi_td3_n_10_beta_0/seed0/metrics.csv")
+    text = (out / "explore.md").read_text()
+    assert text.startswith("# Deep exploration on MountainCarContinuous") and "**Budget: `smoke`.**" in text
+    assert "## Claims" in text and (out / "figures" / "explore_visits.png").exists()
