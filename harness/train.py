@@ -170,34 +170,30 @@ def _fresh_start_hint(run_dir: Path) -> str:
     return f"delete the run dir to start it afresh (rm -r {run_dir})"
 
 
-def read_meta(run_dir: Path) -> dict | None:
-    """`meta.json` of a run dir, None if there is none; an unreadable one is one line naming the file and the way out."""
-    import json
-
-    path = Path(run_dir) / "meta.json"
+def _read_run_file(run_dir: Path, name: str, parse, errors: tuple) -> dict | None:
+    """A run dir's `name` parsed to a dict, None if there is none; an unreadable one is one line naming the file and the way out."""
+    path = Path(run_dir) / name
     try:
-        meta = json.loads(path.read_text())
+        value = parse(path.read_text())
     except (FileNotFoundError, NotADirectoryError):
         return None
-    except (OSError, ValueError) as e:
+    except (OSError, *errors) as e:
         raise ConfigError(f"{path}: unreadable ({type(e).__name__}: {str(e).splitlines()[0][:80]}); {_fresh_start_hint(run_dir)}") from None
-    if not isinstance(meta, dict):
-        raise ConfigError(f"{path}: not a run's meta.json (holds a {type(meta).__name__}); {_fresh_start_hint(run_dir)}")
-    return meta
+    if not isinstance(value, dict):
+        raise ConfigError(f"{path}: not a run's {name} (holds a {type(value).__name__}); {_fresh_start_hint(run_dir)}")
+    return value
+
+
+def read_meta(run_dir: Path) -> dict | None:
+    """`meta.json` of a run dir (see `_read_run_file`)."""
+    import json
+
+    return _read_run_file(run_dir, "meta.json", json.loads, (ValueError,))
 
 
 def read_config(run_dir: Path) -> dict | None:
-    """`config.yaml` of a run dir, None if there is none; an unreadable one is one line naming the file and the way out."""
-    path = Path(run_dir) / "config.yaml"
-    try:
-        cfg = yaml.safe_load(path.read_text())
-    except (FileNotFoundError, NotADirectoryError):
-        return None
-    except (OSError, yaml.YAMLError) as e:
-        raise ConfigError(f"{path}: unreadable ({type(e).__name__}: {str(e).splitlines()[0][:80]}); {_fresh_start_hint(run_dir)}") from None
-    if not isinstance(cfg, dict):
-        raise ConfigError(f"{path}: not a run's config.yaml (holds a {type(cfg).__name__}); {_fresh_start_hint(run_dir)}")
-    return cfg
+    """`config.yaml` of a run dir (see `_read_run_file`)."""
+    return _read_run_file(run_dir, "config.yaml", yaml.safe_load, (yaml.YAMLError,))
 
 
 def finished_files_problem(run_dir: Path, total_steps: int) -> str | None:
