@@ -271,7 +271,9 @@ def _claims_section(scores: pd.DataFrame, variants: list[str], envs: list[str], 
     else:
         lines.append("- (3b) Multi-TD3 gains more over TD3 than DBDDPG over DDPG: undecided (not run at this budget)")
     lines.append("- (4) return grows with N, (5) beta has an interior optimum: fig3.md; (6) the runtime order of Table 1: table1.md")
-    if sb3 and td3:
+    if sb3 and td3 and not evidence.envs_of(norm, td3, sb3):
+        lines.append("- Outside reference (our TD3 against SB3's TD3): not run yet")
+    elif sb3 and td3:
         on = evidence.envs_of(norm, td3, sb3)
         iv = evidence.poi(norm, td3, sb3, on)
         same = iv is not None and iv.low <= 0.5 <= iv.high
