@@ -68,6 +68,9 @@ def cmd_reproduce(argv: list[str]) -> int:
     parser.add_argument("--backend", default="loky", choices=["loky", "dask"], help="joblib backend (default: loky, local processes)")
     parser.add_argument("--scheduler", default=None, help="Dask scheduler address (with --backend dask; default: a local cluster)")
     parser.add_argument("--seeds", type=int, default=None, help="trials per variant (default: the budget's)")
+    parser.add_argument("--only", action="append", default=None, metavar="PATTERN",
+                        help="run only the trials whose id matches this glob (repeatable), e.g. 'fig2/halfcheetah/*' or 'fig3_n/*' "
+                             "(a budget too big for one sitting, in parts); the report still covers every trial, missing ones listed")
     parser.add_argument("--dry-run", action="store_true", help="list the trials and an estimate of the wall time, run nothing")
     parser.add_argument("--report-only", action="store_true", help="rewrite the reports from the runs on disk, train nothing")
     parser.add_argument("overrides", nargs="*", help="extra key=value overrides for every trial (e.g. device=cuda)")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import fnmatch
 import json
 import os
 import shlex
@@ -108,12 +109,16 @@ def reproduce(args) -> int:
     layout.check_out(out, args.budget)
     targets = [args.target]
     specs = expand(targets, args.budget, out, args.seeds, args.overrides)  # composes and validates every trial
+    to_run = [sp for sp in specs if not args.only or any(fnmatch.fnmatchcase(sp.trial_id, pat) for pat in args.only)]
+    if args.only and not to_run:
+        raise ConfigError(f"--only={' '.join(args.only)!r}: matches no trial; trial ids look like {specs[0].trial_id if specs else 'fig2/hopper/td3/seed0'}")
     for device in sorted({s.config["device"] for s in specs}):
         resolve_device(device)  # device=cuda without a GPU: one line now, not one failure per trial
     do_table1 = args.target in ("table1", "all")
     if do_table1:
         _table1_specs(args.budget, out, args.overrides)  # validate before any work
     if args.dry_run:
+        specs = to_run
         costs = estimate_seconds(specs)
         total = 0.0
         print(f"{len(specs)} trials at budget {args.budget}, {jobs} parallel jobs:")
@@ -137,7 +142,7 @@ def reproduce(args) -> int:
             run_table1(args.budget, out, args.overrides, report_only=True)
         layout.claim_out(out, args.budget)
     t0 = time.perf_counter()
-    results = [] if args.report_only else run_trials(specs, jobs, args.backend, args.scheduler)
+    results = [] if args.report_only else run_trials(to_run, jobs, args.backend, args.scheduler)  # the report covers every trial
     profiles = run_table1(args.budget, out, args.overrides, args.report_only, refuse_stale=not args.report_only) if do_table1 else {}
     info_path = out / "reproduce.json"
     previous = json.loads(info_path.read_text()) if info_path.exists() else {}

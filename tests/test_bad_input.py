@@ -115,3 +115,18 @@ def test_refused_in_one_line_before_anything_is_written(tmp_path, capsys, monkey
     assert err.startswith("error: ") and len(err.splitlines()) == 1, err
     assert message in err, err
     assert _snapshot(tmp_path) == before
+
+
+def test_only_runs_the_matching_trials_and_the_report_lists_the_rest(tmp_path):
+    from harness.runner import status_of
+
+    out = tmp_path / "out"
+    common = ["--budget", "smoke", "--out", str(out), "--jobs", "1", "algo.hidden=[16,16]", "algo.buffer_size=1000", "eval_episodes=1"]
+    assert harness_main(["reproduce", "fig2", "--only", "fig2/hopper/td3/*", *common]) == 0
+    from harness.runner import expand
+
+    specs = expand(["fig2"], "smoke", out, extra=["algo.hidden=[16,16]", "algo.buffer_size=1000", "eval_episodes=1"])
+    ran = {s.trial_id for s in specs if status_of(s) == "finished"}
+    assert ran == {"fig2/hopper/td3/seed0"}
+    text = (out / "fig2.md").read_text()
+    assert "fig2/hopper/ddpg/seed0` | missing" in text and "TD3 | 1 / 0" in text

@@ -1,10 +1,17 @@
-# Evidence: the largest budget that 2 cores can finish in two sittings, designed so that its reports can decide
-# something. Not the paper's scale (1M steps); every report says so. Sized with `reproduce ... --dry-run`:
-#   reproduce fig2 --budget evidence   ~5 core-hours  (one sitting: 2 cores, ~2.5 h; the dry-run's 3.3 core-h of updates
-#                                      times the ~1.2x measured for evaluations and two trials sharing the caches)
-#   reproduce fig3 --budget evidence   ~5 core-hours    (its N=10 and DBDDPG runs are fig2's HalfCheetah twins)
-#   reproduce table1 --budget evidence  minutes
-# Each is resumable: rerun the same command after an interruption.
+# Evidence: the largest budget that 2 cores can finish in a few sittings, designed so that its reports can decide
+# something. Not the paper's scale (1M steps); every report says so. Sized with `reproduce ... --dry-run` (on a quiet
+# machine; under load the probe runs slow and says so), then corrected by what the first sitting measured: a trial
+# takes ~1.2-1.5x the dry-run figure with two trials sharing the caches and their evaluations, more beside other work
+# (TD3 on HalfCheetah: 185 s alone with its twin, up to 935 s beside the test suite; Multi-TD3 N=10: 870-1070 s;
+# SB3's TD3: 320 s). Each command below is resumable and fits one sitting (<= 5 core-hours, 2.5 h on 2 cores):
+#   reproduce fig2 --budget evidence --out reports/evidence --only 'fig2/halfcheetah/*'   ~3.6 core-h (5 variants)
+#   reproduce fig2 --budget evidence --out reports/evidence --only 'fig2/hopper/*'        ~2 core-h (3 variants)
+#   reproduce fig3 --budget evidence --out reports/evidence --only 'fig3_n/*'             ~4 core-h (N=10, DBDDPG: fig2's)
+#   reproduce fig3 --budget evidence --out reports/evidence --only 'fig3_beta/*'          ~2.5 core-h (1e-6: fig3_n's N=5)
+#   reproduce table1 --budget evidence --out reports/evidence                             minutes
+#   reproduce explore --budget evidence --out reports/evidence                            ~5-6 core-h (its own sitting)
+# The whole fig2 + fig3 + table1 set: ~12 core-hours. The report of a command always covers its whole figure and lists
+# the trials still missing.
 name: evidence
 total_steps: 25000         # 2.5% of the paper's 1M: early learning only, but well past the warm-up (30k did not fit one sitting)
 start_steps: 2500          # warm-up = 10% of the steps (the paper: 10k of 1M = 1%); shorter would start updates on too little data
