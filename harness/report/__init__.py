@@ -253,7 +253,9 @@ def _claims_section(scores: pd.DataFrame, variants: list[str], envs: list[str], 
         iv = evidence.poi(norm, x, y, on)
         per_env = "; ".join(f"{e}: {_poi_text(evidence.poi(norm, x, y, [e]))}" for e in on)
         n = [len(norm[(norm.variant == v) & (norm.env == e)]) for v in (x, y) for e in on]
-        lines.append(f"- {title}: **{evidence.verdict_poi(iv)}**. P({x} > {y}) = {_poi_text(iv)} over {', '.join(on)} "
+        missing = [e for e in envs if e not in on]
+        scope = f"; on {', '.join(on)} only, {', '.join(missing)} not run (or not finished) for both" if missing else ""
+        lines.append(f"- {title}: **{evidence.verdict_poi(iv)}**{scope}. P({x} > {y}) = {_poi_text(iv)} over {', '.join(on)} "
                      f"({min(n) if n else 0}-{max(n) if n else 0} runs per algorithm and env); per env: {per_env}")
 
     claim("(1) Multi-TD3 beats TD3", mt, td3)
@@ -276,10 +278,10 @@ def _claims_section(scores: pd.DataFrame, variants: list[str], envs: list[str], 
     elif sb3 and td3:
         on = evidence.envs_of(norm, td3, sb3)
         iv = evidence.poi(norm, td3, sb3, on)
-        same = iv is not None and iv.low <= 0.5 <= iv.high
-        lines.append(f"- Outside reference: P(our TD3 > SB3 TD3) = {_poi_text(iv)} on {', '.join(on)}: "
-                     + ("no difference detected at this budget (the CI contains 0.5)" if same else
-                        "the two differ at this budget" if iv is not None else "too few runs"))
+        verdict = evidence.verdict_poi(iv)
+        meaning = {"supported": "our TD3 scores higher", "contradicted": "SB3's TD3 scores higher",
+                   "undecided": "no difference detected at this budget (the CI contains 0.5)"}.get(verdict, verdict)
+        lines.append(f"- Outside reference, our TD3 against SB3's TD3: P(ours > SB3) = {_poi_text(iv)} on {', '.join(on)}: {meaning}")
     scope = BUDGET_NOTE.get(budget, "")
     lines += ["", f"Budget `{budget}`: {scope}" if scope else "", ""]
     return lines
