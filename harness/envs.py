@@ -16,23 +16,29 @@ from algorithms.config import ConfigError
 
 
 @contextlib.contextmanager
-def quiet_stdout():
-    """PyBullet's C code prints to fd 1 ("argv[0]=", build time); keep the terminal and logs clean."""
+def quiet_stdout(fds: tuple[int, ...] = (1,)):
+    """PyBullet's C code prints to fd 1 ("argv[0]=") and, at import, to fd 2 ("pybullet build time"); keep the
+    terminal, the logs and the one-line errors clean."""
     sys.stdout.flush()
-    saved = os.dup(1)
+    sys.stderr.flush()
+    saved = [os.dup(fd) for fd in fds]
     try:
         with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), 1)
+            for fd in fds:
+                os.dup2(devnull.fileno(), fd)
             yield
     finally:
         sys.stdout.flush()
-        os.dup2(saved, 1)
-        os.close(saved)
+        sys.stderr.flush()
+        for fd, copy in zip(fds, saved):
+            os.dup2(copy, fd)
+            os.close(copy)
 
 
 def _register_bullet() -> None:
     if "HalfCheetahBulletEnv-v0" not in gym.registry:
-        with quiet_stdout():
+        with quiet_stdout((1, 2)):
+            import pybullet  # noqa: F401  (prints its build time to fd 2 on import; gym.make would import it later)
             import pybullet_envs_gymnasium  # noqa: F401  (registers the *BulletEnv-v0 ids)
 
 

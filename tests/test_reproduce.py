@@ -164,6 +164,7 @@ def test_report_numbers_equal_an_independent_computation(tmp_path):
         s.run_dir.mkdir(parents=True)
         returns = rng.normal(-500, 200, 4)
         pd.DataFrame({"step": [0, 100, 200, 300], "mean_return": returns, "std_return": 0.0}).to_csv(s.run_dir / "evaluations.csv", index=False)
+        (s.run_dir / "metrics.csv").write_text("step\n")  # a finished run's files are whole, or it does not count
         (s.run_dir / "meta.json").write_text(json.dumps({"status": "finished", "wall_time_s": 1.0, "commit": "abc"}))
         finals.setdefault(s.variant, []).append(returns[-1])
     path = report.fig2_report(specs, "smoke", tmp_path, {"jobs": 2, "wall_time_s": 60.0})
@@ -212,8 +213,9 @@ def test_precision_report_judges_bf16_against_the_fp32_spread(tmp_path):
     for s in specs:
         s.run_dir.mkdir(parents=True)
         v = level[s.variant][s.seed]
-        pd.DataFrame({"step": range(0, 700, 100), "mean_return": [0.0, 0.0, v, v, v, v, v], "std_return": 0.0}).to_csv(
-            s.run_dir / "evaluations.csv", index=False)
+        pd.DataFrame({"step": range(0, 301, 50), "mean_return": [0.0, 0.0, v, v, v, v, v], "std_return": 0.0}).to_csv(
+            s.run_dir / "evaluations.csv", index=False)  # up to the smoke budget's total_steps (300), as a finished run
+        (s.run_dir / "metrics.csv").write_text("step\n")
         (s.run_dir / "meta.json").write_text(json.dumps({"status": "finished", "wall_time_s": 1.0, "commit": "abc"}))
     text = report.precision_report(specs, "smoke", tmp_path, {"jobs": 1, "wall_time_s": 1.0}).read_text()
     td3 = next(line for line in text.splitlines() if line.startswith("| hopper: TD3 bf16 vs TD3 fp32"))
