@@ -46,6 +46,12 @@ def group_options(group: str) -> list[str]:
     return sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
 
 
+def check_budget(budget: str) -> None:
+    """`--budget` of reproduce and sweeps: one line naming the known budgets."""
+    if budget not in group_options("budget"):
+        raise ConfigError(f"--budget={budget!r}: unknown budget; known are {', '.join(group_options('budget'))}")
+
+
 def env_alias_for(value: str) -> list[str]:
     """`env=<alias>` picks conf/env/<alias>.yaml; `env=<gym id>` picks the file with that id, else `gym`."""
     if value in group_options("env"):

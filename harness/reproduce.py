@@ -103,8 +103,7 @@ def reproduce(args) -> int:
     from . import layout
 
     jobs = args.jobs or os.cpu_count() or 1
-    if args.budget not in harness_config.group_options("budget"):
-        raise ConfigError(f"--budget={args.budget!r}: unknown budget; known are {', '.join(harness_config.group_options('budget'))}")
+    harness_config.check_budget(args.budget)
     out = Path(args.out) if args.out else layout.default_out(args.budget)
     layout.check_out(out, args.budget)
     targets = [args.target]

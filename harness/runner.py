@@ -35,7 +35,7 @@ class TrialSpec:
     env: str
     seed: int
     config: dict = field(repr=False)
-    priority: int = 0  # trials run in (priority, listed) order: an experiment's `run_first` variants come first
+    priority: int = 0  # within an env, trials run in (priority, listed) order: an experiment's `run_first` variants first
     launcher_pid: int | None = None  # the process that dispatched this trial (its workers exit when it dies)
 
     @property
@@ -63,8 +63,7 @@ def load_experiment(name: str, budget: str) -> DictConfig:
 
 def expand(targets: list[str], budget: str, out: Path, seeds: int | None = None, extra: list[str] = ()) -> list[TrialSpec]:
     """Every trial of the experiments behind `targets`, with its fully composed and validated config."""
-    if budget not in harness_config.group_options("budget"):
-        raise ConfigError(f"--budget={budget!r}: unknown budget; known are {', '.join(harness_config.group_options('budget'))}")
+    harness_config.check_budget(budget)
     specs: list[TrialSpec] = []
     for target in targets:
         for name in TARGETS[target]:

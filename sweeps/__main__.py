@@ -65,8 +65,7 @@ def settings_from(args: argparse.Namespace):
     if args.sweep not in SPACES:
         raise ConfigError(f"sweep={args.sweep!r}: unknown sweep; known are {', '.join(SPACES)}")
     space = get_space(args.sweep, tuple(args.beta_range) if args.beta_range else None)
-    if args.budget not in harness_config.group_options("budget"):
-        raise ConfigError(f"--budget={args.budget!r}: unknown budget; known are {', '.join(harness_config.group_options('budget'))}")
+    harness_config.check_budget(args.budget)
     plan = OmegaConf.load(harness_config.CONF_DIR / "budget" / f"{args.budget}.yaml").get("sweep")
     if plan is None:
         raise ConfigError(f"--budget={args.budget!r}: this budget has no `sweep` block")
