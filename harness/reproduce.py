@@ -15,7 +15,7 @@ from . import report
 from .config import ConfigError
 from .io import atomic_write_json
 from .outside import OUTSIDE_ALGOS
-from .runner import TARGETS, expand, load_experiment, refuse_stale, run_trials, slug, status_of
+from .runner import TARGETS, _dedupe, expand, load_experiment, refuse_stale, run_trials, slug, status_of
 from .train import resolve_device
 
 
@@ -116,15 +116,22 @@ def reproduce(args) -> int:
     do_table1 = args.target in ("table1", "all")
     if do_table1:
         _table1_specs(args.budget, out, args.overrides)  # validate before any work
+    # fig2 and fig3 share runs (fig3's N=10 and DBDDPG are fig2's on the same env): either command copies the other's
+    sources = [] if args.target not in ("fig2", "fig3") else expand(["fig3" if args.target == "fig2" else "fig2"], args.budget, out,
+                                                                    args.seeds, args.overrides)
     if args.dry_run:
         specs = to_run
         costs = estimate_seconds(specs)
+        _, twins = _dedupe([s for s in specs if status_of(s) != "finished"], [*sources, *specs])
         total = 0.0
         print(f"{len(specs)} trials at budget {args.budget}, {jobs} parallel jobs:")
         for s in specs:
             sec = costs[(s.variant, s.env)] * int(s.config["total_steps"])
-            total += 0 if status_of(s) == "finished" else sec
-            print(f"  {s.trial_id:60s} {status_of(s):10s} ~{sec / 60:6.1f} min")
+            status = status_of(s)
+            if s.trial_id in twins:
+                status, sec = f"copy       = {twins[s.trial_id][0].trial_id}", 0.0
+            total += 0 if status == "finished" else sec
+            print(f"  {s.trial_id:60s} {status:10s} ~{sec / 60:6.1f} min")
         if do_table1:
             print("  + table1 profiles (sequential)")
         print(f"estimated wall time: ~{total / jobs / 60:.1f} min for the trials (measured per-iteration cost x steps / jobs; "
@@ -141,7 +148,7 @@ def reproduce(args) -> int:
             run_table1(args.budget, out, args.overrides, report_only=True)
         layout.claim_out(out, args.budget)
     t0 = time.perf_counter()
-    results = [] if args.report_only else run_trials(to_run, jobs, args.backend, args.scheduler)  # the report covers every trial
+    results = [] if args.report_only else run_trials(to_run, jobs, args.backend, args.scheduler, sources=sources)  # the report covers every trial
     profiles = run_table1(args.budget, out, args.overrides, args.report_only, refuse_stale=not args.report_only) if do_table1 else {}
     info_path = out / "reproduce.json"
     previous = json.loads(info_path.read_text()) if info_path.exists() else {}

@@ -156,8 +156,12 @@ def backend_context(backend: str, jobs: int, scheduler: str | None) -> Iterator[
             cluster.close()
 
 
-def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", scheduler: str | None = None, progress: bool = True) -> list[dict]:
-    """Run every trial that is not finished; returns one result row per trial (finished ones included)."""
+def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", scheduler: str | None = None, progress: bool = True,
+               sources: list[TrialSpec] = ()) -> list[dict]:
+    """Run every trial that is not finished; returns one result row per trial (finished ones included).
+
+    `sources`: other trials of the same output folder (fig2's, for a `reproduce fig3`): a trial whose config equals
+    a finished one of theirs is copied from it instead of trained again."""
     from joblib import Parallel, delayed
     from tqdm.auto import tqdm
 
@@ -168,7 +172,7 @@ def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", schedul
     # one env at a time, its `run_first` variants first: a command cut short leaves whole envs, not a little of each
     todo = sorted((s for s in specs if status_of(s) != "finished"), key=lambda s: (env_rank[s.env], s.priority))
     results = [{"trial_id": s.trial_id, "status": "finished", "error": None, "seconds": 0.0} for s in specs if s not in todo]
-    todo, twins = _dedupe(specs, todo)  # the same config in two experiments (fig2 Ant N=10 = fig3 N=10) trains once
+    todo, twins = _dedupe(todo, [*sources, *specs])  # the same config in two experiments (fig2 N=10 = fig3 N=10) trains once
     for s in todo:
         s.launcher_pid = os.getpid()
     for s in [t for t in twins if status_of(twins[t][0]) == "finished"]:
@@ -220,14 +224,19 @@ def _config_key(spec: TrialSpec) -> str:
     return json.dumps(_comparable(spec.config), sort_keys=True, default=str)
 
 
-def _dedupe(specs: list[TrialSpec], todo: list[TrialSpec]) -> tuple[list[TrialSpec], dict[str, tuple[TrialSpec, TrialSpec]]]:
-    """(trials to run, {twin id: (source, twin)}): a trial whose config equals an earlier one's becomes that one's twin."""
+def _dedupe(todo: list[TrialSpec], candidates: list[TrialSpec]) -> tuple[list[TrialSpec], dict[str, tuple[TrialSpec, TrialSpec]]]:
+    """(trials to run, {twin id: (source, twin)}): a trial to run whose config equals an earlier candidate's that is
+    finished or about to run becomes that one's twin. A candidate that will not run (left out by --only, another
+    experiment's unfinished run) is no source: its twins train themselves."""
+    todo_ids = {s.trial_id for s in todo}
     first: dict[str, TrialSpec] = {}
-    for s in specs:
-        first.setdefault(_config_key(s), s)
+    for s in candidates:
+        key = _config_key(s)
+        if key not in first and (s.trial_id in todo_ids or status_of(s) == "finished"):
+            first[key] = s
     run, twins = [], {}
     for s in todo:
-        source = first[_config_key(s)]
+        source = first.get(_config_key(s), s)
         if source is s:
             run.append(s)
         else:

@@ -239,6 +239,31 @@ def test_identical_configs_in_two_experiments_train_once(tmp_path):
     assert run_trials(specs, jobs=1, progress=False)[0]["seconds"] == 0.0  # both finished now: nothing reruns
 
 
+def test_a_fig3_command_copies_finished_fig2_twins_and_trains_the_rest(tmp_path, capsys):
+    """`reproduce fig3` after `reproduce fig2` in the same --out: fig3's DBDDPG (K=5) is fig2's finished run, copied,
+    not trained (its pid is fig2's); with fig2's run unfinished it trains itself; --dry-run says which is which."""
+    from harness.__main__ import main
+
+    out = tmp_path / "out"
+    fig2 = [s for s in expand(["fig2"], "smoke", out, extra=SMALL) if s.variant == "DBDDPG (K=5)"]
+    fig3 = [s for s in expand(["fig3"], "smoke", out, extra=SMALL) if s.variant == "DBDDPG (K=5)"]
+    assert len(fig2) == len(fig3) == 1
+    assert run_trials(fig3, jobs=1, progress=False, sources=fig2)[0]["status"] == "finished"  # fig2's not run: no source
+    assert "copied_from" not in json.loads((fig3[0].run_dir / "meta.json").read_text())
+    import shutil
+
+    shutil.rmtree(fig3[0].run_dir)
+    run_trials(fig2, jobs=1, progress=False)
+    assert main(["reproduce", "fig3", "--budget", "smoke", "--out", str(out), "--dry-run", "--only", "fig3_n/*/dbddpg*", *SMALL]) == 0
+    assert f"copy       = {fig2[0].trial_id}" in capsys.readouterr().out
+    rows = run_trials(fig3, jobs=1, progress=False, sources=fig2)
+    assert rows == [{"trial_id": fig3[0].trial_id, "status": "finished", "error": None, "seconds": 0.0}]
+    meta = json.loads((fig3[0].run_dir / "meta.json").read_text())
+    assert meta["copied_from"] == str(fig2[0].run_dir)
+    assert meta["pid"] == json.loads((fig2[0].run_dir / "meta.json").read_text())["pid"]
+    assert (fig3[0].run_dir / "evaluations.csv").read_bytes() == (fig2[0].run_dir / "evaluations.csv").read_bytes()
+
+
 def test_table1_profiles_each_variant_once_and_reports_ratios_with_provenance(tmp_path):
     """`reproduce table1`: one profile per variant (in its own process), normalised by Multi-TD3 N=5, the profiles'
     commit in the header; a rerun reuses the profiles instead of timing again."""

@@ -6,8 +6,10 @@
 # SB3's TD3: 320 s). Each command below is resumable and fits one sitting (<= 5 core-hours, 2.5 h on 2 cores):
 #   reproduce fig2 --budget evidence --out reports/evidence --only 'fig2/halfcheetah/*'   ~3.6 core-h (5 variants)
 #   reproduce fig2 --budget evidence --out reports/evidence --only 'fig2/hopper/*'        ~2 core-h (3 variants)
-#   reproduce fig3 --budget evidence --out reports/evidence --only 'fig3_n/*'             ~4 core-h (N=10, DBDDPG: fig2's)
-#   reproduce fig3 --budget evidence --out reports/evidence --only 'fig3_beta/*'          ~2.5 core-h (1e-6: fig3_n's N=5)
+#   reproduce fig3 --budget evidence --out reports/evidence --only 'fig3_n/*'             ~3.2 core-h (N=10, DBDDPG: fig2's)
+#   reproduce fig3 --budget evidence --out reports/evidence --only 'fig3_beta/*'          ~2 core-h (1e-6: fig3_n's N=5)
+# fig3's N=10 and DBDDPG (K=5) are fig2's HalfCheetah runs and beta=1e-6 is its N=5 run: the same config and seed,
+# copied from the finished run (its meta.json says `copied_from`), never trained twice; `--dry-run` lists them as copies.
 #   reproduce table1 --budget evidence --out reports/evidence                             minutes
 #   reproduce explore --budget evidence --out reports/evidence                            ~5-6 core-h (its own sitting)
 # The whole fig2 + fig3 + table1 set: ~12 core-hours. The report of a command always covers its whole figure and lists
