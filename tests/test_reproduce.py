@@ -262,6 +262,9 @@ def test_a_fig3_command_copies_finished_fig2_twins_and_trains_the_rest(tmp_path,
     assert meta["copied_from"] == str(fig2[0].run_dir)
     assert meta["pid"] == json.loads((fig2[0].run_dir / "meta.json").read_text())["pid"]
     assert (fig3[0].run_dir / "evaluations.csv").read_bytes() == (fig2[0].run_dir / "evaluations.csv").read_bytes()
+    _, trials = report.load_trials([*fig2, *fig3])  # a report over both counts the training time once: 1 h, not 2
+    assert "1 finished trials are copies" in report.provenance_block("t", "smoke", trials.assign(wall_time_s=3600.0), {})
+    assert "- training wall time: 1.00 h summed" in report.provenance_block("t", "smoke", trials.assign(wall_time_s=3600.0), {})
 
 
 def test_table1_profiles_each_variant_once_and_reports_ratios_with_provenance(tmp_path):
