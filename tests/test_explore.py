@@ -231,6 +231,12 @@ def test_report_counts_successes_censors_and_judges_the_claims(tmp_path):
     td3_row = claim("| TD3 | 1 of 5 |")
     assert td3_row == "| TD3 | 1 of 5 | 120 | not reached (> 300) | 4 (censored at 300) | 120 |"  # never 300 as a first success
     assert "| TD3 | 5 | 0 of 5 | [0%, 43%] | 1 of 20 |" in text  # Wilson 95% for 0 of 5
+    # the return statistics: score = mean of the last 3 evaluations, e.g. (-1 - 1 + 90 x 0.75) / 3 = 21.8 (hand-computed)
+    assert claim("- On the return: P(Multi-TD3 (N=10, beta=1e-6) > TD3)") == (
+        "- On the return: P(Multi-TD3 (N=10, beta=1e-6) > TD3) = 1.00 [1.00, 1.00]: supported")
+    # 4 of 5 beta=1e-6 scores (29.3) tie 3 and beat 2 of beta=0's, the fifth (21.8) ties 1 and beats 1: (4 x 3.5 + 1.5) / 25
+    assert claim("- On the return: P(Multi-TD3 (N=10, beta=1e-6) > Multi-TD3 (N=10, beta=0)) = 0.62 [")
+    assert claim("| TD3 | 5 | -0.7 [")  # IQM of (-0.67 x 4, 6.83): the middle three of five
     for fig in ("explore_first_success.png", "explore_returns.png", "explore_visits.png", "explore_head_spread.png"):
         assert (tmp_path / "figures" / fig).stat().st_size > 0
 

@@ -310,6 +310,43 @@ def claim_line(text: str, a: str, b: str, summary: pd.DataFrame, measure: str, b
     return f"- **{text}** ({what}): **{verdict} at this budget**. {nums}."
 
 
+def return_statistics(curves: pd.DataFrame, trials: pd.DataFrame, variants: list[str], claims) -> list[str]:
+    """The evidence reports' statistics on the return (one env: raw returns, no normalisation needed): per variant the
+    IQM of the runs' scores with its 95% bootstrap CI, and P(A > B) with its CI for each claim's pair."""
+    from . import evidence, stats
+
+    scores = evidence.run_scores(curves, trials)
+    if scores.empty:
+        return []
+    lines = ["## Return statistics (Agarwal et al. 2021)", "",
+             f"A run's score is the mean return of its last {evidence.FINAL_EVALS} evaluations. IQM: the interquartile mean over "
+             "runs, with a 95% bootstrap CI; P(A > B): the probability that a run of A scores higher than a run of B, with its "
+             f"95% bootstrap CI (no interval below {evidence.MIN_RUNS} runs each). The return counts the action cost too, so a "
+             "variant can score above another without reaching the flag more often: the success counts above decide the claims.", "",
+             "| variant | runs | score IQM [95% CI] | mean score |", "|---|---|---|---|"]
+    for variant in variants:
+        v = scores[scores.variant == variant].score.to_numpy()
+        if not len(v):
+            continue
+        if len(v) >= evidence.MIN_RUNS:
+            ag = stats.aggregate_metrics({variant: v[:, None]}, reps=evidence.REPS, seed=0)[variant]["iqm"]
+            cell = f"{ag.point:.1f} [{ag.low:.1f}, {ag.high:.1f}]"
+        else:
+            cell = f"{stats.iqm(v):.1f} (no CI: fewer than {evidence.MIN_RUNS} runs)"
+        lines.append(f"| {variant} | {len(v)} | {cell} | {v.mean():.1f} |")
+    lines.append("")
+    norm = scores.assign(norm=scores.score)  # one env: P(X > Y) is the same on any monotone rescaling
+    for c in claims:
+        if not (norm.variant == c.a).any() or not (norm.variant == c.b).any():
+            continue
+        env = [norm.env.iloc[0]]
+        iv = evidence.poi(norm, c.a, c.b, env)
+        ci = f" [{iv.low:.2f}, {iv.high:.2f}]" if np.isfinite(iv.low) else ""
+        lines.append(f"- On the return: P({c.a} > {c.b}) = {iv.point:.2f}{ci}: {evidence.verdict_poi(iv)}")
+    lines.append("")
+    return lines
+
+
 def explore_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dict) -> Path:
     from . import figures
 
@@ -359,6 +396,8 @@ def explore_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dic
     fig_curves = figures.curves(curves, envs, fig_dir / "explore_returns.png",
                                 "Evaluation return (mean, 95% bootstrap CI; dashed: best trial)")
     parts += ["## Return over training", "", f"![returns]({fig_curves.relative_to(out)})", ""]
+
+    parts += return_statistics(curves, trials, variants, exp.get("claims") or [])
 
     visits = load_visits(trials, variants)
     if visits:
