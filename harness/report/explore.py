@@ -370,6 +370,8 @@ def explore_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dic
         "episode first reached the flag (warm-up episodes included: their actions are uniform random for every variant); a seed "
         "where none did is *censored* at its last step: it is counted as censored, never as a number. Intervals for proportions "
         "are Wilson 95% score intervals.", ""]
+    if exp.get("scope"):
+        parts += [f"Scope: {exp.scope}", ""]
 
     parts += ["## Final success rate", "",
               "| variant | seeds finished | seeds whose final policy reaches the goal | 95% CI | final-evaluation episodes that reach it "

@@ -2,6 +2,12 @@
 # MountainCarContinuous-v0 where TD3's Gaussian noise does not, and does the potential penalty add to it?
 # Not part of `all`. Every variant keeps the paper's settings (the algo YAMLs).
 name: explore
+scope: >-
+  One task only. The second one we would add is DeepMind Control's cartpole swingup_sparse (reward only with the pole
+  upright and the cart centred; the sparse task of the exploration literature, bsuite's cartpole swingup among them,
+  continuous actions like the paper's), through dm-control and shimmy. It did not fit: at the evidence budget
+  MountainCar alone takes about 6 core-hours on 2 cores, more than one sitting, and a second task at 10 seeds would
+  double that.
 title: "Deep exploration on MountainCarContinuous"
 envs: ["${oc.select:budget.reproduce.explore_env,mountaincar}"]
 seeds: ${oc.select:budget.reproduce.explore_seeds,${budget.reproduce.trials}}
