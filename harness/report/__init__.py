@@ -323,7 +323,8 @@ def fig3_report(specs_n: list[TrialSpec], specs_beta: list[TrialSpec], budget: s
     curves_n, trials_n = load_trials(specs_n)
     _, trials_b = load_trials(specs_beta)
     all_trials = pd.concat([trials_n, trials_b], ignore_index=True)
-    parts.append(provenance_block("Fig. 3: degree of bootstrapping N and potential penalty beta (Ant)", budget, all_trials, run_info,
+    envs_here = ", ".join(dict.fromkeys(s.env for s in [*specs_n, *specs_beta]))  # the paper's Fig. 3 is on Ant; a budget picks
+    parts.append(provenance_block(f"Fig. 3: degree of bootstrapping N and potential penalty beta ({envs_here})", budget, all_trials, run_info,
                                   [f"- DBDDPG: {RECONSTRUCTION_NOTE}"]))
     if specs_n:
         envs = list(dict.fromkeys(s.env for s in specs_n))

@@ -6,13 +6,14 @@
 # SB3's TD3: 320 s). Each command below is resumable and fits one sitting (<= 5 core-hours, 2.5 h on 2 cores):
 #   reproduce fig2 --budget evidence --out reports/evidence --only 'fig2/halfcheetah/*'   ~3.6 core-h (5 variants)
 #   reproduce fig2 --budget evidence --out reports/evidence --only 'fig2/hopper/*'        ~2 core-h (3 variants)
-#   reproduce fig3 --budget evidence --out reports/evidence --only 'fig3_n/*'             ~3.2 core-h (N=10, DBDDPG: fig2's)
+#   reproduce fig3 --budget evidence --out reports/evidence --only 'fig3_n/*'             ~1.7 core-h (N=10, DBDDPG: fig2's)
 #   reproduce fig3 --budget evidence --out reports/evidence --only 'fig3_beta/*'          ~2 core-h (1e-6: fig3_n's N=5)
 # fig3's N=10 and DBDDPG (K=5) are fig2's HalfCheetah runs and beta=1e-6 is its N=5 run: the same config and seed,
 # copied from the finished run (its meta.json says `copied_from`), never trained twice; `--dry-run` lists them as copies.
 #   reproduce table1 --budget evidence --out reports/evidence                             minutes
 #   reproduce explore --budget evidence --out reports/evidence                            ~5-6 core-h (its own sitting)
-# The whole fig2 + fig3 + table1 set: ~12 core-hours. The report of a command always covers its whole figure and lists
+# (The two fig3 commands also fit one sitting together: `reproduce fig3 ...`, ~3.7 core-h.)
+# The whole fig2 + fig3 + table1 set: ~9.5 core-hours. The report of a command always covers its whole figure and lists
 # the trials still missing.
 name: evidence
 total_steps: 25000         # 2.5% of the paper's 1M: early learning only, but well past the warm-up (30k did not fit one sitting)
@@ -31,11 +32,11 @@ reproduce:
     hopper: [DDPG, TD3, Multi-TD3 (N=10)]   # sharing the caches, evaluations), and Hopper's 5 DBDDPG trials did not fit;
     halfcheetah: [DDPG, TD3, DBDDPG (K=5), Multi-TD3 (N=10), SB3 TD3]   # SB3's TD3 on HalfCheetah only
   fig3_env: halfcheetah      # the paper uses Ant; HalfCheetah here so that fig3's N=10 and DBDDPG are fig2's runs
-  fig3_n_variants:
+  fig3_n_variants:            # N = 20 left out: 20 min a run (5 seeds: ~1.6 core-h), and it would not let fig3 fit one
+                              # sitting; claim (4) is tested as N = 10 against N = 2, with N = 5 between
     Multi-TD3 (N=2): [algo=multi_td3, algo.n_heads=2]
     Multi-TD3 (N=5): [algo=multi_td3, algo.n_heads=5]
     Multi-TD3 (N=10): [algo=multi_td3, algo.n_heads=10]
-    Multi-TD3 (N=20): [algo=multi_td3, algo.n_heads=20]
     DBDDPG (K=5): [algo=dbddpg, algo.n_heads=5]
   fig3_beta_grid: [0.0, 1.0e-6, 1.0e-4, 1.0e-2]   # 0 and three decades; 1e-6 is the paper's value (= the N=5 run)
   table1_env: halfcheetah
