@@ -101,7 +101,10 @@ def synthetic() -> dict[str, dict[str, np.ndarray]]:
     return {"synthetic-3-tasks": d3, "synthetic-2-tasks": d2}
 
 
-def load_csv(path: Path) -> dict[str, np.ndarray]:
+def load_csv(path: Path) -> dict[str, dict[str, np.ndarray]]:
+    """{dataset name: {algorithm: [runs, tasks]}}: one dataset per task, with every algorithm that ran it, and, when there
+    are several tasks, one over all of them with the algorithms that ran every task with one number of runs (a report's
+    scores, `fig2_scores.csv`, can have variants run on one env only)."""
     rows: dict[str, dict[str, dict[str, float]]] = {}
     with open(path, newline="") as f:
         reader = csv.DictReader(f)
@@ -113,19 +116,22 @@ def load_csv(path: Path) -> dict[str, np.ndarray]:
             if r["run"] in runs:
                 raise ValueError(f"{path}: duplicate row for {r['algorithm']}, {r['task']}, run {r['run']}")
             runs[r["run"]] = float(r["score"])
-    tasks = sorted({t for a in rows.values() for t in a})
-    out = {}
-    for algo, per_task in rows.items():
-        if set(per_task) != set(tasks):
-            raise ValueError(f"{path}: {algo} lacks task(s) {sorted(set(tasks) - set(per_task))}")
-        counts = {len(per_task[t]) for t in tasks}
-        if len(counts) != 1:
-            raise ValueError(f"{path}: {algo} has different numbers of runs per task: {counts}")
-        key = lambda run: (0, int(run), run) if run.lstrip("-").isdigit() else (1, 0, run)
-        out[algo] = np.array([[per_task[t][run] for run in sorted(per_task[t], key=key)] for t in tasks]).T
-    if not out:
+    if not rows:
         raise ValueError(f"{path}: no rows")
-    return out
+    tasks = sorted({t for a in rows.values() for t in a})
+    key = lambda run: (0, int(run), run) if run.lstrip("-").isdigit() else (1, 0, run)
+
+    def matrix(per_task: dict[str, dict[str, float]], tasks: list[str]) -> np.ndarray:
+        return np.array([[per_task[t][run] for run in sorted(per_task[t], key=key)] for t in tasks]).T
+
+    sets = {}
+    if len(tasks) > 1:
+        every = {a: pt for a, pt in rows.items() if set(pt) == set(tasks) and len({len(pt[t]) for t in tasks}) == 1}
+        if every:
+            sets[f"{path} (all tasks)"] = {a: matrix(pt, tasks) for a, pt in every.items()}
+    for task in tasks:
+        sets[f"{path} ({task})"] = {a: matrix(pt, [task]) for a, pt in rows.items() if task in pt}
+    return sets
 
 
 # --- comparison ---------------------------------------------------------------------------------------------------------------
@@ -274,7 +280,7 @@ def main(argv=None) -> int:
     try:
         sets = {} if args.no_synthetic else synthetic()
         for p in args.csv:
-            sets[str(p)] = load_csv(p)
+            sets.update(load_csv(p))
     except (OSError, ValueError) as e:
         print(f"bad input: {e}", file=sys.stderr)
         return 2

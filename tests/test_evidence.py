@@ -50,6 +50,27 @@ def test_clear_gaps_are_supported_or_contradicted(tmp_path):
     assert "yes (CI above 0)" in text  # every variant left step 0 (0 -> its level)
 
 
+def test_fig2_scores_csv_holds_the_normalised_scores_in_the_crosschecks_format(tmp_path):
+    """The report writes the very scores its statistics use; the cross-check script reads them into one dataset per env
+    and one over both envs for the variants that ran on both (smoke fig2: hopper only, so one env here, plus a second)."""
+    from tests.crosscheck_rliable import load_csv
+
+    specs = _write_runs(tmp_path, {"Multi-TD3 (N=10)": 300.0, "TD3": 200.0, "DDPG": 250.0, "DBDDPG (K=5)": 100.0})
+    report.fig2_report(specs, "smoke", tmp_path, {"command": "test"})
+    csv = pd.read_csv(tmp_path / "fig2_scores.csv")
+    assert list(csv.columns[:4]) == ["algorithm", "task", "run", "score"] and len(csv) == len(specs)
+    row = csv[(csv.algorithm == "TD3") & (csv.run == 0)].iloc[0]
+    norm = (row.raw_score - csv[csv.task == row.task].step0.mean()) / (evidence.RL_ZOO["TD3"][row.task] - csv[csv.task == row.task].step0.mean())
+    assert row.score == pytest.approx(norm)
+    extra = csv[csv.algorithm == "TD3"].assign(task="ant")  # TD3 on a second env: the all-tasks set holds TD3 only
+    both = tmp_path / "both.csv"
+    pd.concat([csv, extra]).to_csv(both, index=False)
+    sets = load_csv(both)
+    assert sorted(sets) == [f"{both} (all tasks)", f"{both} (ant)", f"{both} ({row.task})"]
+    assert list(sets[f"{both} (all tasks)"]) == ["TD3"] and sets[f"{both} (all tasks)"]["TD3"].shape == (5, 2)
+    assert sets[f"{both} ({row.task})"]["DDPG"].shape == (5, 1)
+
+
 def test_overlapping_runs_are_undecided_and_few_runs_decide_nothing(tmp_path):
     specs = _write_runs(tmp_path / "a", {"Multi-TD3 (N=10)": 200.0, "TD3": 200.0, "DDPG": 200.0, "DBDDPG (K=5)": 200.0}, spread=50.0)
     claims = _claims(report.fig2_report(specs, "smoke", tmp_path / "a", {"command": "test"}))

@@ -212,9 +212,14 @@ def _statistics_section(scores: pd.DataFrame, variants: list[str], out: Path) ->
     from . import evidence, figures, stats
 
     norm = evidence.normalised(scores)
+    csv_path = out / "fig2_scores.csv"  # the numbers every statistic below rests on, in the cross-check's format
+    atomic_write_text(csv_path, norm.rename(columns={"variant": "algorithm", "env": "task", "seed": "run", "score": "raw_score"})
+                      .assign(score=norm.norm)[["algorithm", "task", "run", "score", "raw_score", "step0", "final_step"]]
+                      .to_csv(index=False))
     parts = ["## Statistics (Agarwal et al. 2021)", "", evidence.NORMALISATION_NOTE,
              f"IQM: interquartile mean of the normalised scores, with a 95% stratified bootstrap CI ({evidence.REPS} samples; runs "
-             "resampled within each env). The same definitions as the `rliable` package, checked against it by `nox -s crosscheck`.", "",
+             "resampled within each env). The same definitions as the `rliable` package, checked against it by `nox -s crosscheck`; "
+             f"the scores are in `{csv_path.name}` (`nox -s crosscheck -- {csv_path}` checks these very numbers).", "",
              *evidence.iqm_table(norm, variants), ""]
     everywhere = [v for v in variants if evidence.envs_of(norm, v) == list(dict.fromkeys(norm.env))]
     mats = {v: evidence.score_matrix(norm, v, list(dict.fromkeys(norm.env))) for v in everywhere}
