@@ -203,12 +203,12 @@ def test_report_counts_successes_censors_and_judges_the_claims(tmp_path):
     """Multi-TD3 (beta=1e-6) reaches the goal in all five seeds, TD3 in none: supported. The penalty: beta=1e-6 vs beta=0
     at 5 and 4 of 5: undecided. A seed that never succeeded in training is censored at T = 300, never counted as 300."""
     solved = [(1.0, 120), (1.0, 250), (0.75, 180), (1.0, 60), (1.0, 200)]
-    outcome = {"Multi-TD3 (N=10, beta=1e-6)": solved, "Multi-TD3 (N=10, beta=0)": [*solved[:4], (0.25, None)],
+    outcome = {"Multi-TD3 (N=5, beta=1e-6)": solved, "Multi-TD3 (N=5, beta=0)": [*solved[:4], (0.25, None)],
                "TD3": [(0.0, None)] * 4 + [(0.25, 120)], "DDPG": [(0.0, None)] * 5, "DBDDPG (K=5)": [(0.0, None)] * 5}
     specs = _synthetic(tmp_path, outcome)
     _, trials = load_explore(specs)
     summary = summarise_success(trials, list(outcome)).set_index("variant")
-    mt, td3, beta0 = summary.loc["Multi-TD3 (N=10, beta=1e-6)"], summary.loc["TD3"], summary.loc["Multi-TD3 (N=10, beta=0)"]
+    mt, td3, beta0 = summary.loc["Multi-TD3 (N=5, beta=1e-6)"], summary.loc["TD3"], summary.loc["Multi-TD3 (N=5, beta=0)"]
     assert (mt.solved, mt.n, mt.successes, mt.episodes) == (5, 5, 19, 20)  # 0.75 of 4 episodes: 3 successes, and solved
     assert (mt.median_first, mt.km_median) == (180, 180)
     assert (td3.solved, td3.successes, td3.reached, td3.censored, td3.censored_at) == (0, 1, 1, 4, [300])
@@ -226,16 +226,16 @@ def test_report_counts_successes_censors_and_judges_the_claims(tmp_path):
     training = claim("- **Multi-TD3 reaches the goal in more seeds than TD3** (reached")
     assert "**supported at this budget**" in training and "5 of 5 seeds, TD3: 1 of 5" in training and "p = 0.024" in training
     penalty = claim("- **the penalty adds to Thompson sampling** (final policy")
-    assert "**undecided at this budget**" in penalty and "5 of 5 seeds, Multi-TD3 (N=10, beta=0): 4 of 5" in penalty
+    assert "**undecided at this budget**" in penalty and "5 of 5 seeds, Multi-TD3 (N=5, beta=0): 4 of 5" in penalty
     assert "p = 0.500" in penalty
     td3_row = claim("| TD3 | 1 of 5 |")
     assert td3_row == "| TD3 | 1 of 5 | 120 | not reached (> 300) | 4 (censored at 300) | 120 |"  # never 300 as a first success
     assert "| TD3 | 5 | 0 of 5 | [0%, 43%] | 1 of 20 |" in text  # Wilson 95% for 0 of 5
     # the return statistics: score = mean of the last 3 evaluations, e.g. (-1 - 1 + 90 x 0.75) / 3 = 21.8 (hand-computed)
-    assert claim("- On the return: P(Multi-TD3 (N=10, beta=1e-6) > TD3)") == (
-        "- On the return: P(Multi-TD3 (N=10, beta=1e-6) > TD3) = 1.00 [1.00, 1.00]: supported")
+    assert claim("- On the return: P(Multi-TD3 (N=5, beta=1e-6) > TD3)") == (
+        "- On the return: P(Multi-TD3 (N=5, beta=1e-6) > TD3) = 1.00 [1.00, 1.00]: supported")
     # 4 of 5 beta=1e-6 scores (29.3) tie 3 and beat 2 of beta=0's, the fifth (21.8) ties 1 and beats 1: (4 x 3.5 + 1.5) / 25
-    assert claim("- On the return: P(Multi-TD3 (N=10, beta=1e-6) > Multi-TD3 (N=10, beta=0)) = 0.62 [")
+    assert claim("- On the return: P(Multi-TD3 (N=5, beta=1e-6) > Multi-TD3 (N=5, beta=0)) = 0.62 [")
     assert claim("| TD3 | 5 | -0.7 [")  # IQM of (-0.67 x 4, 6.83): the middle three of five
     for fig in ("explore_first_success.png", "explore_returns.png", "explore_visits.png", "explore_head_spread.png"):
         assert (tmp_path / "figures" / fig).stat().st_size > 0
@@ -248,13 +248,13 @@ def test_explore_end_to_end_at_smoke(tmp_path):
                  "algo.buffer_size=1000", "total_steps=200", "eval_every=200"])
     assert code == 0
     runs = sorted(out.glob("runs/explore/mountaincar/*/seed0"))
-    assert [r.parent.name for r in runs] == ["dbddpg_k_5", "ddpg", "multi_td3_n_10_beta_0", "multi_td3_n_10_beta_1e_6", "td3"]
+    assert [r.parent.name for r in runs] == ["dbddpg_k_5", "ddpg", "multi_td3_n_5_beta_0", "multi_td3_n_5_beta_1e_6", "td3"]
     for r in runs:
         with np.load(r / "visits.npz") as z:
             assert z["counts"].sum() == 200
         assert pd.read_csv(r / "evaluations.csv").columns.tolist() == [*EVAL_COLUMNS, "success_rate"]
         assert "first_success_step" in json.loads((r / "meta.json").read_text())
-    assert "head_spread" in pd.read_csv(out / "runs/explore/mountaincar/multi_td3_n_10_beta_0/seed0/metrics.csv")
+    assert "head_spread" in pd.read_csv(out / "runs/explore/mountaincar/multi_td3_n_5_beta_0/seed0/metrics.csv")
     text = (out / "explore.md").read_text()
     assert text.startswith("# Deep exploration on MountainCarContinuous") and "**Budget: `smoke`.**" in text
     assert "## Claims" in text and (out / "figures" / "explore_visits.png").exists()

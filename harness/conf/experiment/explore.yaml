@@ -21,15 +21,18 @@ run_keys:
   - &eval_episodes "eval_episodes=${oc.select:budget.reproduce.explore_run.eval_episodes,${budget.eval_episodes}}"
   - &checkpoint_every "checkpoint_every=${oc.select:budget.reproduce.explore_run.checkpoint_every,${budget.checkpoint_every}}"
   - &log_every "log_every=${oc.select:budget.reproduce.explore_run.log_every,${budget.log_every}}"
+# Multi-TD3 runs with N = 5 heads, not the N = 10 of Fig. 2: N = 5 is the setting of the paper's own beta ablation
+# (Fig. 3 right, where beta = 1e-6 and beta = 0 are compared), which is what the penalty claim here asks again; and
+# an N = 10 head costs twice the updates, which would have put 10 seeds of five variants past ~5 core-hours.
 variants:                      # label: overrides of that variant's trials (then the run keys above)
   TD3: [algo=td3, *total_steps, *start_steps, *eval_every, *eval_episodes, *checkpoint_every, *log_every]
   DDPG: [algo=ddpg, *total_steps, *start_steps, *eval_every, *eval_episodes, *checkpoint_every, *log_every]
-  Multi-TD3 (N=10, beta=1e-6): [algo=multi_td3, algo.n_heads=10, algo.beta=1.0e-6,
+  Multi-TD3 (N=5, beta=1e-6): [algo=multi_td3, algo.n_heads=5, algo.beta=1.0e-6,
                                 *total_steps, *start_steps, *eval_every, *eval_episodes, *checkpoint_every, *log_every]
-  Multi-TD3 (N=10, beta=0): [algo=multi_td3, algo.n_heads=10, algo.beta=0.0,
+  Multi-TD3 (N=5, beta=0): [algo=multi_td3, algo.n_heads=5, algo.beta=0.0,
                              *total_steps, *start_steps, *eval_every, *eval_episodes, *checkpoint_every, *log_every]
   DBDDPG (K=5): [algo=dbddpg, algo.n_heads=5, *total_steps, *start_steps, *eval_every, *eval_episodes, *checkpoint_every, *log_every]
-run_first: ["Multi-TD3 (N=10, beta=1e-6)", TD3, "Multi-TD3 (N=10, beta=0)"]   # a run cut short still answers both claims
+run_first: ["Multi-TD3 (N=5, beta=1e-6)", TD3, "Multi-TD3 (N=5, beta=0)"]   # a run cut short still answers both claims
 claims:                        # the report's verdicts: (a, b) = "a reaches the goal in more seeds than b"
-  - {a: "Multi-TD3 (N=10, beta=1e-6)", b: TD3, text: Multi-TD3 reaches the goal in more seeds than TD3}
-  - {a: "Multi-TD3 (N=10, beta=1e-6)", b: "Multi-TD3 (N=10, beta=0)", text: the penalty adds to Thompson sampling}
+  - {a: "Multi-TD3 (N=5, beta=1e-6)", b: TD3, text: Multi-TD3 reaches the goal in more seeds than TD3}
+  - {a: "Multi-TD3 (N=5, beta=1e-6)", b: "Multi-TD3 (N=5, beta=0)", text: the penalty adds to Thompson sampling}
