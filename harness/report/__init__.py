@@ -99,7 +99,7 @@ BUDGET_NOTE = {
     "reduced": "A reduced budget (a few percent of the paper's 1M steps, few trials): early-training evidence only, "
                "NOT paper-scale evidence. Read the curves as a check that the harness runs, not as a verdict.",
     "evidence": "The evidence budget: 25,000 steps (2.5% of the paper's 1M; 10% warm-up), 5 seeds per algorithm, 5 evaluation "
-                "episodes, two of the paper's four envs. Verdicts here are about early learning (the first 25k steps), NOT about "
+                "episodes, fewer envs than the paper (each report names its own). Verdicts here are about early learning (the first 25k steps), NOT about "
                 "the paper's 1M-step results; an undecided verdict means these runs cannot tell, not that there is no effect.",
     "paper": "The paper's scale (1M steps, 4 trials, evaluation every 5,000 steps over 10 episodes).",
 }
