@@ -66,7 +66,7 @@ def _wall_time_line(run_info: dict) -> str:
 
 
 def provenance_block(title: str, budget: str, trials: pd.DataFrame | None, run_info: dict, extra: list[str] = (), unit: str = "trials",
-                     commits: list[str] | None = None, concurrency: str | None = None) -> str:
+                     commits: list[str] | None = None, concurrency: str | None = None, budget_note: str | None = None) -> str:
     """`commits`: the runs' commits when they are not trials' (Table 1's profiles); `concurrency`: how the runs
     shared the machine, when not `run_info['jobs']` parallel trials (Table 1 profiles one at a time)."""
     from .. import provenance
@@ -75,7 +75,7 @@ def provenance_block(title: str, budget: str, trials: pd.DataFrame | None, run_i
         commits = trials.commit.dropna() if trials is not None and len(trials) else []
     commits = sorted({c for c in commits if c})
     lines = [f"# {title}", "",
-             f"**Budget: `{budget}`.** " + BUDGET_NOTE.get(budget, ""), ""]
+             f"**Budget: `{budget}`.** " + (BUDGET_NOTE.get(budget, "") if budget_note is None else budget_note), ""]
     if trials is not None and len(trials):
         n_fin, n_fail = int((trials.status == "finished").sum()), int((trials.status == "failed").sum())
         lines.append(f"- {unit}: {len(trials)} ({n_fin} finished, {n_fail} failed, {len(trials) - n_fin - n_fail} missing)")

@@ -360,7 +360,13 @@ def explore_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dic
     run_keys = sorted({(int(s.config["total_steps"]), int(s.config["start_steps"]), int(s.config["eval_every"]), int(s.config["eval_episodes"]))
                        for s in specs})
     fig_dir = out / "figures"
-    parts = [provenance_block(exp.title, budget, trials, run_info, [
+    seeds = sorted({int(n) for n in trials.groupby("variant").size()}) if len(trials) else [0]
+    note = (f"The `{budget}` budget's explore trials: {', '.join(f'{t:,}' for t in steps)} steps, {'-'.join(map(str, seeds))} seeds per "
+            f"variant, {', '.join(sorted({str(k[3]) for k in run_keys}))} evaluation episodes. "
+            + ("Seconds or minutes of training, to exercise the code: not evidence of anything." if budget in ("smoke", "ci") else
+               "Early learning only: a verdict holds for this many steps, not for longer training; an undecided verdict means these "
+               "runs cannot tell, not that the variants are equal."))
+    parts = [provenance_block(exp.title, budget, trials, run_info, budget_note=note, extra=[
         f"- env: `{env_id}` (+100 on reaching the flag, minus 0.1 x action^2 each step, 999 steps per episode); "
         + "; ".join(f"{t:,} steps, {w:,} random warm-up steps, an evaluation every {e:,} steps over {n} episode(s)" for t, w, e, n in run_keys),
         f"- DBDDPG: {RECONSTRUCTION_NOTE}"]),
