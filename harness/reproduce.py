@@ -95,6 +95,19 @@ def outside_seconds_per_step(cfg: dict, iterations: int, warmup: int = 300) -> f
     return (time.perf_counter() - t0) / iterations
 
 
+def command_history(previous: dict) -> list[dict]:
+    """The training commands recorded in a `reproduce.json` so far (oldest first). A file written before the history
+    existed holds one command, flat: it becomes the first entry."""
+    if "history" in previous:
+        return list(previous["history"])
+    if "wall_time_s" in previous and "command" in previous:
+        words = previous["command"].split()
+        target = words[words.index("reproduce") + 1] if "reproduce" in words[:-1] else "?"
+        return [{"target": target, "command": previous["command"], "wall_time_s": round(float(previous["wall_time_s"]), 1),
+                 "jobs": previous.get("jobs"), "finished": None, "trials_trained": None}]
+    return []
+
+
 def reproduce(args) -> int:
     if args.jobs is not None and args.jobs < 1:
         raise ConfigError(f"--jobs={args.jobs}: allowed is a whole number >= 1")
@@ -152,12 +165,17 @@ def reproduce(args) -> int:
     profiles = run_table1(args.budget, out, args.overrides, args.report_only, refuse_stale=not args.report_only) if do_table1 else {}
     info_path = out / "reproduce.json"
     previous = json.loads(info_path.read_text()) if info_path.exists() else {}
+    history = command_history(previous)
     command = "python -m harness " + shlex.join(sys.argv[1:]) if sys.argv[1:] else "reproduce"
     run_info = {**{k: previous[k] for k in ("budget", "jobs", "backend", "device") if k in previous}, "command": command} if args.report_only else {
         "budget": args.budget, "jobs": jobs, "backend": args.backend, "device": specs[0].config["device"] if specs else "cpu",
         "wall_time_s": time.perf_counter() - t0, "command": command}  # --report-only claims no wall time (nothing ran)
     if not args.report_only:
-        atomic_write_json(info_path, run_info)
+        history.append({"target": args.target, "command": command, "wall_time_s": round(run_info["wall_time_s"], 1), "jobs": jobs,
+                        "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                        "trials_trained": sum(1 for r in results if r["seconds"] > 0)})
+        atomic_write_json(info_path, {**run_info, "history": history})
+    run_info["history"] = history  # every training command of this --out so far: each report lists those behind it
     written = []
     by_exp = {name: [s for s in specs if s.experiment == name] for name in TARGETS["all"]}
     if by_exp["fig2"]:

@@ -267,6 +267,34 @@ def test_a_fig3_command_copies_finished_fig2_twins_and_trains_the_rest(tmp_path,
     assert "- training wall time: 1.00 h summed" in report.provenance_block("t", "smoke", trials.assign(wall_time_s=3600.0), {})
 
 
+def test_reports_list_every_training_command_with_its_wall_time(tmp_path, monkeypatch):
+    """Two sittings (`--only` TD3, then `--only` DDPG) and a re-render: fig2.md names both training commands with their
+    minutes, the re-render adds none; a reproduce.json of the older flat format is kept as the first entry."""
+    from harness.__main__ import main
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "BUDGET").write_text("smoke\n")
+    (out / "reproduce.json").write_text(json.dumps({"command": "python -m harness reproduce fig2 --budget smoke", "wall_time_s": 600.0,
+                                                    "jobs": 2, "budget": "smoke"}))
+    base = ["reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--jobs", "1", *SMALL]
+    for variant in ("td3", "ddpg"):
+        monkeypatch.setattr(sys, "argv", ["harness", *base, "--only", f"fig2/*/{variant}/*"])
+        assert main([*base, "--only", f"fig2/*/{variant}/*"]) == 0
+    monkeypatch.setattr(sys, "argv", ["harness", *base, "--report-only"])
+    assert main([*base, "--report-only"]) == 0
+    history = json.loads((out / "reproduce.json").read_text())["history"]
+    assert [h["command"].split("--only ")[-1].split()[0] for h in history[1:]] == ["'fig2/*/td3/*'", "'fig2/*/ddpg/*'"]
+    assert history[0] == {"target": "fig2", "command": "python -m harness reproduce fig2 --budget smoke", "wall_time_s": 600.0,
+                          "jobs": 2, "finished": None, "trials_trained": None}
+    assert [h["trials_trained"] for h in history[1:]] == [1, 1]
+    text = (out / "fig2.md").read_text()
+    assert "  - `python -m harness reproduce fig2 --budget smoke`: 10.0 min, 2 parallel" in text
+    lines = [x for x in text.splitlines() if x.startswith("  - `python -m harness reproduce fig2") and "--only" in x]
+    assert len(lines) == 2 and all(", 1 parallel, 1 trials trained, finished 20" in x for x in lines)
+    assert "- wall time of the command: n/a, re-rendered" in text
+
+
 def test_table1_profiles_each_variant_once_and_reports_ratios_with_provenance(tmp_path):
     """`reproduce table1`: one profile per variant (in its own process), normalised by Multi-TD3 N=5, the profiles'
     commit in the header; a rerun reuses the profiles instead of timing again."""

@@ -65,8 +65,22 @@ def _wall_time_line(run_info: dict) -> str:
     return f"- wall time of the command: {wall / 60:.1f} min (`{command}`)"
 
 
+def _history_lines(run_info: dict, targets: tuple[str, ...]) -> list[str]:
+    """The training commands (from `<out>/reproduce.json`) that made this report's runs: each with its wall time."""
+    rows = [h for h in run_info.get("history") or [] if h.get("target") in targets and h.get("trials_trained") != 0]
+    if not rows:
+        return []
+    lines = ["- the commands that trained these runs (from `reproduce.json`; wall time on this machine):"]
+    for h in rows:
+        when = f", finished {h['finished'].replace('T', ' ').rstrip('Z')} UTC" if h.get("finished") else ""
+        trained = f", {h['trials_trained']} trials trained" if h.get("trials_trained") is not None else ""
+        lines.append(f"  - `{h['command']}`: {h['wall_time_s'] / 60:.1f} min, {h.get('jobs') or '?'} parallel{trained}{when}")
+    return lines
+
+
 def provenance_block(title: str, budget: str, trials: pd.DataFrame | None, run_info: dict, extra: list[str] = (), unit: str = "trials",
-                     commits: list[str] | None = None, concurrency: str | None = None, budget_note: str | None = None) -> str:
+                     commits: list[str] | None = None, concurrency: str | None = None, budget_note: str | None = None,
+                     targets: tuple[str, ...] = ()) -> str:
     """`commits`: the runs' commits when they are not trials' (Table 1's profiles); `concurrency`: how the runs
     shared the machine, when not `run_info['jobs']` parallel trials (Table 1 profiles one at a time)."""
     from .. import provenance
@@ -88,7 +102,7 @@ def provenance_block(title: str, budget: str, trials: pd.DataFrame | None, run_i
               f"- versions: {', '.join(f'{k} {v}' for k, v in provenance.versions().items() if v != 'not installed')}",
               f"- machine: {provenance.cpu_model()}, {provenance.machine('cpu')['cores']} cores; device `{run_info.get('device', 'cpu')}`,"
               f" {concurrency or str(run_info.get('jobs', '?')) + ' parallel trials'}, 1 torch thread each",
-              _wall_time_line(run_info),
+              _wall_time_line(run_info), *_history_lines(run_info, targets),
               *extra, ""]
     return "\n".join(lines)
 
@@ -166,7 +180,8 @@ def fig2_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dict) 
         extra.append(f"- per trial: {cfg0['total_steps']:,} steps ({cfg0['start_steps']:,} random warm-up), evaluation every "
                      f"{cfg0['eval_every']:,} steps over {cfg0['eval_episodes']} seeded greedy episodes, precision {cfg0['precision']}")
     extra += _outside_notes(specs)
-    parts = [provenance_block("Fig. 2: return over training (DDPG, TD3, DBDDPG, Multi-TD3)", budget, trials, run_info, extra),
+    parts = [provenance_block("Fig. 2: return over training (DDPG, TD3, DBDDPG, Multi-TD3)", budget, trials, run_info, extra,
+                              targets=("fig2", "all")),
              "Solid lines: mean over trials with a 95% bootstrap CI band (the honest view). Dashed lines: the best trial, "
              "which is what the paper plots (\"the best trials are compared in Fig. 2\"). Dotted: RL Zoo's published TD3 and DDPG "
              "returns after 1M steps (one run each, gym's `pybullet_envs` v0 tasks), for scale.", "",
@@ -330,7 +345,7 @@ def fig3_report(specs_n: list[TrialSpec], specs_beta: list[TrialSpec], budget: s
     all_trials = pd.concat([trials_n, trials_b], ignore_index=True)
     envs_here = ", ".join(dict.fromkeys(s.env for s in [*specs_n, *specs_beta]))  # the paper's Fig. 3 is on Ant; a budget picks
     parts.append(provenance_block(f"Fig. 3: degree of bootstrapping N and potential penalty beta ({envs_here})", budget, all_trials, run_info,
-                                  [f"- DBDDPG: {RECONSTRUCTION_NOTE}"]))
+                                  [f"- DBDDPG: {RECONSTRUCTION_NOTE}"], targets=("fig3", "all")))
     if specs_n:
         envs = list(dict.fromkeys(s.env for s in specs_n))
         fig = figures.curves(curves_n, envs, out / "figures" / "fig3_n.png", "Fig. 3 (left): Multi-TD3 for several N, DBDDPG (K=5)")
@@ -426,7 +441,7 @@ def table1_report(results: dict, budget: str, out: Path, run_info: dict) -> Path
                                f"and {exp.actions} greedy actions on random states (paper: 10,000) per algorithm, on `{exp.env}`, "
                                "one process each, run one after another",
                                f"- DBDDPG: {RECONSTRUCTION_NOTE}"], commits=[r.get("commit") for r in results.values()],
-                              concurrency="one profile at a time, whatever --jobs says"),
+                              concurrency="one profile at a time, whatever --jobs says", targets=("table1", "all")),
              f"Times are normalised by {ref}, as in the paper. The paper used TensorFlow on unspecified hardware; "
              "only the ratios are comparable.", "",
              "| algorithm | training ms/iter (mean ± std) | training, normalised | paper | inference ms/action (mean ± std) "
@@ -476,7 +491,7 @@ def precision_report(specs: list[TrialSpec], budget: str, out: Path, run_info: d
     summary = summarise(trials, "last5_return")
     envs = list(dict.fromkeys(s.env for s in specs))
     fig = figures.curves(curves, envs, out / "figures" / "precision.png", "fp32 and bf16 autocast: evaluation return (mean, 95% CI)")
-    parts = [provenance_block("bf16 autocast against fp32: returns", budget, trials, run_info),
+    parts = [provenance_block("bf16 autocast against fp32: returns", budget, trials, run_info, targets=("precision",)),
              f"Objective per trial: the mean of the last {LAST_K} evaluations. The question: does a bf16 variant's mean lie "
              "within the range of its fp32 twin's trials (the fp32 trial-to-trial spread)? Speed-ups are in `bench.md`.", "",
              f"![fp32 vs bf16]({fig.relative_to(out)})", "",

@@ -366,7 +366,7 @@ def explore_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dic
             + ("Seconds or minutes of training, to exercise the code: not evidence of anything." if budget in ("smoke", "ci") else
                "Early learning only: a verdict holds for this many steps, not for longer training; an undecided verdict means these "
                "runs cannot tell, not that the variants are equal."))
-    parts = [provenance_block(exp.title, budget, trials, run_info, budget_note=note, extra=[
+    parts = [provenance_block(exp.title, budget, trials, run_info, budget_note=note, targets=("explore",), extra=[
         f"- env: `{env_id}` (+100 on reaching the flag, minus 0.1 x action^2 each step, 999 steps per episode); "
         + "; ".join(f"{t:,} steps, {w:,} random warm-up steps, an evaluation every {e:,} steps over {n} episode(s)" for t, w, e, n in run_keys),
         f"- DBDDPG: {RECONSTRUCTION_NOTE}"]),
