@@ -10,6 +10,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from . import config as harness_config
 from . import report
 from .config import ConfigError
@@ -48,19 +50,37 @@ def run_table1(budget: str, out: Path, extra: list[str], report_only: bool, refu
 
     exp = load_experiment("table1", budget)
     specs = _table1_specs(budget, out, extra)
-    results = {}
-    for variant, cfg in specs.items():
-        path = Path(cfg["run_dir"]) / "profile.json"
-        stale = path.exists() and _comparable(json.loads(path.read_text()).get("config") or {}) != _comparable(cfg)  # as trials compare
-        if stale and refuse_stale:
-            raise ConfigError(f"run_dir={cfg['run_dir']!r}: holds a profile with a different config; choose another --out or delete it")
-        if not path.exists() and not report_only:
-            print(f"table1: profiling {variant} ({exp.iterations} iterations, {exp.actions} actions)", flush=True)
-            res = in_fresh_process(_profile_job, cfg, int(exp.iterations), int(exp.actions))
-            atomic_write_json(path, res)
-        if path.exists():
-            results[variant] = json.loads(path.read_text())
-    return results
+    rounds = int(exp.get("rounds") or 1)
+    iterations, actions = -(-int(exp.iterations) // rounds), -(-int(exp.actions) // rounds)  # the protocol's total, split
+    per_round: dict[str, list[dict]] = {v: [] for v in specs}
+    for r in range(rounds):  # rounds outside, variants inside: a slow spell of the machine hits every variant alike
+        for variant, cfg in specs.items():
+            path = Path(cfg["run_dir"]) / ("profile.json" if r == 0 else f"profile.round{r + 1}.json")
+            stale = path.exists() and _comparable(json.loads(path.read_text()).get("config") or {}) != _comparable(cfg)  # as trials compare
+            if stale and refuse_stale:
+                raise ConfigError(f"run_dir={cfg['run_dir']!r}: holds a profile with a different config; choose another --out or delete it")
+            if not path.exists() and not report_only:
+                print(f"table1: profiling {variant}, round {r + 1} of {rounds} ({iterations} iterations, {actions} actions)", flush=True)
+                res = in_fresh_process(_profile_job, cfg, iterations, actions)
+                atomic_write_json(path, res)
+            if path.exists():
+                per_round[variant].append(json.loads(path.read_text()))
+    return {v: merge_rounds(rs) for v, rs in per_round.items() if rs}
+
+
+def merge_rounds(rounds: list[dict]) -> dict:
+    """One profile from several rounds of one variant: per quantity, the mean of the round means and the std over every
+    timed sample (within-round spread plus the spread of the round means); `rounds` keeps each round's own figures."""
+    if len(rounds) == 1:
+        return {**rounds[0], "rounds": rounds}
+    merged = dict(rounds[0])
+    for key in ("training_ms", "inference_ms"):
+        means = np.array([r[key]["mean"] for r in rounds])
+        stds = np.array([r[key]["std"] for r in rounds])
+        merged[key] = {**rounds[0][key], "mean": float(means.mean()), "std": float(np.sqrt((stds ** 2).mean() + means.var())),
+                       "median": float(np.median([r[key]["median"] for r in rounds]))}
+    merged["rounds"] = rounds
+    return merged
 
 
 def estimate_seconds(specs, probe_iterations: int = 40) -> dict[tuple[str, str], float]:

@@ -295,6 +295,31 @@ def test_reports_list_every_training_command_with_its_wall_time(tmp_path, monkey
     assert "- wall time of the command: n/a, re-rendered" in text
 
 
+def test_table1_claim_needs_the_same_order_in_every_round():
+    """Claim (6) with rounds: TD3 faster than Multi-TD3 in all three rounds is ordered; Multi-TD3 (N=5) faster than N=10
+    in two rounds of three is not (the machine drifted), even though the mean says so by far more than 4 SE."""
+    from omegaconf import OmegaConf
+
+    from harness.reproduce import merge_rounds
+
+    exp = OmegaConf.create({"iterations": 3000, "actions": 3000, "paper": {
+        "training": {"TD3": 0.5, "Multi-TD3 (N=5)": 1.0, "Multi-TD3 (N=10)": 2.0}, "inference": {"TD3": 0.5, "Multi-TD3 (N=5)": 1.0}}})
+
+    def rounds(*train):
+        return merge_rounds([{"training_ms": {"mean": m, "std": 0.1, "median": m}, "inference_ms": {"mean": m, "std": 0.1, "median": m}}
+                             for m in train])
+
+    results = {"TD3": rounds(1.0, 1.0, 1.0), "Multi-TD3 (N=5)": rounds(2.0, 2.0, 9.0), "Multi-TD3 (N=10)": rounds(3.0, 3.0, 4.0)}
+    assert results["Multi-TD3 (N=5)"]["training_ms"]["mean"] == pytest.approx(13 / 3)
+    lines = report._table1_claim(results, exp)
+    training = next(x for x in lines if x.startswith("- (6) training"))
+    assert "**undecided**" in training and "too close to order: Multi-TD3 (N=5) ~ Multi-TD3 (N=10)" in training
+    inference = next(x for x in lines if x.startswith("- (6) inference"))
+    assert "**supported**" in inference  # TD3 below Multi-TD3 (N=5) in every round
+    results["Multi-TD3 (N=5)"] = rounds(2.0, 2.0, 2.5)  # now ordered in every round as well
+    assert "**supported**" in next(x for x in report._table1_claim(results, exp) if x.startswith("- (6) training"))
+
+
 def test_table1_profiles_each_variant_once_and_reports_ratios_with_provenance(tmp_path):
     """`reproduce table1`: one profile per variant (in its own process), normalised by Multi-TD3 N=5, the profiles'
     commit in the header; a rerun reuses the profiles instead of timing again."""

@@ -439,7 +439,10 @@ def table1_report(results: dict, budget: str, out: Path, run_info: dict) -> Path
     parts = [provenance_block("Table 1: training and inference time", budget, None, run_info,
                               [f"- protocol: {exp.iterations} training iterations (one env step + one update, no evaluation; paper: 10,000) "
                                f"and {exp.actions} greedy actions on random states (paper: 10,000) per algorithm, on `{exp.env}`, "
-                               "one process each, run one after another",
+                               "one process each, run one after another"
+                               + (f", in {exp.rounds} rounds (each variant once a round, {-(-int(exp.iterations) // int(exp.rounds))} iterations "
+                                  f"and {-(-int(exp.actions) // int(exp.rounds))} actions each; mean: the mean of the round means)"
+                                  if int(exp.get("rounds") or 1) > 1 else ""),
                                f"- DBDDPG: {RECONSTRUCTION_NOTE}"], commits=[r.get("commit") for r in results.values()],
                               concurrency="one profile at a time, whatever --jobs says", targets=("table1", "all")),
              f"Times are normalised by {ref}, as in the paper. The paper used TensorFlow on unspecified hardware; "
@@ -463,8 +466,12 @@ def table1_report(results: dict, budget: str, out: Path, run_info: dict) -> Path
 
 def _table1_claim(results: dict, exp) -> list[str]:
     """Claim (6): the paper's runtime order holds here. A pair counts as ordered when the means differ by more than
-    four standard errors (the std over the timed iterations / sqrt(iterations))."""
+    four standard errors (the std over the timed iterations / sqrt(iterations)) and, with several rounds, when every
+    round orders it the same way; a pair whose order changes between rounds is tied (the machine's drift, not the code)."""
     lines = ["## Claims check", ""]
+    rounds = min((len(r.get("rounds") or [r]) for r in results.values()), default=1)
+    if rounds > 1:
+        lines += [f"{rounds} rounds: a pair is ordered only when all {rounds} rounds order it the same way.", ""]
     for key, paper, label in (("training_ms", dict(exp.paper.training), "training"), ("inference_ms", dict(exp.paper.inference), "inference")):
         names = [v for v in sorted(paper, key=paper.get) if v in results]
         if len(names) < 2:
@@ -473,8 +480,14 @@ def _table1_claim(results: dict, exp) -> list[str]:
         n = {"training_ms": int(exp.iterations), "inference_ms": int(exp.actions)}[key]
         m = {v: results[v][key]["mean"] for v in names}
         se = {v: results[v][key]["std"] / np.sqrt(n) for v in names}
-        flipped = [(a, b) for a, b in zip(names, names[1:]) if m[a] > m[b] + 4 * np.hypot(se[a], se[b])]
-        tied = [(a, b) for a, b in zip(names, names[1:]) if abs(m[a] - m[b]) <= 4 * np.hypot(se[a], se[b])]
+        by_round = {v: [r[key]["mean"] for r in (results[v].get("rounds") or [results[v]])[:rounds]] for v in names}
+
+        def every_round(a: str, b: str, slower: bool) -> bool:  # a slower (faster) than b in every round
+            return all((x > y) if slower else (x < y) for x, y in zip(by_round[a], by_round[b]))
+
+        flipped = [(a, b) for a, b in zip(names, names[1:]) if m[a] > m[b] + 4 * np.hypot(se[a], se[b]) and every_round(a, b, True)]
+        tied = [(a, b) for a, b in zip(names, names[1:]) if (a, b) not in flipped and
+                (abs(m[a] - m[b]) <= 4 * np.hypot(se[a], se[b]) or not (every_round(a, b, True) or every_round(a, b, False)))]
         verdict = "contradicted" if flipped else ("undecided" if tied else "supported")
         order = " < ".join(f"{v} ({m[v]:.3f} ms)" for v in names)
         why = (f"; out of order: {', '.join(f'{a} > {b}' for a, b in flipped)}" if flipped else

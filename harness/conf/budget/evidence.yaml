@@ -42,6 +42,8 @@ reproduce:
   table1_env: halfcheetah
   table1_iterations: 10000      # the paper's protocol
   table1_actions: 10000
+  table1_rounds: 3              # 3 rounds of 3,334 iterations and actions, the variants in turn: the claim needs the
+                                # same order in every round (a slow spell of a shared machine cannot fake it)
   precision_env: pendulum
   precision_seeds: 3
   explore_env: mountaincar        # `reproduce explore` (not in all; ~5 core-hours, ~2.5 h on 2 cores): MountainCarContinuous-v0

@@ -14,3 +14,4 @@ paper:                          # the paper's Table 1, normalised by Multi-TD3 N
 env: ${budget.reproduce.table1_env}
 iterations: ${budget.reproduce.table1_iterations}
 actions: ${budget.reproduce.table1_actions}
+rounds: ${oc.select:budget.reproduce.table1_rounds,1}   # the iterations and actions split into rounds, every variant once a round
