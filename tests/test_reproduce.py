@@ -314,6 +314,7 @@ def test_table1_claim_needs_the_same_order_in_every_round():
     lines = report._table1_claim(results, exp)
     training = next(x for x in lines if x.startswith("- (6) training"))
     assert "**undecided**" in training and "too close to order: Multi-TD3 (N=5) ~ Multi-TD3 (N=10)" in training
+    assert "TD3 (1.000 ms) < Multi-TD3 (N=5) (4.333 ms) ~ Multi-TD3 (N=10) (3.333 ms)" in training  # the measured relations
     inference = next(x for x in lines if x.startswith("- (6) inference"))
     assert "**supported**" in inference  # TD3 below Multi-TD3 (N=5) in every round
     results["Multi-TD3 (N=5)"] = rounds(2.0, 2.0, 2.5)  # now ordered in every round as well

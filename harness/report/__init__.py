@@ -489,7 +489,8 @@ def _table1_claim(results: dict, exp) -> list[str]:
         tied = [(a, b) for a, b in zip(names, names[1:]) if (a, b) not in flipped and
                 (abs(m[a] - m[b]) <= 4 * np.hypot(se[a], se[b]) or not (every_round(a, b, True) or every_round(a, b, False)))]
         verdict = "contradicted" if flipped else ("undecided" if tied else "supported")
-        order = " < ".join(f"{v} ({m[v]:.3f} ms)" for v in names)
+        sym = {pair: ">" for pair in flipped} | {pair: "~" for pair in tied}  # what was measured, pair by pair
+        order = f"{names[0]} ({m[names[0]]:.3f} ms)" + "".join(f" {sym.get((a, b), '<')} {b} ({m[b]:.3f} ms)" for a, b in zip(names, names[1:]))
         why = (f"; out of order: {', '.join(f'{a} > {b}' for a, b in flipped)}" if flipped else
                f"; too close to order: {', '.join(f'{a} ~ {b}' for a, b in tied)}" if tied else "")
         lines.append(f"- (6) {label} order of Table 1 (paper: {' < '.join(names)}): **{verdict}** here: {order}{why}")
