@@ -58,6 +58,8 @@ def load_experiment(name: str, budget: str) -> DictConfig:
         exp.variants = {**exp.variants, **exp.outside}
     if "beta_grid" in exp:  # one variant per grid point
         exp.variants = {f"beta={b:g}": [*exp.base, f"algo.beta={b}"] for b in exp.beta_grid}
+        if not exp.get("run_first"):  # the grid's two ends first: an interior optimum needs both ends, a sitting cut short keeps them
+            exp.run_first = [f"beta={b:g}" for b in (min(exp.beta_grid), max(exp.beta_grid))]
     return exp
 
 
@@ -156,6 +158,13 @@ def backend_context(backend: str, jobs: int, scheduler: str | None) -> Iterator[
             cluster.close()
 
 
+def run_order(specs: list[TrialSpec]) -> list[TrialSpec]:
+    """One env at a time (in listed order), within it each experiment's `run_first` variants first, else as listed: a
+    command cut short leaves whole envs and the variants its claims need most, not a little of each."""
+    env_rank = {env: i for i, env in enumerate(dict.fromkeys(s.env for s in specs))}
+    return sorted(specs, key=lambda s: (env_rank[s.env], s.priority))
+
+
 def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", scheduler: str | None = None, progress: bool = True,
                sources: list[TrialSpec] = ()) -> list[dict]:
     """Run every trial that is not finished; returns one result row per trial (finished ones included).
@@ -168,9 +177,7 @@ def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", schedul
     from .isolate import in_fresh_process
 
     refuse_stale(specs)
-    env_rank = {env: i for i, env in enumerate(dict.fromkeys(s.env for s in specs))}
-    # one env at a time, its `run_first` variants first: a command cut short leaves whole envs, not a little of each
-    todo = sorted((s for s in specs if status_of(s) != "finished"), key=lambda s: (env_rank[s.env], s.priority))
+    todo = run_order([s for s in specs if status_of(s) != "finished"])
     results = [{"trial_id": s.trial_id, "status": "finished", "error": None, "seconds": 0.0} for s in specs if s not in todo]
     todo, twins = _dedupe(todo, [*sources, *specs])  # the same config in two experiments (fig2 N=10 = fig3 N=10) trains once
     for s in todo:
