@@ -182,7 +182,9 @@ def reproduce(args) -> int:
         layout.claim_out(out, args.budget)
     t0 = time.perf_counter()
     results = [] if args.report_only else run_trials(to_run, jobs, args.backend, args.scheduler, sources=sources)  # the report covers every trial
+    profiles_before = len(list((out / "runs" / "table1").glob("*/profile*.json")))
     profiles = run_table1(args.budget, out, args.overrides, args.report_only, refuse_stale=not args.report_only) if do_table1 else {}
+    profiles_made = len(list((out / "runs" / "table1").glob("*/profile*.json"))) - profiles_before
     info_path = out / "reproduce.json"
     previous = json.loads(info_path.read_text()) if info_path.exists() else {}
     history = command_history(previous)
@@ -193,7 +195,7 @@ def reproduce(args) -> int:
     if not args.report_only:
         history.append({"target": args.target, "command": command, "wall_time_s": round(run_info["wall_time_s"], 1), "jobs": jobs,
                         "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                        "trials_trained": sum(1 for r in results if r["seconds"] > 0)})
+                        "trials_trained": sum(1 for r in results if r["seconds"] > 0), "profiles_made": profiles_made})
         atomic_write_json(info_path, {**run_info, "history": history})
     run_info["history"] = history  # every training command of this --out so far: each report lists those behind it
     written = []

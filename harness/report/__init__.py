@@ -67,13 +67,16 @@ def _wall_time_line(run_info: dict) -> str:
 
 def _history_lines(run_info: dict, targets: tuple[str, ...]) -> list[str]:
     """The training commands (from `<out>/reproduce.json`) that made this report's runs: each with its wall time."""
-    rows = [h for h in run_info.get("history") or [] if h.get("target") in targets and h.get("trials_trained") != 0]
+    rows = [h for h in run_info.get("history") or [] if h.get("target") in targets  # not the commands that made nothing
+            and not (h.get("trials_trained") == 0 and h.get("profiles_made", 0) == 0 and h.get("target") != "table1")
+            and not (h.get("target") == "table1" and h.get("profiles_made") == 0)]
     if not rows:
         return []
     lines = ["- the commands that trained these runs (from `reproduce.json`; wall time on this machine):"]
     for h in rows:
         when = f", finished {h['finished'].replace('T', ' ').rstrip('Z')} UTC" if h.get("finished") else ""
-        trained = f", {h['trials_trained']} trials trained" if h.get("trials_trained") is not None else ""
+        trained = f", {h['trials_trained']} trials trained" if h.get("trials_trained") else ""
+        trained += f", {h['profiles_made']} profiles" if h.get("profiles_made") else ""
         lines.append(f"  - `{h['command']}`: {h['wall_time_s'] / 60:.1f} min, {h.get('jobs') or '?'} parallel{trained}{when}")
     return lines
 
