@@ -447,7 +447,11 @@ def table1_report(results: dict, budget: str, out: Path, run_info: dict) -> Path
                                   f"and {-(-int(exp.actions) // int(exp.rounds))} actions each; mean: the mean of the round means)"
                                   if int(exp.get("rounds") or 1) > 1 else ""),
                                f"- DBDDPG: {RECONSTRUCTION_NOTE}"], commits=[r.get("commit") for r in results.values()],
-                              concurrency="one profile at a time, whatever --jobs says", targets=("table1", "all")),
+                              concurrency="one profile at a time, whatever --jobs says", targets=("table1", "all"),
+                              budget_note=f"Timing only, at the `{budget}` budget: {exp.iterations:,} training iterations and {exp.actions:,} "
+                              "actions per algorithm (the paper: 10,000 each). " + ("Too few to rank anything: a check that the code runs."
+                                                                                   if int(exp.iterations) < 2000 else
+                                                                                   "Wall-clock ratios on this CPU; the paper's hardware differs.")),
              f"Times are normalised by {ref}, as in the paper. The paper used TensorFlow on unspecified hardware; "
              "only the ratios are comparable.", "",
              "| algorithm | training ms/iter (mean ± std) | training, normalised | paper | inference ms/action (mean ± std) "
