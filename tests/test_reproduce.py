@@ -297,16 +297,18 @@ def test_reports_list_every_training_command_with_its_wall_time(tmp_path, monkey
 
 def test_run_order_puts_each_envs_run_first_variants_and_the_beta_grids_ends_first(tmp_path):
     """fig2 at evidence: HalfCheetah's trials before Hopper's, TD3 and Multi-TD3 before the rest within each; fig3: the
-    N variants, then beta = 0 and the grid's largest beta, then the interior points."""
+    N variants, then beta = 0 and the grid's largest beta, then the interior points (ci's grid: 0, 1e-6, 1e-3)."""
     from harness.runner import run_order
 
     fig2 = [(s.env, s.variant) for s in run_order(expand(["fig2"], "evidence", tmp_path, seeds=1))]
     assert [e for e, _ in fig2] == sorted((e for e, _ in fig2), key=["halfcheetah", "hopper"].index)
     assert [v for e, v in fig2 if e == "hopper"][:2] == ["TD3", "Multi-TD3 (N=10)"]
     assert [v for e, v in fig2 if e == "halfcheetah"][:3] == ["TD3", "Multi-TD3 (N=10)", "SB3 TD3"]
+    assert [s.variant for s in run_order(expand(["fig3"], "ci", tmp_path, seeds=1)) if s.experiment == "fig3_beta"] == [
+        "beta=0", "beta=0.001", "beta=1e-06"]
     fig3 = [s.variant for s in run_order(expand(["fig3"], "evidence", tmp_path, seeds=1))]
     assert fig3 == ["Multi-TD3 (N=2)", "Multi-TD3 (N=5)", "Multi-TD3 (N=10)", "DBDDPG (K=5)",
-                    "beta=0", "beta=0.01", "beta=1e-06", "beta=0.0001"]
+                    "beta=0", "beta=0.01", "beta=1e-06"]
 
 
 def test_table1_claim_needs_the_same_order_in_every_round():

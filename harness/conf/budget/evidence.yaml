@@ -7,12 +7,12 @@
 #   reproduce fig2 --budget evidence --out reports/evidence --only 'fig2/halfcheetah/*'   ~3.6 core-h (5 variants)
 #   reproduce fig2 --budget evidence --out reports/evidence --only 'fig2/hopper/*'        ~2 core-h (3 variants)
 #   reproduce fig3 --budget evidence --out reports/evidence --only 'fig3_n/*'             ~1.7 core-h (N=10, DBDDPG: fig2's)
-#   reproduce fig3 --budget evidence --out reports/evidence --only 'fig3_beta/*'          ~2 core-h (1e-6: fig3_n's N=5)
+#   reproduce fig3 --budget evidence --out reports/evidence --only 'fig3_beta/*'          ~1.4 core-h (1e-6: fig3_n's N=5)
 # fig3's N=10 and DBDDPG (K=5) are fig2's HalfCheetah runs and beta=1e-6 is its N=5 run: the same config and seed,
 # copied from the finished run (its meta.json says `copied_from`), never trained twice; `--dry-run` lists them as copies.
 #   reproduce table1 --budget evidence --out reports/evidence                             minutes
 #   reproduce explore --budget evidence --out reports/evidence                            ~5 core-h (its own sitting)
-# (The two fig3 commands also fit one sitting together: `reproduce fig3 ...`, ~3.7 core-h.)
+# (The two fig3 commands also fit one sitting together: `reproduce fig3 ...`, ~3 core-h.)
 # The whole fig2 + fig3 + table1 set: ~9.5 core-hours. The report of a command always covers its whole figure and lists
 # the trials still missing.
 name: evidence
@@ -38,7 +38,8 @@ reproduce:
     Multi-TD3 (N=5): [algo=multi_td3, algo.n_heads=5]
     Multi-TD3 (N=10): [algo=multi_td3, algo.n_heads=10]
     DBDDPG (K=5): [algo=dbddpg, algo.n_heads=5]
-  fig3_beta_grid: [0.0, 1.0e-6, 1.0e-4, 1.0e-2]   # 0 and three decades; 1e-6 is the paper's value (= the N=5 run)
+  fig3_beta_grid: [0.0, 1.0e-6, 1.0e-2]   # 0, the paper's 1e-6 (= the N=5 run) and 1e-2: an interior optimum needs both
+                                         # ends and a point between; 1e-4 was left out when fig3 measured ~20 min over a sitting
   table1_env: halfcheetah
   table1_iterations: 10000      # the paper's protocol
   table1_actions: 10000
