@@ -67,9 +67,8 @@ def _wall_time_line(run_info: dict) -> str:
 
 def _history_lines(run_info: dict, targets: tuple[str, ...]) -> list[str]:
     """The training commands (from `<out>/reproduce.json`) that made this report's runs: each with its wall time."""
-    rows = [h for h in run_info.get("history") or [] if h.get("target") in targets  # not the commands that made nothing
-            and not (h.get("trials_trained") == 0 and h.get("profiles_made", 0) == 0 and h.get("target") != "table1")
-            and not (h.get("target") == "table1" and h.get("profiles_made") == 0)]
+    made_nothing = lambda h: h.get("trials_trained") == 0 and h.get("profiles_made") == 0  # both recorded, both zero
+    rows = [h for h in run_info.get("history") or [] if h.get("target") in targets and not made_nothing(h)]
     if not rows:
         return []
     lines = ["- the commands that trained these runs (from `reproduce.json`; wall time on this machine):"]
