@@ -258,3 +258,23 @@ def test_explore_end_to_end_at_smoke(tmp_path):
     text = (out / "explore.md").read_text()
     assert text.startswith("# Deep exploration on MountainCarContinuous") and "**Budget: `smoke`.**" in text
     assert "## Claims" in text and (out / "figures" / "explore_visits.png").exists()
+
+
+def test_outside_reference_counts_runs_at_gymnasiums_solved_threshold(tmp_path):
+    """Scores (mean of the last 3 evaluations) of 90.0 and 95 count as solved (gymnasium's reward_threshold 90 for
+    MountainCarContinuous-v0); 89.9 does not. RL Zoo's tuned TD3 and DDPG are named with their steps and noise."""
+    outcome = {v: [(0.0, None)] * 5 for v in ("Multi-TD3 (N=5, beta=1e-6)", "Multi-TD3 (N=5, beta=0)", "TD3", "DDPG", "DBDDPG (K=5)")}
+    specs = _synthetic(tmp_path, outcome)
+    last3 = {("TD3", 0): [95.0] * 3, ("TD3", 1): [90.0] * 3, ("TD3", 2): [89.9] * 3, ("DDPG", 4): [80.0, 100.0, 90.0]}
+    for s in specs:
+        if (s.variant, s.seed) in last3:
+            pd.DataFrame({"step": range(0, 400, 100), "mean_return": [-1.0, *last3[s.variant, s.seed]], "std_return": 0.0,
+                          "success_rate": [0.0, 1.0, 1.0, 1.0]}).to_csv(s.run_dir / "evaluations.csv", index=False)
+    lines = explore_report(specs, "smoke", tmp_path, {"jobs": 1, "wall_time_s": 1.0}).read_text().splitlines()
+    section = lines[lines.index("## Outside reference"):]
+    assert "TD3 93.5 and DDPG 93.5" in section[2] and "300,000 steps" in section[2] and "Ornstein-Uhlenbeck" in section[2]
+    assert "TD3 sigma 0.1" in section[2] and "DDPG sigma 0.2" in section[2]  # the paper's noise, read from the trials' configs
+    rows = {x.split(" | ")[0][2:]: x for x in section if x.startswith("| ") and not x.startswith("| variant")}
+    assert rows["TD3"] == "| TD3 | 5 | 2 | 95.0 |"  # 95 and 90.0 count, 89.9 does not
+    assert rows["DDPG"] == "| DDPG | 5 | 1 | 90.0 |"  # (80 + 100 + 90) / 3 = 90: the mean of the last 3, not the last
+    assert rows["Multi-TD3 (N=5, beta=0)"] == "| Multi-TD3 (N=5, beta=0) | 5 | 0 | -0.7 |"  # (-1 - 1 + 0) / 3

@@ -36,6 +36,10 @@ Z95 = 1.959963984540054  # the standard normal's 97.5% quantile
 ALPHA = 0.05
 SOLVED_FRACTION = 0.5
 VARIABLE_NAMES = {"MountainCarContinuous": ("position", "velocity")}
+# The outside reference: RL Zoo's (rl-baselines3-zoo, benchmark.md) published returns on MountainCarContinuous-v0, one
+# run each, after 300k steps with hyperparameters tuned for this task (Ornstein-Uhlenbeck action noise, sigma 0.5).
+RL_ZOO_REFERENCE = {"env_id": "MountainCarContinuous-v0", "steps": 300_000, "noise": "Ornstein-Uhlenbeck action noise, sigma 0.5",
+                    "returns": {"TD3": 93.483, "DDPG": 93.512}}
 
 
 # --- statistics ---------------------------------------------------------------------------------------
@@ -347,6 +351,34 @@ def return_statistics(curves: pd.DataFrame, trials: pd.DataFrame, variants: list
     return lines
 
 
+def outside_reference(curves: pd.DataFrame, trials: pd.DataFrame, variants: list[str], specs: list[TrialSpec], env_id: str) -> list[str]:
+    """RL Zoo's tuned TD3 and DDPG on this task, gymnasium's solved threshold, and how many of our seeds reach it."""
+    from . import evidence
+
+    if env_id != RL_ZOO_REFERENCE["env_id"]:
+        return []
+    import gymnasium as gym
+
+    threshold = gym.spec(env_id).reward_threshold
+    ref = RL_ZOO_REFERENCE
+    noise = {s.variant: s.config["algo"].get("expl_noise") for s in specs if s.config["algo"]["name"] in ("td3", "ddpg")}
+    ours = ", ".join(f"{v} sigma {n:g}" for v, n in noise.items() if n is not None)
+    lines = ["## Outside reference", "",
+             "RL Zoo (rl-baselines3-zoo's benchmark, one run each) reports "
+             + " and ".join(f"{a} {r:.1f}" for a, r in ref["returns"].items())
+             + f" on `{env_id}` after {ref['steps']:,} steps, with hyperparameters tuned for this task ({ref['noise']}). "
+             f"Gymnasium registers the task as solved at a return of {threshold:g} (`reward_threshold`). Every variant here keeps "
+             f"the paper's settings" + (f" (Gaussian exploration noise: {ours})" if ours else "") + ", so this table says how far "
+             "the paper's exploration gets without that tuning. Dotted lines in the return figure: RL Zoo's returns.", "",
+             f"| variant | runs | runs with a score >= {threshold:g} | best run's score |", "|---|---|---|---|"]
+    scores = evidence.run_scores(curves, trials)
+    for variant in variants:
+        v = scores[scores.variant == variant].score.to_numpy()
+        if len(v):
+            lines.append(f"| {variant} | {len(v)} | {int((v >= threshold).sum())} | {v.max():.1f} |")
+    return [*lines, ""]
+
+
 def explore_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dict) -> Path:
     from . import figures
 
@@ -401,11 +433,14 @@ def explore_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dic
                      f"| {r.censored}" + (f" (censored at {censored_at})" if r.censored else "") + f" | {seeds} |")
     parts.append("")
 
+    refs = ({f"RL Zoo {a}, {RL_ZOO_REFERENCE['steps'] // 1000}k steps, tuned noise (1 run)": {env: r for env in envs}
+             for a, r in RL_ZOO_REFERENCE["returns"].items()} if env_id == RL_ZOO_REFERENCE["env_id"] else None)
     fig_curves = figures.curves(curves, envs, fig_dir / "explore_returns.png",
-                                "Evaluation return (mean, 95% bootstrap CI; dashed: best trial)")
+                                "Evaluation return (mean, 95% bootstrap CI; dashed: best trial; dotted: RL Zoo)", refs)
     parts += ["## Return over training", "", f"![returns]({fig_curves.relative_to(out)})", ""]
 
     parts += return_statistics(curves, trials, variants, exp.get("claims") or [])
+    parts += outside_reference(curves, trials, variants, specs, env_id)
 
     visits = load_visits(trials, variants)
     if visits:
