@@ -488,7 +488,7 @@ def _table1_claim(results: dict, exp) -> list[str]:
         se = {v: results[v][key]["std"] / np.sqrt(n) for v in names}
         by_round = {v: [r[key]["mean"] for r in (results[v].get("rounds") or [results[v]])[:rounds]] for v in names}
 
-        def every_round(a: str, b: str, slower: bool) -> bool:  # a slower (faster) than b in every round
+        def every_round(a: str, b: str, slower: bool, by_round: dict = by_round) -> bool:  # a slower (faster) than b in every round
             return all((x > y) if slower else (x < y) for x, y in zip(by_round[a], by_round[b]))
 
         flipped = [(a, b) for a, b in zip(names, names[1:]) if m[a] > m[b] + 4 * np.hypot(se[a], se[b]) and every_round(a, b, True)]
