@@ -236,7 +236,7 @@ def test_report_counts_successes_censors_and_judges_the_claims(tmp_path):
         "- On the return: P(Multi-TD3 (N=5, beta=1e-6) > TD3) = 1.00 [1.00, 1.00]: supported")
     # 4 of 5 beta=1e-6 scores (29.3) tie 3 and beat 2 of beta=0's, the fifth (21.8) ties 1 and beats 1: (4 x 3.5 + 1.5) / 25
     assert claim("- On the return: P(Multi-TD3 (N=5, beta=1e-6) > Multi-TD3 (N=5, beta=0)) = 0.62 [")
-    assert claim("| TD3 | 5 | -0.7 [")  # IQM of (-0.67 x 4, 6.83): the middle three of five
+    assert claim("| TD3 | 5 | -0.67 [")  # IQM of (-0.67 x 4, 6.83): the middle three of five
     for fig in ("explore_first_success.png", "explore_returns.png", "explore_visits.png", "explore_head_spread.png"):
         assert (tmp_path / "figures" / fig).stat().st_size > 0
 
@@ -275,6 +275,37 @@ def test_outside_reference_counts_runs_at_gymnasiums_solved_threshold(tmp_path):
     assert "TD3 93.5 and DDPG 93.5" in section[2] and "300,000 steps" in section[2] and "Ornstein-Uhlenbeck" in section[2]
     assert "TD3 sigma 0.1" in section[2] and "DDPG sigma 0.2" in section[2]  # the paper's noise, read from the trials' configs
     rows = {x.split(" | ")[0][2:]: x for x in section if x.startswith("| ") and not x.startswith("| variant")}
-    assert rows["TD3"] == "| TD3 | 5 | 2 | 95.0 |"  # 95 and 90.0 count, 89.9 does not
-    assert rows["DDPG"] == "| DDPG | 5 | 1 | 90.0 |"  # (80 + 100 + 90) / 3 = 90: the mean of the last 3, not the last
-    assert rows["Multi-TD3 (N=5, beta=0)"] == "| Multi-TD3 (N=5, beta=0) | 5 | 0 | -0.7 |"  # (-1 - 1 + 0) / 3
+    assert rows["TD3"] == "| TD3 | 5 | 2 | 95.00 |"  # 95 and 90.0 count, 89.9 does not
+    assert rows["DDPG"] == "| DDPG | 5 | 1 | 90.00 |"  # (80 + 100 + 90) / 3 = 90: the mean of the last 3, not the last
+    assert rows["Multi-TD3 (N=5, beta=0)"] == "| Multi-TD3 (N=5, beta=0) | 5 | 0 | -0.67 |"  # (-1 - 1 + 0) / 3
+
+
+def test_kaplan_meier_median_is_not_lost_to_rounding():
+    """Ties at steps 1 and 2 then one at 3, five censored at 100: 1 - (8/10)(6/8)(5/6) = 0.5 exactly, which floating point
+    gives as 0.4999...: half the seeds have reached the goal by step 3, so the median is 3, not 'never reached'."""
+    times, observed = [1, 1, 2, 2, 3, 100, 100, 100, 100, 100], [True] * 5 + [False] * 5
+    assert km_median(times, observed) == 3
+
+
+def test_claims_say_when_no_seed_reached_the_goal_and_what_these_seeds_could_detect(tmp_path):
+    """0 of 5 against 0 of 5: undecided, and the line says the test had nothing to compare and that 4 of 5 against 0 of 5
+    is the smallest split that would reach p < 0.05 (Fisher: p = 0.024 at 4 v 0, 0.083 at 3 v 0). A run whose meta.json
+    lacks first_success_step is left out of the training counts instead of being counted as censored."""
+    from harness.report.explore import smallest_decisive_count
+
+    assert smallest_decisive_count(5, 5) == 4 and smallest_decisive_count(10, 10) == 4 and smallest_decisive_count(1, 1) is None
+    outcome = {v: [(0.0, None)] * 5 for v in ("Multi-TD3 (N=5, beta=1e-6)", "Multi-TD3 (N=5, beta=0)", "TD3", "DDPG", "DBDDPG (K=5)")}
+    specs = _synthetic(tmp_path, outcome)
+    old = next(s for s in specs if s.variant == "TD3" and s.seed == 0)
+    meta = json.loads((old.run_dir / "meta.json").read_text())
+    del meta["first_success_step"]
+    (old.run_dir / "meta.json").write_text(json.dumps(meta))
+    lines = explore_report(specs, "smoke", tmp_path, {"jobs": 1, "wall_time_s": 1.0}).read_text().splitlines()
+    final = next(x for x in lines if x.startswith("- **Multi-TD3 reaches the goal in more seeds than TD3** (final policy"))
+    assert "**undecided at this budget**" in final and "p = 1.000" in final
+    assert "No seed of either variant reached the goal" in final and "at least 4 of 5 against TD3's 0" in final
+    training = next(x for x in lines if x.startswith("- **Multi-TD3 reaches the goal in more seeds than TD3** (reached"))
+    assert "TD3: 0 of 4" in training  # the seed without the field is unknown, not censored
+    assert next(x for x in lines if x.startswith("| TD3 | 0 of 4 |")).endswith("| 4 (censored at 300) | none |")
+    ret = next(x for x in lines if x.startswith("- On the return: P(Multi-TD3 (N=5, beta=1e-6) > TD3)"))
+    assert "no seed of either reached the flag" in ret and "action cost alone" in ret

@@ -13,7 +13,9 @@ Definitions used below:
   - a seed *reaches the goal in training* when first_success_step is not null;
   - the Wilson score interval (`wilson_interval`) for a proportion k/n;
   - a claim "A reaches the goal in more seeds than B" is *supported* when the one-sided Fisher exact test of A's
-    against B's seed counts gives p < ALPHA, *contradicted* when the reverse one-sided test does, else *undecided*.
+    against B's seed counts gives p < ALPHA, *contradicted* when the reverse one-sided test does, else *undecided*;
+  - a seed whose meta.json has no first_success_step key (a run from before the field) is left out of the training
+    counts, not counted as censored.
 """
 
 from __future__ import annotations
@@ -85,7 +87,7 @@ def kaplan_meier(times: list[float], observed: list[bool]) -> tuple[np.ndarray, 
 def km_median(times: list[float], observed: list[bool]) -> float | None:
     """The first step by which half the seeds (Kaplan-Meier) have reached the goal; None if that never happens."""
     steps, reached = kaplan_meier(times, observed)
-    hit = np.nonzero(reached >= 0.5)[0]
+    hit = np.nonzero(reached >= 0.5 - 1e-9)[0]  # e.g. (1 - 2/10)(1 - 2/8)(1 - 1/6) = 0.5 comes out as 0.4999...
     return float(steps[hit[0]]) if len(hit) else None
 
 
@@ -96,13 +98,14 @@ def load_explore(specs: list[TrialSpec]) -> tuple[pd.DataFrame, pd.DataFrame]:
     extra = []
     for s, row in zip(specs, trials.itertuples()):
         rec = {"final_success": np.nan, "eval_episodes": int(s.config["eval_episodes"]), "total_steps": int(s.config["total_steps"]),
-               "first_success_step": np.nan, "reached_in_training": False, "train_successes": np.nan}
+               "first_success_step": np.nan, "reached_in_training": False, "training_known": False, "train_successes": np.nan}
         if row.status == "finished":
             ev = pd.read_csv(s.run_dir / "evaluations.csv")
             if "success_rate" in ev and len(ev):
                 rec["final_success"] = float(ev["success_rate"].iloc[-1])
             meta = json.loads((s.run_dir / "meta.json").read_text())
             first = meta.get("first_success_step")
+            rec["training_known"] = "first_success_step" in meta  # absent (a run from before the field): unknown, not censored
             rec["reached_in_training"] = first is not None
             rec["first_success_step"] = float(first) if first is not None else np.nan
             rec["train_successes"] = meta.get("train_successes", np.nan)
@@ -121,15 +124,16 @@ def summarise_success(trials: pd.DataFrame, variants: list[str]) -> pd.DataFrame
         solved = int((fs >= SOLVED_FRACTION).sum())
         episodes = int(g.eval_episodes[has].sum())
         successes = int(np.rint(fs * g.eval_episodes[has]).sum())
-        reached = g[g.reached_in_training]
-        times = [float(t) if r else float(T) for t, r, T in zip(g.first_success_step, g.reached_in_training, g.total_steps)]
+        known = g[g.training_known]
+        reached = known[known.reached_in_training]
+        times = [float(t) if r else float(T) for t, r, T in zip(known.first_success_step, known.reached_in_training, known.total_steps)]
         rows.append({
-            "variant": variant, "finished": len(g), "n": n, "solved": solved, "solved_ci": wilson_interval(solved, n),
+            "variant": variant, "finished": len(g), "known": len(known), "n": n, "solved": solved, "solved_ci": wilson_interval(solved, n),
             "successes": successes, "episodes": episodes, "success_ci": wilson_interval(successes, episodes),
             "mean_final_success": float(fs.mean()) if n else np.nan,
             "reached": len(reached), "median_first": float(reached.first_success_step.median()) if len(reached) else None,
-            "km_median": km_median(times, list(g.reached_in_training)) if len(g) else None,
-            "censored": len(g) - len(reached), "censored_at": sorted({int(t) for t in g.total_steps[~g.reached_in_training]}),
+            "km_median": km_median(times, list(known.reached_in_training)) if len(known) else None,
+            "censored": len(known) - len(reached), "censored_at": sorted({int(t) for t in known.total_steps[~known.reached_in_training]}),
             "first_steps": sorted(int(t) for t in reached.first_success_step)})
     return pd.DataFrame(rows)
 
@@ -180,6 +184,16 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
+def _episode_steps(env_id: str) -> str:
+    """The env's time limit as registered in gymnasium ("?" for an env it does not know)."""
+    import gymnasium as gym
+
+    try:
+        return f"{gym.spec(env_id).max_episode_steps:,}"
+    except Exception:  # a report never fails on a line of description
+        return "?"
+
+
 def _env_facts(env_id: str) -> tuple[tuple[str, str], float | None]:
     """(names of observation dims 0 and 1, the goal position if the env has one)."""
     names = next((v for k, v in VARIABLE_NAMES.items() if env_id.startswith(k)), ("obs[0]", "obs[1]"))
@@ -225,7 +239,7 @@ def first_success_plot(trials: pd.DataFrame, variants: list[str], path: Path) ->
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.0, 3.6))
     for i, variant in enumerate(variants):
-        g = trials[(trials.variant == variant) & (trials.status == "finished")]
+        g = trials[(trials.variant == variant) & (trials.status == "finished") & trials.training_known]
         if g.empty:
             continue
         times = [float(t) if r else float(T) for t, r, T in zip(g.first_success_step, g.reached_in_training, g.total_steps)]
@@ -304,14 +318,24 @@ def claim_line(text: str, a: str, b: str, summary: pd.DataFrame, measure: str, b
     if ra.empty or rb.empty:
         return f"- **{text}** ({what}): **undecided at this budget**: {a if ra.empty else b} has no trials here."
     ra, rb = ra.iloc[0], rb.iloc[0]
-    n_a, n_b = (int(r.n) if measure == "solved" else int(r.finished) for r in (ra, rb))
+    n_a, n_b = (int(r.n) if measure == "solved" else int(r.known) for r in (ra, rb))
     k_a, k_b = int(ra[measure]), int(rb[measure])
     verdict, p_more, p_less = fisher_verdict(k_a, n_a, k_b, n_b)
     nums = (f"{a}: {k_a} of {n_a} seeds, {b}: {k_b} of {n_b}; one-sided Fisher exact p = {_fmt(p_more, 3)} ({a} more often), "
             f"p = {_fmt(p_less, 3)} ({b} more often); p < {ALPHA} decides")
     if n_a == 0 or n_b == 0:
         nums = f"{a}: {k_a} of {n_a} seeds, {b}: {k_b} of {n_b}: no finished seeds to compare"
+    elif k_a == 0 and k_b == 0:
+        k_min = smallest_decisive_count(n_a, n_b)
+        nums += (f". No seed of either variant reached the goal, so the test has nothing to compare; with these seeds, {a} would "
+                 + (f"need at least {k_min} of {n_a} against {b}'s 0 for p < {ALPHA}" if k_min else f"not reach p < {ALPHA} even at {n_a} of {n_a}"))
     return f"- **{text}** ({what}): **{verdict} at this budget**. {nums}."
+
+
+def smallest_decisive_count(n_a: int, n_b: int, alpha: float = ALPHA) -> int | None:
+    """The fewest successes of n_a seeds that beat 0 of n_b at one-sided Fisher p < alpha (None if even n_a do not):
+    how large a difference a count of seeds this size can detect at all."""
+    return next((k for k in range(1, n_a + 1) if fisher_verdict(k, n_a, 0, n_b, alpha)[0] == "supported"), None)
 
 
 def return_statistics(curves: pd.DataFrame, trials: pd.DataFrame, variants: list[str], claims) -> list[str]:
@@ -334,10 +358,10 @@ def return_statistics(curves: pd.DataFrame, trials: pd.DataFrame, variants: list
             continue
         if len(v) >= evidence.MIN_RUNS:
             ag = stats.aggregate_metrics({variant: v[:, None]}, reps=evidence.REPS, seed=0)[variant]["iqm"]
-            cell = f"{ag.point:.1f} [{ag.low:.1f}, {ag.high:.1f}]"
+            cell = f"{ag.point:.2f} [{ag.low:.2f}, {ag.high:.2f}]"
         else:
-            cell = f"{stats.iqm(v):.1f} (no CI: fewer than {evidence.MIN_RUNS} runs)"
-        lines.append(f"| {variant} | {len(v)} | {cell} | {v.mean():.1f} |")
+            cell = f"{stats.iqm(v):.2f} (no CI: fewer than {evidence.MIN_RUNS} runs)"
+        lines.append(f"| {variant} | {len(v)} | {cell} | {v.mean():.2f} |")
     lines.append("")
     norm = scores.assign(norm=scores.score)  # one env: P(X > Y) is the same on any monotone rescaling
     for c in claims:
@@ -346,7 +370,11 @@ def return_statistics(curves: pd.DataFrame, trials: pd.DataFrame, variants: list
         env = [norm.env.iloc[0]]
         iv = evidence.poi(norm, c.a, c.b, env)
         ci = f" [{iv.low:.2f}, {iv.high:.2f}]" if np.isfinite(iv.low) else ""
-        lines.append(f"- On the return: P({c.a} > {c.b}) = {iv.point:.2f}{ci}: {evidence.verdict_poi(iv)}")
+        pair = trials[trials.variant.isin([c.a, c.b]) & (trials.status == "finished")]
+        none_reached = not pair.reached_in_training.any() and not (pair.final_success > 0).any()
+        why = (" (no seed of either reached the flag, in training or evaluation: their returns are the action cost alone, so this "
+               "compares how hard they push, not how they explore)") if none_reached else ""
+        lines.append(f"- On the return: P({c.a} > {c.b}) = {iv.point:.2f}{ci}: {evidence.verdict_poi(iv)}{why}")
     lines.append("")
     return lines
 
@@ -361,21 +389,23 @@ def outside_reference(curves: pd.DataFrame, trials: pd.DataFrame, variants: list
 
     threshold = gym.spec(env_id).reward_threshold
     ref = RL_ZOO_REFERENCE
-    noise = {s.variant: s.config["algo"].get("expl_noise") for s in specs if s.config["algo"]["name"] in ("td3", "ddpg")}
+    noise = {s.variant: s.config["algo"].get("expl_noise") for s in specs}  # every agent adds it (Multi-TD3 to its sampled head)
     ours = ", ".join(f"{v} sigma {n:g}" for v, n in noise.items() if n is not None)
+    steps = ", ".join(f"{t:,}" for t in sorted({int(s.config["total_steps"]) for s in specs}))
     lines = ["## Outside reference", "",
              "RL Zoo (rl-baselines3-zoo's benchmark, one run each) reports "
              + " and ".join(f"{a} {r:.1f}" for a, r in ref["returns"].items())
              + f" on `{env_id}` after {ref['steps']:,} steps, with hyperparameters tuned for this task ({ref['noise']}). "
              f"Gymnasium registers the task as solved at a return of {threshold:g} (`reward_threshold`). Every variant here keeps "
-             f"the paper's settings" + (f" (Gaussian exploration noise: {ours})" if ours else "") + ", so this table says how far "
-             "the paper's exploration gets without that tuning. Dotted lines in the return figure: RL Zoo's returns.", "",
+             f"the paper's settings" + (f" (Gaussian action noise: {ours})" if ours else "") + f" and trains {steps} steps, so "
+             "this table mixes two differences from RL Zoo's runs, untuned noise and fewer steps; it says where these runs stand "
+             "against a published result on the same task, not why. Dotted lines in the return figure: RL Zoo's returns.", "",
              f"| variant | runs | runs with a score >= {threshold:g} | best run's score |", "|---|---|---|---|"]
     scores = evidence.run_scores(curves, trials)
     for variant in variants:
         v = scores[scores.variant == variant].score.to_numpy()
         if len(v):
-            lines.append(f"| {variant} | {len(v)} | {int((v >= threshold).sum())} | {v.max():.1f} |")
+            lines.append(f"| {variant} | {len(v)} | {int((v >= threshold).sum())} | {v.max():.2f} |")
     return [*lines, ""]
 
 
@@ -393,13 +423,14 @@ def explore_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dic
                        for s in specs})
     fig_dir = out / "figures"
     seeds = sorted({int(n) for n in trials.groupby("variant").size()}) if len(trials) else [0]
-    note = (f"The `{budget}` budget's explore trials: {', '.join(f'{t:,}' for t in steps)} steps, {'-'.join(map(str, seeds))} seeds per "
-            f"variant, {', '.join(sorted({str(k[3]) for k in run_keys}))} evaluation episodes. "
+    note = (f"The `{budget}` budget's explore trials: {', '.join(f'{t:,}' for t in steps)} steps, {' or '.join(map(str, seeds))} seeds per "
+            f"variant planned (the tables count the finished ones), {', '.join(sorted({str(k[3]) for k in run_keys}))} evaluation episodes. "
             + ("Seconds or minutes of training, to exercise the code: not evidence of anything." if budget in ("smoke", "ci") else
                "Early learning only: a verdict holds for this many steps, not for longer training; an undecided verdict means these "
                "runs cannot tell, not that the variants are equal."))
     parts = [provenance_block(exp.title, budget, trials, run_info, budget_note=note, targets=("explore",), extra=[
-        f"- env: `{env_id}` (+100 on reaching the flag, minus 0.1 x action^2 each step, 999 steps per episode); "
+        f"- env: `{env_id}`" + (f" (+100 on reaching the flag, minus 0.1 x action^2 each step, {_episode_steps(env_id)} steps per episode)"
+                                 if env_id.startswith("MountainCarContinuous") else f" ({_episode_steps(env_id)} steps per episode)") + "; "
         + "; ".join(f"{t:,} steps, {w:,} random warm-up steps, an evaluation every {e:,} steps over {n} episode(s)" for t, w, e, n in run_keys),
         f"- DBDDPG: {RECONSTRUCTION_NOTE}"]),
         "Every variant has the paper's settings (harness/conf/algo). An evaluation episode *succeeds* when it terminates, "
@@ -426,17 +457,17 @@ def explore_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dic
               "| variant | seeds that reached the goal in training | median first-success step among them | Kaplan-Meier median "
               "| censored seeds | first-success steps |", "|---|---|---|---|---|---|"]
     for r in summary.itertuples():
-        censored_at = ", ".join(_steps(t) for t in r.censored_at)
+        censored_at = "; ".join(_steps(t) for t in r.censored_at)
         km = _steps(r.km_median) if not _missing(r.km_median) else (f"not reached (> {censored_at})" if r.censored else "n/a")
-        seeds = ", ".join(_steps(t) for t in r.first_steps) or "none"
-        parts.append(f"| {r.variant} | {r.reached} of {r.finished} | {'n/a' if _missing(r.median_first) else _steps(r.median_first)} | {km} "
+        seeds = "; ".join(_steps(t) for t in r.first_steps) or "none"
+        parts.append(f"| {r.variant} | {r.reached} of {r.known} | {'n/a' if _missing(r.median_first) else _steps(r.median_first)} | {km} "
                      f"| {r.censored}" + (f" (censored at {censored_at})" if r.censored else "") + f" | {seeds} |")
     parts.append("")
 
     refs = ({f"RL Zoo {a}, {RL_ZOO_REFERENCE['steps'] // 1000}k steps, tuned noise (1 run)": {env: r for env in envs}
              for a, r in RL_ZOO_REFERENCE["returns"].items()} if env_id == RL_ZOO_REFERENCE["env_id"] else None)
     fig_curves = figures.curves(curves, envs, fig_dir / "explore_returns.png",
-                                "Evaluation return (mean, 95% bootstrap CI; dashed: best trial; dotted: RL Zoo)", refs)
+                                "Evaluation return (mean, 95% bootstrap CI; dashed: best trial" + ("; dotted: RL Zoo)" if refs else ")"), refs)
     parts += ["## Return over training", "", f"![returns]({fig_curves.relative_to(out)})", ""]
 
     parts += return_statistics(curves, trials, variants, exp.get("claims") or [])
@@ -460,7 +491,9 @@ def explore_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dic
 
     parts += ["## Claims", "",
               f"Each claim compares two variants' seed counts with one-sided Fisher exact tests: *supported* when p < {ALPHA} in "
-              "its direction, *contradicted* when p < {ALPHA} the other way, *undecided* otherwise.".replace("{ALPHA}", str(ALPHA)), ""]
+              "its direction, *contradicted* when p < {ALPHA} the other way, *undecided* otherwise.".replace("{ALPHA}", str(ALPHA))
+              + f" That is {2 * len(exp.get('claims') or [])} tests at {ALPHA} each, with no correction for multiple comparisons: "
+              f"read a lone p just under {ALPHA} with care.", ""]
     for c in exp.get("claims") or []:
         for measure in ("solved", "reached"):
             parts.append(claim_line(c.text, c.a, c.b, summary, measure, budget))
