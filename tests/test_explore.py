@@ -271,7 +271,8 @@ def test_outside_reference_counts_runs_at_gymnasiums_solved_threshold(tmp_path):
             pd.DataFrame({"step": range(0, 400, 100), "mean_return": [-1.0, *last3[s.variant, s.seed]], "std_return": 0.0,
                           "success_rate": [0.0, 1.0, 1.0, 1.0]}).to_csv(s.run_dir / "evaluations.csv", index=False)
     lines = explore_report(specs, "smoke", tmp_path, {"jobs": 1, "wall_time_s": 1.0}).read_text().splitlines()
-    section = lines[lines.index("## Outside reference"):]
+    start = lines.index("## Outside reference")
+    section = lines[start:next(i for i in range(start + 1, len(lines)) if lines[i].startswith("## "))]
     assert "TD3 93.5 and DDPG 93.5" in section[2] and "300,000 steps" in section[2] and "Ornstein-Uhlenbeck" in section[2]
     assert "TD3 sigma 0.1" in section[2] and "DDPG sigma 0.2" in section[2]  # the paper's noise, read from the trials' configs
     rows = {x.split(" | ")[0][2:]: x for x in section if x.startswith("| ") and not x.startswith("| variant")}
@@ -309,3 +310,33 @@ def test_claims_say_when_no_seed_reached_the_goal_and_what_these_seeds_could_det
     assert next(x for x in lines if x.startswith("| TD3 | 0 of 4 |")).endswith("| 4 (censored at 300) | none |")
     ret = next(x for x in lines if x.startswith("- On the return: P(Multi-TD3 (N=5, beta=1e-6) > TD3)"))
     assert "no seed of either reached the flag" in ret and "action cost alone" in ret
+
+
+def test_exploration_numbers_read_coverage_farthest_position_and_head_spread_from_the_runs(tmp_path):
+    """Seed s of the synthetic runs visits one bin, position bin 10 + s of 50 over [-1.2, 0.6]: coverage 1/2500 and
+    farthest position = that bin's upper edge, -1.2 + (11 + s) x 0.036; head_spread logged as 0.3, 0.2, 0.1: mean 0.2.
+    A seed given a wider histogram scores higher, and the claim pair's P(A > B) follows."""
+    from harness.report.explore import exploration_numbers, exploration_per_run
+
+    outcome = {v: [(0.0, None)] * 5 for v in ("Multi-TD3 (N=5, beta=1e-6)", "Multi-TD3 (N=5, beta=0)", "TD3", "DDPG", "DBDDPG (K=5)")}
+    specs = _synthetic(tmp_path, outcome)
+    for s in specs:
+        if s.variant == "Multi-TD3 (N=5, beta=1e-6)":  # every seed also reaches position bin 45 (upper edge 0.456)
+            with np.load(s.run_dir / "visits.npz") as z:
+                counts, xe, ye = z["counts"].copy(), z["x_edges"], z["y_edges"]
+            counts[45, 20] = 7
+            np.savez_compressed(s.run_dir / "visits.npz", counts=counts, x_edges=xe, y_edges=ye)
+    _, trials = load_explore(specs)
+    runs = exploration_per_run(trials).set_index(["variant", "seed"])
+    for seed in range(5):
+        assert runs.loc[("TD3", seed), "farthest"] == pytest.approx(-1.2 + (11 + seed) * 0.036, abs=1e-6)
+        assert runs.loc[("TD3", seed), "coverage"] == pytest.approx(1 / 2500)
+        assert runs.loc[("Multi-TD3 (N=5, beta=1e-6)", seed), "farthest"] == pytest.approx(0.456, abs=1e-6)
+        assert runs.loc[("Multi-TD3 (N=5, beta=1e-6)", seed), "coverage"] == pytest.approx(2 / 2500)
+    assert runs.head_spread.unique().tolist() == [pytest.approx(0.2)]
+    from harness.runner import load_experiment
+
+    lines = exploration_numbers(trials, list(outcome), load_experiment("explore", "smoke").claims, 0.45)
+    assert "| TD3 | 5 | 0.0 [0.0, 0.0]% | -0.732 [" in "\n".join(lines)  # mean of bins 11..15's upper edges: -1.2 + 13 x 0.036
+    assert "- farthest position: P(Multi-TD3 (N=5, beta=1e-6) > TD3) = 1.00 [1.00, 1.00]: supported" in lines
+    assert "- head spread: P(Multi-TD3 (N=5, beta=1e-6) > Multi-TD3 (N=5, beta=0)) = 0.50 [" in "\n".join(lines)  # all tied

@@ -171,6 +171,66 @@ def load_head_spread(trials: pd.DataFrame) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=["step", "head_spread", "variant", "seed"])
 
 
+def exploration_per_run(trials: pd.DataFrame) -> pd.DataFrame:
+    """One row per finished trial with a visits.npz: `coverage`, the fraction of the histogram's bins its replay buffer
+    visited; `farthest`, the upper edge of the rightmost visited position bin (dimension 0); `head_spread`, the mean of
+    its logged head_spread (NaN where the algorithm logs none)."""
+    spread = load_head_spread(trials).groupby(["variant", "seed"]).head_spread.mean()
+    rows = []
+    for r in trials[trials.status == "finished"].itertuples():
+        path = Path(r.run_dir) / "visits.npz"
+        if not path.exists():
+            continue
+        with np.load(path) as z:
+            counts, x_edges = z["counts"], z["x_edges"]
+        cols = np.nonzero(counts.sum(1))[0]  # counts[position bin, velocity bin]
+        rows.append({"env": r.env, "variant": r.variant, "seed": r.seed, "coverage": float((counts > 0).mean()),
+                     "farthest": float(x_edges[cols.max() + 1]) if len(cols) else float("nan"),
+                     "head_spread": float(spread.get((r.variant, r.seed), float("nan")))})
+    return pd.DataFrame(rows, columns=["env", "variant", "seed", "coverage", "farthest", "head_spread"])
+
+
+def exploration_numbers(trials: pd.DataFrame, variants: list[str], claims, goal: float | None) -> list[str]:
+    """The heatmaps and the head-spread plot in numbers: per variant the bins visited, the farthest position reached and
+    the mean head spread (mean over seeds, 95% bootstrap CI), and P(A > B) on them for each claim's pair."""
+    from . import evidence
+
+    runs = exploration_per_run(trials)
+    if runs.empty:
+        return []
+
+    def mean_ci(v: np.ndarray, fmt: str) -> str:
+        if not len(v):
+            return "n/a"
+        lo, hi = bootstrap_ci(v)
+        return format(v.mean(), fmt) + (f" [{format(lo, fmt)}, {format(hi, fmt)}]" if np.isfinite(lo) else "")
+
+    lines = ["## Exploration in numbers", "",
+             "Per run, from its replay buffer at the end of training (warm-up included): the share of the 2D histogram's bins it "
+             "visited, and the farthest position it reached (the upper edge of its rightmost visited bin"
+             + (f"; the goal is at {goal:g}" if goal is not None else "") + "); for Multi-TD3, its mean head spread over training. "
+             "Mean over runs with a 95% bootstrap CI.", "",
+             "| variant | runs | bins visited | farthest position, mean [95% CI] | farthest position, best run | mean head spread |",
+             "|---|---|---|---|---|---|"]
+    for variant in variants:
+        g = runs[runs.variant == variant]
+        if g.empty:
+            continue
+        hs = g.head_spread.dropna().to_numpy()
+        lines.append(f"| {variant} | {len(g)} | {mean_ci(100 * g.coverage.to_numpy(), '.1f')}% | {mean_ci(g.farthest.to_numpy(), '.3f')} "
+                     f"| {g.farthest.max():.3f} | {mean_ci(hs, '.4f') if len(hs) else 'n/a'} |")
+    lines.append("")
+    for c in claims:
+        for key, what in (("coverage", "bins visited"), ("farthest", "farthest position"), ("head_spread", "head spread")):
+            sub = runs.dropna(subset=[key])
+            if not (sub.variant == c.a).any() or not (sub.variant == c.b).any():
+                continue
+            iv = evidence.poi(sub.assign(norm=sub[key]), c.a, c.b, [sub.env.iloc[0]])
+            ci = f" [{iv.low:.2f}, {iv.high:.2f}]" if np.isfinite(iv.low) else ""
+            lines.append(f"- {what}: P({c.a} > {c.b}) = {iv.point:.2f}{ci}: {evidence.verdict_poi(iv)}")
+    return [*lines, ""]
+
+
 # --- figures ------------------------------------------------------------------------------------------
 def _plt():
     from .figures import plt  # the reports' pyplot, on the Agg backend
@@ -480,6 +540,7 @@ def explore_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dic
                   "Each panel: the replay buffer's observations at the end of training (warm-up included), summed over the "
                   "variant's seeds, on the same bins and the same logarithmic colour scale; blank bins were never visited.", "",
                   f"![visits]({fig_heat.relative_to(out)})", ""]
+    parts += exploration_numbers(trials, variants, exp.get("claims") or [], _env_facts(env_id)[1])
     spread = load_head_spread(trials)
     if len(spread):
         fig_spread = head_spread_plot(spread, variants, fig_dir / "explore_head_spread.png")
