@@ -11,7 +11,7 @@
 # fig3's N=10 and DBDDPG (K=5) are fig2's HalfCheetah runs and beta=1e-6 is its N=5 run: the same config and seed,
 # copied from the finished run (its meta.json says `copied_from`), never trained twice; `--dry-run` lists them as copies.
 #   reproduce table1 --budget evidence --out reports/evidence                             minutes
-#   reproduce explore --budget evidence --out reports/evidence                            ~5 core-h (its own sitting)
+#   reproduce explore --budget evidence --out reports/evidence                            3.9 core-h (1 h 55 min measured)
 # (The two fig3 commands also fit one sitting together: `reproduce fig3 ...`, ~3 core-h.)
 # The whole fig2 + fig3 + table1 set: ~9.5 core-hours. The report of a command always covers its whole figure and lists
 # the trials still missing.
@@ -47,7 +47,7 @@ reproduce:
                                 # same order in every round (a slow spell of a shared machine cannot fake it)
   precision_env: pendulum
   precision_seeds: 3
-  explore_env: mountaincar        # `reproduce explore` (not in all; ~5 core-hours, ~2.5 h on 2 cores): MountainCarContinuous-v0
+  explore_env: mountaincar        # `reproduce explore` (not in all; measured 1 h 55 min on 2 cores): MountainCarContinuous-v0
   explore_seeds: 10              # seeds per variant (5 variants): success is yes/no per seed, and Fisher's test needs many
   explore_run:                   # the explore trials' own run keys (harness/conf/experiment/explore.yaml); the others are the
     eval_episodes: 10            # budget's (25,000 steps = 25 episodes of 999, 2,500 warm-up): final success rate in 10% steps

@@ -6,8 +6,8 @@ scope: >-
   One task only. The second one we would add is DeepMind Control's cartpole swingup_sparse (reward only with the pole
   upright and the cart centred; the sparse task of the exploration literature, bsuite's cartpole swingup among them,
   continuous actions like the paper's), through dm-control and shimmy. It did not fit: at the evidence budget
-  MountainCar alone takes about 6 core-hours on 2 cores, more than one sitting, and a second task at 10 seeds would
-  double that.
+  MountainCar alone took 1 h 55 min on 2 cores (3.9 core-hours summed over its 50 trials), most of a sitting's
+  compute, and a second task at 10 seeds would double that.
 title: "Deep exploration on MountainCarContinuous"
 envs: ["${oc.select:budget.reproduce.explore_env,mountaincar}"]
 seeds: ${oc.select:budget.reproduce.explore_seeds,${budget.reproduce.trials}}
