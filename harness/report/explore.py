@@ -171,11 +171,11 @@ def load_head_spread(trials: pd.DataFrame) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=["step", "head_spread", "variant", "seed"])
 
 
-def exploration_per_run(trials: pd.DataFrame) -> pd.DataFrame:
+def exploration_per_run(trials: pd.DataFrame, spread: pd.DataFrame | None = None) -> pd.DataFrame:
     """One row per finished trial with a visits.npz: `coverage`, the fraction of the histogram's bins its replay buffer
     visited; `farthest`, the upper edge of the rightmost visited position bin (dimension 0); `head_spread`, the mean of
-    its logged head_spread (NaN where the algorithm logs none)."""
-    spread = load_head_spread(trials).groupby(["variant", "seed"]).head_spread.mean()
+    its logged head_spread (NaN where the algorithm logs none). `spread`: `load_head_spread(trials)`, if already read."""
+    spread = (load_head_spread(trials) if spread is None else spread).groupby(["variant", "seed"]).head_spread.mean()
     rows = []
     for r in trials[trials.status == "finished"].itertuples():
         path = Path(r.run_dir) / "visits.npz"
@@ -190,12 +190,12 @@ def exploration_per_run(trials: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["env", "variant", "seed", "coverage", "farthest", "head_spread"])
 
 
-def exploration_numbers(trials: pd.DataFrame, variants: list[str], claims, goal: float | None) -> list[str]:
+def exploration_numbers(trials: pd.DataFrame, variants: list[str], claims, goal: float | None, spread: pd.DataFrame | None = None) -> list[str]:
     """The heatmaps and the head-spread plot in numbers: per variant the bins visited, the farthest position reached and
     the mean head spread (mean over seeds, 95% bootstrap CI), and P(A > B) on them for each claim's pair."""
     from . import evidence
 
-    runs = exploration_per_run(trials)
+    runs = exploration_per_run(trials, spread)
     if runs.empty:
         return []
 
@@ -398,12 +398,11 @@ def smallest_decisive_count(n_a: int, n_b: int, alpha: float = ALPHA) -> int | N
     return next((k for k in range(1, n_a + 1) if fisher_verdict(k, n_a, 0, n_b, alpha)[0] == "supported"), None)
 
 
-def return_statistics(curves: pd.DataFrame, trials: pd.DataFrame, variants: list[str], claims) -> list[str]:
+def return_statistics(scores: pd.DataFrame, trials: pd.DataFrame, variants: list[str], claims) -> list[str]:
     """The evidence reports' statistics on the return (one env: raw returns, no normalisation needed): per variant the
-    IQM of the runs' scores with its 95% bootstrap CI, and P(A > B) with its CI for each claim's pair."""
+    IQM of the runs' scores (`evidence.run_scores`) with its 95% bootstrap CI, and P(A > B) with its CI for each claim's pair."""
     from . import evidence, stats
 
-    scores = evidence.run_scores(curves, trials)
     if scores.empty:
         return []
     lines = ["## Return statistics (Agarwal et al. 2021)", "",
@@ -439,10 +438,9 @@ def return_statistics(curves: pd.DataFrame, trials: pd.DataFrame, variants: list
     return lines
 
 
-def outside_reference(curves: pd.DataFrame, trials: pd.DataFrame, variants: list[str], specs: list[TrialSpec], env_id: str) -> list[str]:
-    """RL Zoo's tuned TD3 and DDPG on this task, gymnasium's solved threshold, and how many of our seeds reach it."""
-    from . import evidence
-
+def outside_reference(scores: pd.DataFrame, variants: list[str], specs: list[TrialSpec], env_id: str) -> list[str]:
+    """RL Zoo's tuned TD3 and DDPG on this task, gymnasium's solved threshold, and how many of our runs' scores
+    (`evidence.run_scores`) reach it."""
     if env_id != RL_ZOO_REFERENCE["env_id"]:
         return []
     import gymnasium as gym
@@ -461,7 +459,6 @@ def outside_reference(curves: pd.DataFrame, trials: pd.DataFrame, variants: list
              "this table mixes two differences from RL Zoo's runs, untuned noise and fewer steps; it says where these runs stand "
              "against a published result on the same task, not why. Dotted lines in the return figure: RL Zoo's returns.", "",
              f"| variant | runs | runs with a score >= {threshold:g} | best run's score |", "|---|---|---|---|"]
-    scores = evidence.run_scores(curves, trials)
     for variant in variants:
         v = scores[scores.variant == variant].score.to_numpy()
         if len(v):
@@ -470,7 +467,7 @@ def outside_reference(curves: pd.DataFrame, trials: pd.DataFrame, variants: list
 
 
 def explore_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dict) -> Path:
-    from . import figures
+    from . import evidence, figures
 
     exp = load_experiment("explore", budget)
     variants = list(dict.fromkeys(s.variant for s in specs))
@@ -530,8 +527,9 @@ def explore_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dic
                                 "Evaluation return (mean, 95% bootstrap CI; dashed: best trial" + ("; dotted: RL Zoo)" if refs else ")"), refs)
     parts += ["## Return over training", "", f"![returns]({fig_curves.relative_to(out)})", ""]
 
-    parts += return_statistics(curves, trials, variants, exp.get("claims") or [])
-    parts += outside_reference(curves, trials, variants, specs, env_id)
+    scores = evidence.run_scores(curves, trials)
+    parts += return_statistics(scores, trials, variants, exp.get("claims") or [])
+    parts += outside_reference(scores, variants, specs, env_id)
 
     visits = load_visits(trials, variants)
     if visits:
@@ -540,8 +538,8 @@ def explore_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dic
                   "Each panel: the replay buffer's observations at the end of training (warm-up included), summed over the "
                   "variant's seeds, on the same bins and the same logarithmic colour scale; blank bins were never visited.", "",
                   f"![visits]({fig_heat.relative_to(out)})", ""]
-    parts += exploration_numbers(trials, variants, exp.get("claims") or [], _env_facts(env_id)[1])
     spread = load_head_spread(trials)
+    parts += exploration_numbers(trials, variants, exp.get("claims") or [], _env_facts(env_id)[1], spread)
     if len(spread):
         fig_spread = head_spread_plot(spread, variants, fig_dir / "explore_head_spread.png")
         parts += ["## Head spread (Multi-TD3)", "",
