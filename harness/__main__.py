@@ -61,7 +61,7 @@ def cmd_reproduce(argv: list[str]) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("target", choices=["fig2", "fig3", "table1", "all", "precision", "explore"],
                         help="all = fig2 + fig3 + table1; precision = bf16 against fp32 returns, explore = deep exploration (neither in all)")
-    parser.add_argument("--budget", default="ci", help="smoke | ci | reduced | evidence | paper (default: ci)")
+    parser.add_argument("--budget", default="ci", help="smoke | ci | reduced | evidence | long | paper (default: ci)")
     parser.add_argument("--jobs", type=int, default=None, help="parallel trials (default: number of cores)")
     parser.add_argument("--out", default=None, help="output folder for reports, figures and runs/ (default: results/<budget>, "
                         "git-ignored; the committed results are reports/<budget>, written only when named here)")

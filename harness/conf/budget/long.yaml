@@ -1,0 +1,40 @@
+# Long: Fig. 2's HalfCheetah at 100,000 steps (10% of the paper's 1M), with the paper's own 10,000 warm-up steps, an
+# evaluation every 5,000 steps over 5 seeded episodes, fp32, 5 seeds per variant. It answers the question the 25k
+# evidence leaves open: does Multi-TD3 (N = 10), behind TD3 at 25k steps, catch up, and when do the curves separate?
+# Sittings of whole trials (each command is resumable; a sitting cut short loses only the trials in flight), in this
+# order, each one pair of a claim:
+#   reproduce fig2 --budget long --out reports/long --jobs 2 --only 'fig2/halfcheetah/td3/*' --only 'fig2/halfcheetah/multi_td3_n_10/*'
+#   reproduce fig3 --budget long --out reports/long --jobs 2 --only 'fig3_n/*'      # N = 2 (N = 10 is fig2's, copied)
+#   reproduce fig2 --budget long --out reports/long --jobs 2 --only 'fig2/halfcheetah/ddpg/*'
+# Cost (measured, see the `long` row of the README's table of commands): 25k-step evidence trials took TD3 3-5 min and
+# Multi-TD3 (N = 10) 15-18 min beside a twin; 100k steps with 90k updates is ~4x that, so TD3 ~0.3 core-h and
+# Multi-TD3 (N = 10) ~1.1 core-h a trial: the first sitting ~7 core-h, N = 2 ~2 core-h, DDPG ~1.5 core-h.
+name: long
+total_steps: 100000        # 10% of the paper's 1M
+start_steps: 10000         # the paper's warm-up (10k random steps)
+eval_every: 5000           # the paper's cadence: 21 points per curve (steps 0, 5k, ..., 100k)
+eval_episodes: 5           # 5 seeded greedy episodes per point (the paper: 10)
+checkpoint_every: 5000
+log_every: 1000
+reproduce:
+  trials: 5                  # seeds per variant: the fewest at which an exact rank test can reach p < 0.05
+  fig2_envs: [halfcheetah]
+  fig2_variants_on:          # the claims' pairs only: TD3 v Multi-TD3 (1), DDPG for claim (2); no DBDDPG, no SB3
+    halfcheetah: [TD3, Multi-TD3 (N=10), DDPG]
+  fig3_env: halfcheetah      # so that fig3_n's N = 10 is fig2's run, copied, never trained twice
+  fig3_n_variants:           # claim (4) at its ends
+    Multi-TD3 (N=2): [algo=multi_td3, algo.n_heads=2]
+    Multi-TD3 (N=10): [algo=multi_td3, algo.n_heads=10]
+  fig3_beta_grid: [0.0, 1.0e-6]   # not run at this budget (the commands above name fig3_n only); present so fig3 expands
+  table1_env: halfcheetah
+  table1_iterations: 10000
+  table1_actions: 10000
+  table1_rounds: 3
+  precision_env: pendulum
+  precision_seeds: 3
+  explore_env: mountaincar
+  explore_seeds: 10
+sweep:
+  env: halfcheetah
+  seeds: 3
+  trials: {beta: 8, n: 5}
