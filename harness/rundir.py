@@ -1,0 +1,313 @@
+"""The run directory: its file names, its identity, its manifest, and the checks that make it trustworthy.
+
+Every module that reads or writes a run directory takes its names and rules from here (`harness.train` writes one,
+`harness.runner` plans over them, the reports read them), so what a run directory is lives in one place:
+
+  config.yaml        the fully resolved config; `comparable_config` of it is the run's identity
+  evaluations.csv    EVAL_COLUMNS (+ success_rate for a success env)
+  metrics.csv        training scalars every `log_every` steps
+  meta.json          status, provenance, and once finished a `manifest`: {file: sha256} of every file the run wrote
+  visits.npz         the replay buffer's observation histogram (bounded envs)
+  agent.pt           the finished agent (`harness.agent_file`)
+  checkpoint.pt      the resume state (a torch zip; `verify_checkpoint` checks its CRCs before it is loaded)
+  progress, .lock    the latest step and the writer's lock: live state, never part of the record
+  tb/                TensorBoard events (logger=tensorboard): a view of the CSVs, not part of the record
+
+The manifest is what makes a finished run checkable: a file edited, cut or replaced after the run finished no longer
+matches its sha256, and `verify_manifest` names it. Files not in the manifest (a profile written later, a user's
+notes) are not checked and do not make a run altered.
+
+Status: `meta.json` says `running` while a process trains the run; a process killed without a word (SIGKILL, a
+machine lost) leaves it so. `effective_status` reads such a run as `interrupted` when its pid is dead on this host.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import platform
+import shutil
+import socket
+import zipfile
+from collections.abc import Iterable, Mapping
+from datetime import datetime
+from pathlib import Path
+
+import yaml
+
+from algorithms.config import ConfigError
+
+from .io import atomic_write, atomic_write_json, atomic_write_text
+
+__all__ = [
+    "AGENT", "CHECKPOINT", "CONFIG", "EVALUATIONS", "EVAL_COLUMNS", "LOCK", "META", "METRICS", "PROFILE", "PROGRESS", "TB", "VISITS",
+    "atomic_write", "atomic_write_json", "atomic_write_text", "backfill_manifest", "comparable_config", "copy_run", "effective_status",
+    "file_sha256", "finished_files_problem", "host_name", "manifest_of", "pid_alive", "read_config", "read_meta", "verify_checkpoint",
+    "verify_manifest",
+]
+
+CONFIG = "config.yaml"
+EVALUATIONS = "evaluations.csv"
+METRICS = "metrics.csv"
+META = "meta.json"
+CHECKPOINT = "checkpoint.pt"
+AGENT = "agent.pt"
+PROGRESS = "progress"
+VISITS = "visits.npz"
+LOCK = ".lock"
+PROFILE = "profile.json"
+TB = "tb"
+
+EVAL_COLUMNS = ("step", "mean_return", "std_return")  # evaluations.csv's first columns (a success env adds success_rate)
+
+NOT_IN_MANIFEST = frozenset({META, CHECKPOINT, PROGRESS, LOCK})  # meta.json holds the manifest; the rest is live state
+NOT_IN_MANIFEST_DIRS = frozenset({TB})
+IDENTITY_EXCLUDED = ("progress", "logger", "run_dir", "budget")
+
+
+# --- identity -------------------------------------------------------------------------------------------------
+def comparable_config(cfg: Mapping) -> dict:
+    """Config keys that change results: not where progress is shown, where the scalars are also logged (`logger`) or where the
+    run lives, nor the budget block (its values that matter are already resolved into the top-level keys; its
+    `reproduce`/`sweep` plans do not touch a trial). Two runs with equal comparable configs are the same run."""
+    return {k: v for k, v in cfg.items() if k not in IDENTITY_EXCLUDED}
+
+
+# --- reading ----------------------------------------------------------------------------------------------------
+def fresh_start_hint(run_dir: Path) -> str:
+    return f"delete the run dir to start it afresh (rm -r {run_dir})"
+
+
+def _read_run_file(run_dir: Path, name: str, parse, errors: tuple) -> dict | None:
+    """A run dir's `name` parsed to a dict, None if there is none; an unreadable one is one line naming the file and the way out."""
+    path = Path(run_dir) / name
+    try:
+        value = parse(path.read_text())
+    except (FileNotFoundError, NotADirectoryError):
+        return None
+    except (OSError, *errors) as e:
+        raise ConfigError(f"{path}: unreadable ({type(e).__name__}: {str(e).splitlines()[0][:80]}); {fresh_start_hint(run_dir)}") from None
+    if not isinstance(value, dict):
+        raise ConfigError(f"{path}: not a run's {name} (holds a {type(value).__name__}); {fresh_start_hint(run_dir)}")
+    return value
+
+
+def read_meta(run_dir: Path) -> dict | None:
+    """`meta.json` of a run dir, None if there is none; an unreadable one is one line naming it."""
+    return _read_run_file(run_dir, META, json.loads, (ValueError,))
+
+
+def read_config(run_dir: Path) -> dict | None:
+    """`config.yaml` of a run dir, None if there is none; an unreadable one is one line naming it."""
+    return _read_run_file(run_dir, CONFIG, yaml.safe_load, (yaml.YAMLError,))
+
+
+def finished_files_problem(run_dir: Path, total_steps: int) -> str | None:
+    """Why a run that says `finished` cannot be counted as finished (None if its files are whole): its evaluations
+    must parse and reach `total_steps`, and its metrics must be there."""
+    ev_path = Path(run_dir) / EVALUATIONS
+    try:
+        lines = ev_path.read_text().strip().splitlines()
+        header, last = lines[0].split(","), lines[-1].split(",")
+        if header[: len(EVAL_COLUMNS)] != list(EVAL_COLUMNS) or len(lines) < 2:
+            return f"{ev_path.name} has no evaluations"
+        if int(float(last[0])) != int(total_steps) or not all(math.isfinite(float(v)) for v in last[1:3]):
+            return f"{ev_path.name} ends at step {last[0]}, not {total_steps}"
+    except FileNotFoundError:
+        return f"{ev_path.name} is missing"
+    except (OSError, ValueError, IndexError):
+        return f"{ev_path.name} is unreadable"
+    if not (Path(run_dir) / METRICS).is_file():
+        return f"{METRICS} is missing"
+    return None
+
+
+# --- manifest ---------------------------------------------------------------------------------------------------
+def file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _recorded_files(run_dir: Path) -> list[str]:
+    """Every file of a run dir that is part of its record, as paths relative to it (posix), sorted: not meta.json, the
+    checkpoint, the progress file or the lock, nothing under tb/, no hidden file (an atomic write's temporary)."""
+    run_dir = Path(run_dir)
+    names = []
+    for root, dirs, files in os.walk(run_dir):
+        rel_root = Path(root).relative_to(run_dir)
+        if rel_root == Path("."):
+            dirs[:] = [d for d in dirs if d not in NOT_IN_MANIFEST_DIRS]
+        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+        for name in files:
+            rel = (rel_root / name).as_posix()
+            if name.startswith(".") or rel in NOT_IN_MANIFEST or not os.path.isfile(os.path.join(root, name)):
+                continue
+            names.append(rel)
+    return sorted(names)
+
+
+def manifest_of(run_dir: Path, names: Iterable[str] | None = None) -> dict[str, str]:
+    """{file: sha256} of `names` in `run_dir` (default: every file of its record, see `_recorded_files`)."""
+    run_dir = Path(run_dir)
+    names = _recorded_files(run_dir) if names is None else sorted(names)
+    return {name: file_sha256(run_dir / name) for name in names}
+
+
+def verify_manifest(run_dir: Path, meta: Mapping) -> list[str]:
+    """What no longer matches the manifest in `meta` (empty: every file as the run wrote it, or no manifest to check);
+    each problem names the file. A file the manifest does not list is not checked."""
+    manifest = meta.get("manifest")
+    if manifest is None:
+        return []
+    if not isinstance(manifest, dict):
+        return [f"{META}: its manifest is not a mapping of file to sha256"]
+    problems = []
+    for name, digest in sorted(manifest.items()):
+        path = Path(run_dir) / name
+        try:
+            actual = file_sha256(path)
+        except FileNotFoundError:
+            problems.append(f"{name}: missing (listed in the manifest in {META})")
+            continue
+        except OSError as e:
+            problems.append(f"{name}: unreadable ({e.strerror})")
+            continue
+        if actual != digest:
+            problems.append(f"{name}: sha256 differs from the manifest in {META} (edited after the run finished?)")
+    return problems
+
+
+def backfill_manifest(run_dir: Path) -> bool:
+    """One-off, for runs that finished before the manifest existed: add `manifest` to a finished run's meta.json, computed
+    from its files as they are, and change nothing else (keys sorted, as the writer writes them). Returns whether it
+    wrote: a run that is not finished, or already has a manifest, is left as it is."""
+    run_dir = Path(run_dir)
+    meta = read_meta(run_dir)
+    if meta is None or meta.get("status") != "finished" or "manifest" in meta:
+        return False
+    meta["manifest"] = manifest_of(run_dir)
+    atomic_write_json(run_dir / META, meta)
+    return True
+
+
+# --- status ------------------------------------------------------------------------------------------------------
+def host_name() -> str:
+    return socket.gethostname() or platform.node()
+
+
+def _boot_time() -> float | None:
+    try:
+        for line in Path("/proc/stat").read_text().splitlines():
+            if line.startswith("btime "):
+                return float(line.split()[1])
+    except (OSError, ValueError):
+        pass
+    return None
+
+
+def _process_start(pid: int) -> float | None:
+    """Start time (epoch seconds) of a live process, from /proc; None where /proc cannot tell."""
+    boot = _boot_time()
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        ticks = int(stat.rsplit(")", 1)[1].split()[19])  # field 22, after the command name (which may hold spaces)
+    except (OSError, ValueError, IndexError):
+        return None
+    return None if boot is None else boot + ticks / os.sysconf("SC_CLK_TCK")
+
+
+def pid_alive(pid, started: str | None = None) -> bool:
+    """Whether process `pid` lives on this host. With `started` (meta.json's ISO time), a live pid that began after it is
+    another process that reuses the number, so the run's own process is dead."""
+    try:
+        pid = int(pid)
+    except (TypeError, ValueError):
+        return False
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        pass  # someone else's process: alive
+    except OSError:
+        return False
+    if started:
+        try:
+            began = datetime.fromisoformat(started).timestamp()
+        except (TypeError, ValueError):
+            return True
+        start = _process_start(pid)
+        if start is not None and start > began + 2.0:  # meta.json is written after its process starts; 2 s of clock slack
+            return False
+    return True
+
+
+def effective_status(meta: Mapping | None) -> str:
+    """meta.json's status, read honestly: `running` whose process is dead on this host is `interrupted` (killed without a
+    word). A run recorded on another host cannot be checked from here and keeps `running`. No meta: `new`."""
+    if meta is None:
+        return "new"
+    status = str(meta.get("status", "unknown"))
+    if status != "running":
+        return status
+    host = meta.get("host")
+    if host is not None and host != host_name():
+        return status
+    if "pid" in meta and not pid_alive(meta["pid"], meta.get("started")):
+        return "interrupted"
+    return status
+
+
+# --- checkpoint ----------------------------------------------------------------------------------------------------
+def verify_checkpoint(path: Path) -> None:
+    """Check every entry of a checkpoint (a torch zip) against its CRC: `torch.load` does not, so bytes changed on disk would
+    resume silently into other results. A corrupted, cut or non-zip file raises `ConfigError` naming it and the way out."""
+    path = Path(path)
+    way_out = f"delete it to restart this run from step 0 (rm {path})"
+    try:
+        with zipfile.ZipFile(path) as zf:
+            bad = zf.testzip()
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no checkpoint here; {way_out}") from None
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, EOFError, ValueError) as e:
+        raise ConfigError(f"{path}: not a readable checkpoint ({type(e).__name__}: {str(e)[:100]}); {way_out}") from None
+    if bad is not None:
+        raise ConfigError(f"{path}: corrupted (entry {bad} fails its CRC check: the file changed after it was written); {way_out}")
+
+
+# --- copy ---------------------------------------------------------------------------------------------------------
+def copy_run(source_dir: Path, twin_dir: Path, config: Mapping | None = None) -> dict:
+    """Give `twin_dir` the record of the finished run in `source_dir` (the same config elsewhere: the same run, trained once):
+    its files (agent.pt, visits.npz, the CSVs ... everything `_recorded_files` lists), `config` as its config.yaml (default:
+    the source's), and its meta.json with `copied_from`. A source with a manifest must match it (an altered run is not
+    copied), and the twin gets its own. Returns the twin's meta."""
+    source_dir, twin_dir = Path(source_dir), Path(twin_dir)
+    meta = read_meta(source_dir)
+    if meta is None:
+        raise ConfigError(f"{source_dir}: no {META}; not a run directory to copy")
+    problems = verify_manifest(source_dir, meta)
+    if problems:
+        raise ConfigError(f"{source_dir}: altered since it finished ({problems[0]}); not copied to {twin_dir}")
+    twin_dir.mkdir(parents=True, exist_ok=True)
+    (twin_dir / CHECKPOINT).unlink(missing_ok=True)
+    for name in _recorded_files(source_dir):
+        if name == CONFIG:
+            continue
+        atomic_write(twin_dir / name, lambda tmp, src=source_dir / name: shutil.copyfile(src, tmp))
+    if config is None:
+        atomic_write(twin_dir / CONFIG, lambda tmp: shutil.copyfile(source_dir / CONFIG, tmp))
+    else:
+        atomic_write_text(twin_dir / CONFIG, yaml.safe_dump(dict(config), sort_keys=False))
+    meta["copied_from"] = str(source_dir)  # same config, same seed: the same run, trained once
+    if "manifest" in meta:
+        meta["manifest"] = manifest_of(twin_dir, meta["manifest"].keys() | {CONFIG})
+    atomic_write_json(twin_dir / META, meta)
+    return meta
+
