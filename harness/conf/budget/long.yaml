@@ -1,4 +1,4 @@
-# Long: Fig. 2's HalfCheetah at 100,000 steps (10% of the paper's 1M), with the paper's own 10,000 warm-up steps, an
+# Long: Fig. 2's HalfCheetah at 100,000 steps (10% of the paper's 1M), with the `paper` budget's 10,000 random warm-up steps, an
 # evaluation every 5,000 steps over 5 seeded episodes, fp32, 5 seeds per variant. It answers the question the 25k
 # evidence leaves open: does Multi-TD3 (N = 10), behind TD3 at 25k steps, catch up, and when do the curves separate?
 # Sittings of whole trials (each command is resumable; a sitting cut short loses only the trials in flight), in this
@@ -11,9 +11,9 @@
 # Multi-TD3 (N = 10) ~1.1 core-h a trial: the first sitting ~7 core-h, N = 2 ~2 core-h, DDPG ~1.5 core-h.
 name: long
 total_steps: 100000        # 10% of the paper's 1M
-start_steps: 10000         # the paper's warm-up (10k random steps)
-eval_every: 5000           # the paper's cadence: 21 points per curve (steps 0, 5k, ..., 100k)
-eval_episodes: 5           # 5 seeded greedy episodes per point (the paper: 10)
+start_steps: 10000         # the `paper` budget's warm-up (Fujimoto et al.'s TD3 value; the paper states none)
+eval_every: 5000           # the `paper` budget's cadence: 21 points per curve (steps 0, 5k, ..., 100k)
+eval_episodes: 5           # 5 seeded greedy episodes per point (the `paper` budget: 10)
 checkpoint_every: 5000
 log_every: 1000
 reproduce:
