@@ -693,7 +693,7 @@ def test_lean_step_skips_torchs_wrapper_only_when_nothing_observes_it():
 
 
 def test_lean_step_really_skips_the_wrapped_step_when_unobserved(monkeypatch):
-    from algorithms.base import LeanAdam
+    from algorithms.lean_adam import LeanAdam
 
     net = torch.nn.Linear(3, 2)
     opt = adam(net.parameters(), 1e-3, 0.0)
