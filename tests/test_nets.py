@@ -117,10 +117,9 @@ def test_shared_grad_scale_scales_only_the_shared_gradient():
 
 
 def test_shared_grad_scale_with_two_shared_layers_scales_each_once():
-    """KNOWN BUG (algorithms/nets.py, MultiHeadActor.forward): the scale is applied after every shared layer, so
-    with shared_layers = 2 the gradient reaching the first layer is scaled twice (scale**2 = 1/16 for 0.25),
-    not once. Bootstrapped DQN's 1/N normalises the gradient entering the shared trunk, so every shared layer
-    should get `scale` times the summed head gradient. This test fails until that is fixed."""
+    """Two shared layers: the scale is applied once, where the heads' gradients join the trunk, so each shared layer
+    (the first one too) gets `scale` times the summed head gradient, not `scale**2` from a scale after every shared
+    layer; Bootstrapped DQN's 1/N normalises the gradient entering the trunk, once. Head layers stay unscaled."""
     check_shared_grad_scale(shared_layers=2)
 
 
