@@ -1,8 +1,8 @@
 """The one interface every algorithm implements, and the thin off-policy core they share.
 
-The core owns what is the same for all four algorithms (docs/method.md#common-to-all-algorithms): the replay buffer, the trial's
-random generators, Gaussian exploration noise clipped to the bounds, coupled L2 regularisation and
-save/load. An algorithm is its networks, its `update` and its action selection.
+The core owns what is the same for all four algorithms (docs/method.md#common-to-all-algorithms): the replay buffer and
+its bootstrap masks, the trial's random generators, Gaussian exploration noise clipped to the bounds, coupled L2
+regularisation and save/load. An algorithm is its networks, its `update` and its action selection.
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ class Agent:
 
     name: ClassVar[str]
     Config: ClassVar[type]
-    n_masks: ClassVar[int] = 1  # bootstrap mask bits per transition (heads that train on subsets)
+    bootstrapped: ClassVar[bool] = False  # heads train on Bernoulli(mask_prob) subsets (config: n_heads, mask_prob)
 
     def __init__(self, obs_dim: int, act_dim: int, action_low: np.ndarray, action_high: np.ndarray,
                  config: Any, seed: int, device: str | torch.device = "cpu"):
@@ -77,6 +77,7 @@ class Agent:
         self.max_action = (self.action_high - self.action_low) / 2  # half the range, per dimension
         self._low_np, self._high_np = np.asarray(action_low, np.float32), np.asarray(action_high, np.float32)
         self._max_action_np = (self._high_np - self._low_np) / 2
+        self.n_masks = config.n_heads if self.bootstrapped else 1  # bootstrap mask bits per transition
         self.buffer = ReplayBuffer(config.buffer_size, obs_dim, act_dim, self.n_masks, self.device)
         self.updates = 0  # gradient steps taken (critic updates)
         self.precision = "fp32"  # or "bf16"; set by `algorithms.make`
@@ -105,8 +106,11 @@ class Agent:
         """Called at every episode start (Multi-TD3 draws its Thompson head here)."""
 
     def bootstrap_mask(self) -> np.ndarray:
-        """Mask bits for a new transition; non-bootstrapped algorithms use every transition."""
-        return np.ones(self.n_masks, np.float32)
+        """Mask bits for a new transition, drawn when it is stored: m ~ Bernoulli(p)^K for a bootstrapped algorithm
+        (head k trains on it where m_k = 1); a single 1 otherwise (every transition, and no random number drawn)."""
+        if not self.bootstrapped:
+            return np.ones(1, np.float32)
+        return (self.rng.random(self.cfg.n_heads) < self.cfg.mask_prob).astype(np.float32)
 
     def autocast(self):
         """`precision = bf16`: the updates' matmuls in bfloat16 (AMX CPUs, GPUs); weights, optimiser state and
@@ -183,10 +187,3 @@ class Agent:
                 g = torch.empty_strided(p.shape, p.stride(), dtype=g.dtype, device=g.device).copy_(g)  # as backward() stores it
             p.grad = g
         optimizer_step(optimizer)
-
-    def target_smoothing(self, target_actions: torch.Tensor) -> torch.Tensor:
-        """TD3's target policy smoothing: a' + clip(N(0, sigma), -c, c) * max_action, clipped to the bounds."""
-        cfg = self.cfg
-        noise = torch.randn(target_actions.shape, generator=self.noise_gen, device=self.device).mul_(cfg.target_noise)
-        noise = noise.clamp_(-cfg.target_noise_clip, cfg.target_noise_clip).mul_(self.max_action)
-        return (target_actions + noise).clamp_(self.action_low, self.action_high)  # = min(max(., low), high), exactly

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
 import torch
 
 from .config import positive, spec, unit_open_closed
@@ -41,18 +40,15 @@ class DBDDPGConfig(DDPGConfig):
 class DBDDPG(DDPG):
     name = "dbddpg"
     Config = DBDDPGConfig
+    bootstrapped = True  # head k trains on the transitions whose mask bit m_k ~ Bernoulli(p) is 1
 
     def __init__(self, obs_dim, act_dim, action_low, action_high, config: DBDDPGConfig, seed: int, device="cpu"):
-        self.n_masks = config.n_heads
         super().__init__(obs_dim, act_dim, action_low, action_high, config, seed, device)
         self.td_ema = torch.zeros(config.n_heads, device=self.device)  # e_k = 0: uniform confidence at start
 
     @staticmethod
     def actor_layout(config):
         return config.n_heads, config.shared_layers
-
-    def bootstrap_mask(self):
-        return (self.rng.random(self.cfg.n_heads) < self.cfg.mask_prob).astype(np.float32)
 
     def confidence(self) -> torch.Tensor:
         """c = softmax(-(e / mean(e)) / T) over the critic heads `[K]`; uniform before the first update.

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
 import torch
 
 from .config import ConfigError, positive, spec, unit_open_closed
@@ -33,9 +32,9 @@ class MultiTD3Config(TD3Config):
 class MultiTD3(TD3):
     name = "multi_td3"
     Config = MultiTD3Config
+    bootstrapped = True  # m ~ Bernoulli(p)^N, drawn when the transition is stored
 
     def __init__(self, obs_dim, act_dim, action_low, action_high, config: MultiTD3Config, seed: int, device="cpu"):
-        self.n_masks = config.n_heads
         super().__init__(obs_dim, act_dim, action_low, action_high, config, seed, device)
         self.actor.shared_grad_scale = self.actor_target.shared_grad_scale = config.shared_grad_scale
         self.thompson_head = 0
@@ -47,10 +46,6 @@ class MultiTD3(TD3):
     def begin_episode(self):
         """Thompson sampling: one head, drawn uniformly, acts for the whole episode."""
         self.thompson_head = int(self.rng.integers(self.cfg.n_heads))
-
-    def bootstrap_mask(self):
-        """m ~ Bernoulli(p)^N, drawn when the transition is stored."""
-        return (self.rng.random(self.cfg.n_heads) < self.cfg.mask_prob).astype(np.float32)
 
     def train_action(self, obs):
         return self.actor.act_one(obs, head=self.thompson_head)[0]

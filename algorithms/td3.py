@@ -52,6 +52,13 @@ class TD3(Agent):
     def greedy_action(self, obs):
         return self.actor.act_one(obs)[0]
 
+    def target_smoothing(self, target_actions: torch.Tensor) -> torch.Tensor:
+        """Target policy smoothing (Eq. 3's eps): a' + clip(N(0, sigma), -c, c) * max_action, clipped to the bounds."""
+        cfg = self.cfg
+        noise = torch.randn(target_actions.shape, generator=self.noise_gen, device=self.device).mul_(cfg.target_noise)
+        noise = noise.clamp_(-cfg.target_noise_clip, cfg.target_noise_clip).mul_(self.max_action)
+        return (target_actions + noise).clamp_(self.action_low, self.action_high)  # = min(max(., low), high), exactly
+
     def compute_target(self, batch) -> torch.Tensor:
         """Eq. (3): y = r + gamma (1 - terminated) min_j Q'_j(s', pi'(s') + eps)."""
         with torch.no_grad():

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -317,13 +319,31 @@ def test_thompson_head_constant_within_episode_and_uniform():
     assert chi2 < 16.27, counts  # chi-square, 3 dof, p = 0.001
 
 
-def test_bootstrap_masks_are_bernoulli_and_stored():
-    agent = make_agent("multi_td3", n_heads=10, mask_prob=0.3)
+@pytest.mark.parametrize("name", ["multi_td3", "dbddpg"])
+def test_bootstrap_masks_are_bernoulli_and_stored(name):
+    agent = make_agent(name, n_heads=10, mask_prob=0.3)
     fill(agent, n=500)
     masks = agent.buffer._arrays["mask"][:500]
-    assert set(np.unique(masks)) <= {0.0, 1.0}
+    assert masks.shape == (500, 10) and set(np.unique(masks)) <= {0.0, 1.0}
     assert abs(masks.mean() - 0.3) < 0.03
     assert len({tuple(m) for m in masks}) > 100  # drawn per transition, not shared
+
+
+@pytest.mark.parametrize("name", ["td3", "ddpg"])
+def test_unbootstrapped_masks_are_one_bit_and_draw_nothing(name):
+    """TD3 and DDPG train on every transition: one mask bit, always 1, and the host generator is left untouched
+    (so exploration noise is the same numbers as if masks did not exist)."""
+    agent = make_agent(name)
+    state = copy.deepcopy(agent.rng.bit_generator.state)
+    masks = np.stack([agent.bootstrap_mask() for _ in range(20)])
+    assert masks.shape == (20, 1) and (masks == 1.0).all()
+    assert agent.rng.bit_generator.state == state
+
+
+def test_target_smoothing_is_td3s_alone():
+    """Target policy smoothing is part of TD3's target (Eq. 3) and Multi-TD3's (Eq. 5), not of DDPG's or DBDDPG's."""
+    assert all(hasattr(make_agent(name), "target_smoothing") for name in ("td3", "multi_td3"))
+    assert not any(hasattr(make_agent(name), "target_smoothing") for name in ("ddpg", "dbddpg"))
 
 
 # --- DDPG and DBDDPG -------------------------------------------------------------------------------
@@ -437,7 +457,7 @@ def test_coupled_l2_equals_explicit_penalty():
     """Adam with weight_decay = 2 l2 takes the same step as Adam on loss + l2 * sum ||w||^2."""
     torch.manual_seed(0)
     net_a = torch.nn.Sequential(torch.nn.Linear(4, 8), torch.nn.ReLU(), torch.nn.Linear(8, 1))
-    net_b = __import__("copy").deepcopy(net_a)
+    net_b = copy.deepcopy(net_a)
     x, l2 = torch.randn(16, 4), 1e-2
     opt_a, opt_b = adam(net_a.parameters(), 1e-2, l2), torch.optim.Adam(net_b.parameters(), lr=1e-2)
     for _ in range(5):
@@ -638,7 +658,7 @@ def test_lean_adam_steps_bitwise_as_fused_adam(monkeypatch):
     monkeypatch.setattr(torch.optim.Adam, "step", lambda self, closure=None: (generic_steps.append(self), adam_step(self, closure))[1])
     torch.manual_seed(0)
     net_a = torch.nn.Sequential(torch.nn.Linear(4, 8), torch.nn.ReLU(), torch.nn.Linear(8, 1))
-    net_b = __import__("copy").deepcopy(net_a)
+    net_b = copy.deepcopy(net_a)
     opt_a, opt_b = adam(net_a.parameters(), 3e-3, 1e-2), torch.optim.Adam(net_b.parameters(), lr=3e-3, weight_decay=2e-2, fused=True)
     for _ in range(6):
         x = torch.randn(16, 4)
@@ -656,8 +676,6 @@ def test_lean_adam_steps_bitwise_as_fused_adam(monkeypatch):
 
 def test_lean_step_skips_torchs_wrapper_only_when_nothing_observes_it():
     """`lean_step` = `step` bitwise; a registered step hook still runs and a profiler still sees the step."""
-    import copy
-
     from torch.profiler import profile
 
     torch.manual_seed(0)
