@@ -39,6 +39,13 @@ class CommonConfig:
     buffer_size: int = positive("a whole number >= 1", "replay capacity (transitions)")
 
 
+def masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Per head: sum_b m_bk v_kb / max(1, sum_b m_bk), each head's mean over its bootstrap subset (a head with an
+    empty subset gets 0 and no gradient). `values [K, B]`, `mask [B, K]` -> `[K]`."""
+    m = mask.T
+    return (m * values).sum(1) / m.sum(1).clamp(min=1.0)
+
+
 def _autocast_on(device_type: str) -> bool:
     try:
         return torch.is_autocast_enabled(device_type)

@@ -10,19 +10,13 @@ import dataclasses
 
 import torch
 
-from .base import Agent, CommonConfig, adam
+from .base import Agent, CommonConfig, adam, masked_mean
 from .nets import LateActionCritic, MultiHeadActor, polyak_update
 
 
 @dataclasses.dataclass(frozen=True)
 class DDPGConfig(CommonConfig):
     pass
-
-
-def masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Per head: sum_b m_bk v_kb / max(1, sum_b m_bk). `values [K, B]`, `mask [B, K]` -> `[K]`."""
-    m = mask.T
-    return (m * values).sum(1) / m.sum(1).clamp(min=1.0)
 
 
 class DDPG(Agent):

@@ -11,6 +11,7 @@ import dataclasses
 
 import torch
 
+from .base import masked_mean
 from .config import ConfigError, positive, spec, unit_open_closed
 from .td3 import TD3, TD3Config
 
@@ -53,7 +54,7 @@ class MultiTD3(TD3):
     def greedy_heads(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Eq. (4) for a batch `[B, S]`: the head maximising Q1(s, pi_i(s)) and its action `[B, A]`."""
         actions = self.actor(obs)  # [N, B, A]
-        q1 = self.critic(obs, actions, members=slice(0, 1))[0]  # [N, B]
+        q1 = self.critic.q1(obs, actions)  # [N, B]
         best = q1.argmax(0)  # [B]
         return best, actions[best, torch.arange(obs.shape[0], device=obs.device)]
 
@@ -74,9 +75,7 @@ class MultiTD3(TD3):
     def actor_loss(self, batch):
         """Eq. (6): per-head masked mean of -Q1 plus beta * sum_{i != j} mean_b 1 / max(||pi_i - pi_j||^2, delta)."""
         actions = self.actor(batch.obs)  # [N, B, A]
-        q1 = self.critic(batch.obs, actions, members=slice(0, 1))[0]  # [N, B]
-        m = batch.mask.T  # [N, B]; a head with an empty subset gets no Q-term gradient
-        q_term = -((m * q1).sum(1) / m.sum(1).clamp(min=1.0)).sum()
+        q_term = -masked_mean(self.critic.q1(batch.obs, actions), batch.mask).sum()  # a head with an empty subset: no Q-term gradient
         if self.cfg.n_heads == 1:
             return q_term, {"penalty": torch.zeros(())}
         if self.cfg.beta == 0:

@@ -155,6 +155,11 @@ class EnsembleCritic(nn.Module):
             x = torch.relu_(ensemble_linear(x, *_operands(layer), members))
         return ensemble_linear(x, *_operands(last), members).float().reshape(-1, *lead)  # [E, *lead], fp32 under bf16 autocast
 
+    def q1(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        """The first member's Q alone, `[*lead]` (TD3's actor loss and Multi-TD3's Eq. 4 read Q1 only); the other members
+        are not computed."""
+        return self.forward(obs, act, members=slice(0, 1))[0]
+
     def q_one(self, obs: torch.Tensor, act: torch.Tensor, member: int) -> torch.Tensor:
         """Member `member`'s Q of one state `[S]` under `M` actions `[M, A]` -> `[M]`, the acting path (no autograd).
 

@@ -68,7 +68,7 @@ class TD3(Agent):
 
     def actor_loss(self, batch) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """Deterministic policy gradient through Q1: -mean_b Q1(s, pi(s))."""
-        return -self.critic(batch.obs, self.actor(batch.obs)[0], members=slice(0, 1)).mean(), {}
+        return -self.critic.q1(batch.obs, self.actor(batch.obs)[0]).mean(), {}
 
     def train_step(self):
         self.updates += 1

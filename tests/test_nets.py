@@ -123,6 +123,18 @@ def test_shared_grad_scale_with_two_shared_layers_scales_each_once():
     check_shared_grad_scale(shared_layers=2)
 
 
+def test_q1_is_the_first_member_alone():
+    """`q1` = the twin critics' first member, bitwise the one-member call, and the full call's Q1 to rounding."""
+    g = torch.Generator().manual_seed(0)
+    critic = EnsembleCritic(5, 2, [8, 8], 2, g)
+    obs, act = torch.randn(6, 5), torch.randn(3, 6, 2)
+    q1 = critic.q1(obs, act)
+    assert q1.shape == (3, 6)
+    assert torch.equal(q1, critic(obs, act, members=slice(0, 1))[0])
+    torch.testing.assert_close(q1, critic(obs, act)[0])
+    assert not torch.allclose(q1, critic(obs, act)[1])  # Q2 is another network
+
+
 def test_critics_fold_leading_dims():
     g = torch.Generator().manual_seed(0)
     critic = EnsembleCritic(5, 2, [8, 8], 2, g)
