@@ -73,29 +73,30 @@ class MultiTD3(TD3):
             return batch.reward + self.cfg.gamma * (1.0 - batch.terminated) * next_q
 
     def actor_loss(self, batch):
-        """Eq. (6): per-head masked mean of -Q1 plus beta * sum_{i != j} mean_b 1 / max(||pi_i - pi_j||^2, delta)."""
+        """Eq. (6): per-head masked mean of -Q1 plus beta * sum_{i != j} mean_b 1 / max(||pi_i - pi_j||^2, delta).
+
+        One path for every N and beta, so every run logs the same metrics: with beta = 0 or one head the penalty is 0
+        (and no graph is built for it); `head_spread` is logged either way."""
         actions = self.actor(batch.obs)  # [N, B, A]
         q_term = -masked_mean(self.critic.q1(batch.obs, actions), batch.mask).sum()  # a head with an empty subset: no Q-term gradient
-        if self.cfg.n_heads == 1:
-            return q_term, {"penalty": torch.zeros(())}
-        if self.cfg.beta == 0:
-            with torch.no_grad():
-                spread = self.head_spread((actions[:, None] - actions[None, :]).pow(2).sum(-1))
-            return q_term, {"penalty": torch.zeros(()), "head_spread": spread}
-        sq_dist = (actions[:, None] - actions[None, :]).pow(2).sum(-1)  # [N, N, B]
-        inv = 1.0 / sq_dist.clamp(min=self.cfg.penalty_delta)
-        off_diagonal = 1.0 - torch.eye(self.cfg.n_heads, device=inv.device)
-        penalty = self.cfg.beta * (inv.mean(-1) * off_diagonal).sum()
-        with torch.no_grad():
-            spread = self.head_spread(sq_dist.detach())
-        return q_term + penalty, {"penalty": penalty.detach(), "head_spread": spread}
+        repelled = self.cfg.beta > 0 and self.cfg.n_heads > 1
+        pair = actions if repelled else actions.detach()
+        sq_dist = (pair[:, None] - pair[None, :]).pow(2).sum(-1)  # [N, N, B]
+        if repelled:
+            inv = 1.0 / sq_dist.clamp(min=self.cfg.penalty_delta)
+            off_diagonal = 1.0 - torch.eye(self.cfg.n_heads, device=inv.device)
+            penalty = self.cfg.beta * (inv.mean(-1) * off_diagonal).sum()
+        else:
+            penalty = sq_dist.new_zeros(())
+        return q_term + penalty, {"penalty": penalty.detach(), "head_spread": self.head_spread(sq_dist.detach())}
 
     @staticmethod
     def head_spread(sq_dist: torch.Tensor) -> torch.Tensor:
         """Mean pairwise L2 distance between the heads' actions, over heads i != j and the minibatch, from the squared
-        distances `[N, N, B]` (a logged metric, `head_spread`: how far apart the heads act; no gradient, no random numbers)."""
+        distances `[N, N, B]` (a logged metric, `head_spread`: how far apart the heads act; no gradient, no random numbers).
+        One head has no pair to be apart: 0."""
         n = sq_dist.shape[0]
-        return sq_dist.float().sqrt().mean(-1).sum() / (n * (n - 1))  # the diagonal is 0: summing it adds nothing
+        return sq_dist.float().sqrt().mean(-1).sum() / max(1, n * (n - 1))  # the diagonal is 0: summing it adds nothing
 
     def train_step(self):
         return {**super().train_step(), "head": torch.tensor(float(self.thompson_head))}

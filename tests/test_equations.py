@@ -346,6 +346,20 @@ def test_target_smoothing_is_td3s_alone():
     assert not any(hasattr(make_agent(name), "target_smoothing") for name in ("ddpg", "dbddpg"))
 
 
+def test_multi_td3_logs_the_same_metrics_for_every_n_and_beta():
+    """One `actor_loss` path: every (N, beta) logs penalty and head_spread, the penalty 0 where there is nothing to
+    repel (beta = 0 or one head), head_spread 0 for one head (no pair to be apart) and > 0 for distinct heads."""
+    keys = {}
+    for n_heads, beta in ((1, 0.0), (1, 1e-3), (2, 0.0), (3, 1e-3)):
+        agent = make_agent("multi_td3", n_heads=n_heads, beta=beta, policy_delay=1)
+        fill(agent)
+        metrics = agent.update()
+        keys[n_heads, beta] = list(metrics)
+        assert (float(metrics["penalty"]) > 0) == (beta > 0 and n_heads > 1), (n_heads, beta)
+        assert (float(metrics["head_spread"]) > 0) == (n_heads > 1), (n_heads, beta)
+    assert len({tuple(k) for k in keys.values()}) == 1, keys
+
+
 # --- DDPG and DBDDPG -------------------------------------------------------------------------------
 def test_ddpg_target():
     agent = make_agent("ddpg")
