@@ -11,7 +11,7 @@ The other side is the working tree, or with `--take algorithms` a second worktre
 copied from the working tree: the change in those paths alone, whatever else is being edited meanwhile.
 Pendulum at the ci budget with `start_steps < total_steps`: every trial takes `total_steps - start_steps` updates (the
 script checks that the critic and the actor were updated). Exit 0 when every case is identical, 1 on any difference,
-2 on bad input. Not a pytest module (no `test_` prefix): ten short trials take minutes on one core.
+2 on bad input. Not a pytest module (no `test_` prefix): twelve short trials take minutes on one core.
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ CASES = {  # label: overrides of one trial
     "dbddpg K=5": ["algo=dbddpg", "algo.n_heads=5"],
     "multi_td3 N=10 beta=1e-6": ["algo=multi_td3", "algo.n_heads=10", "algo.beta=1.0e-6"],
     "multi_td3 N=2 beta=0": ["algo=multi_td3", "algo.n_heads=2", "algo.beta=0.0"],
+    "multi_td3 N=1": ["algo=multi_td3", "algo.n_heads=1"],
 }
 
 
