@@ -20,6 +20,13 @@ from algorithms.config import ConfigError, from_mapping, positive, spec
 
 CONF_DIR = Path(__file__).parent / "conf"
 GROUPS = ("algo", "env", "budget")
+# The env group's keys, each with where it goes: a key not listed here would be written to config.yaml but never
+# reach the environment (`make_env` takes the id alone), so it is refused.
+ENV_KEYS = {"id": "the Gymnasium id", "name": "the short name in run folders and reports",
+            "success": "which episode end counts as a success (terminated)"}
+
+# `min` for budget-dependent defaults in conf/ (an env's warm-up never longer than its budget's: env/pendulum.yaml)
+OmegaConf.register_new_resolver("min", lambda *values: min(values), replace=True)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,6 +69,48 @@ def env_alias_for(value: str) -> list[str]:
     return ["env=gym", f"env.id={value}"]
 
 
+def override_key(override: str) -> str:
+    """The key an override sets, whatever its spelling: `key=v`, `+key=v`, `++key=v`, `~key` or `~key=v`."""
+    return override.split("=", 1)[0].lstrip("+~")
+
+
+def refuse_owned(overrides: list[str], owned: dict[str, tuple[str, str | None]]) -> None:
+    """Refuse an override of a key that a command sets itself (per trial, per grid point): it would silently replace
+    what the command and its report say. `owned`: key -> (who sets it and the option to use, a value that may be
+    given anyway because it is the one the command sets, or None). A key ending in `.` owns every key below it."""
+    for o in overrides:
+        key = override_key(o)
+        value = o.split("=", 1)[1] if "=" in o and not o.startswith("~") else None
+        match = owned.get(key) or next((why for k, why in owned.items() if k.endswith(".") and key.startswith(k)), None)
+        if match is None:
+            continue
+        reason, same = match
+        if same is not None and value is not None and value.strip().lower() == same:
+            continue
+        raise ConfigError(f"{o}: {reason}; remove the override")
+
+
+def unreadable_override(override: str) -> bool:
+    """True when Hydra's override grammar cannot read `override` (unquoted, a value with a non-ASCII letter, say)."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    try:
+        OverridesParser.create().parse_overrides([override])
+    except HydraException:
+        return True
+    return False
+
+
+def _lexer_hint(overrides: list[str]) -> str | None:
+    """The override Hydra's grammar cannot read unquoted, with how to quote it."""
+    for o in overrides:
+        if unreadable_override(o):
+            key, _, value = o.partition("=")
+            return (f"{o}: Hydra cannot read this value unquoted (a character outside its grammar, e.g. a non-ASCII letter); "
+                    f"quote it: '{key}=\"{value}\"'")
+    return None
+
+
 def _split(overrides: list[str]) -> tuple[list[str], list[str]]:
     groups, values = [], []
     for o in overrides:
@@ -85,7 +134,10 @@ def _compose(overrides: list[str]) -> DictConfig:
         with initialize_config_module("harness.conf", version_base="1.3"):
             return compose("config", overrides=overrides)
     except (HydraException, OmegaConfBaseException) as e:
-        raise ConfigError(str(e).strip().splitlines()[0]) from None
+        first = str(e).strip().splitlines()[0]
+        if "LexerNoViableAlt" in first or "token recognition error" in first:
+            raise ConfigError(_lexer_hint(overrides) or first) from None
+        raise ConfigError(first) from None
 
 
 def _check_keys(base: DictConfig, values: list[str]) -> None:
@@ -121,7 +173,15 @@ def validate(cfg: DictConfig) -> None:
     run = {k: v for k, v in container.items() if k not in ("algo", "env", "budget")}
     if run.get("run_dir") is None:
         run["run_dir"] = ""
-    from_mapping(RunConfig, run, prefix="", exclude=())
+    run = from_mapping(RunConfig, run, prefix="", exclude=())
+    if run.start_steps >= run.total_steps:
+        raise ConfigError(f"start_steps={run.start_steps}: not below total_steps={run.total_steps}, so the agent would act at random "
+                          "throughout and never update; allowed is start_steps < total_steps")
+    check_device(run.device)
+    if run.run_dir:
+        from .layout import check_path
+
+        check_path(Path(run.run_dir), "run_dir")
     from .outside import OUTSIDE_ALGOS, check_config  # lazy: harness.outside imports harness.train, which imports this module
 
     name = container["algo"]["name"]
@@ -129,10 +189,112 @@ def validate(cfg: DictConfig) -> None:
         check_config(container["algo"])
     else:
         algorithms.make_config(name, container["algo"])
+    env = container["env"]
+    unknown = sorted(set(env) - set(ENV_KEYS))
+    if unknown:
+        raise ConfigError(f"env.{unknown[0]}: not passed to the environment (the env is made from its id alone); "
+                          f"allowed env keys are {', '.join(ENV_KEYS)}")
     from .envs import check_env_id, check_env_spaces
 
-    check_env_id(container["env"]["id"])
-    check_env_spaces(container["env"]["id"])
+    check_env_id(env["id"])
+    obs_dim, act_dim = check_env_spaces(env["id"])
+    check_memory(container["algo"], obs_dim, act_dim, run.device)
+
+
+def check_device(device: str) -> None:
+    """A CUDA device must exist here, index included (cuda:7 on a one-GPU machine), before any work."""
+    if not device.startswith("cuda"):
+        return
+    import torch
+
+    if not torch.cuda.is_available():
+        raise ConfigError(f"device={device!r}: no CUDA device is available here; use device=cpu")
+    count, index = torch.cuda.device_count(), int(device.partition(":")[2] or 0)
+    if index >= count:
+        raise ConfigError(f"device={device!r}: this machine has {count} CUDA device(s); allowed are cpu, cuda, "
+                          + ", ".join(f"cuda:{i}" for i in range(count)))
+
+
+# What `check_memory` measures a key against when it names the key that asks for too much: the shipped TD3's sizes.
+_REFERENCE = {"buffer_size": 1_000_000, "n_heads": 1, "hidden": [256, 256], "batch_size": 256}
+
+
+def memory_need(algo: dict, obs_dim: int, act_dim: int) -> dict[str, float]:
+    """Bytes a trial allocates, by part (float32 throughout):
+    - the replay buffer, preallocated as `algorithms.buffer.ReplayBuffer` does: per transition obs, next_obs, action,
+      reward, terminated and one bootstrap-mask value per head;
+    - the networks: actor (shared layers once, the others per head) and critic (twin critics for the TD3 family, one
+      per head for DBDDPG), each with its target copy, gradients and Adam's two moments (5 copies);
+    - one update's activations: the batch through every hidden layer of every actor head and critic member, kept for
+      the backward pass (and Multi-TD3's N x N pairwise head distances).
+    An estimate that errs high on small parts and is exact for the buffer, which dominates every shipped config."""
+    name = algo["name"]
+    heads = int(algo.get("n_heads", 1) or 1)
+    hidden = [int(h) for h in algo["hidden"]]
+    batch, size = int(algo["batch_size"]), int(algo["buffer_size"])
+    masks = heads if name in ("multi_td3", "dbddpg") else 1
+    shared = int(algo.get("shared_layers", 0) or 0) if name in ("multi_td3", "dbddpg") else 0
+
+    def mlp(widths: list[int], copies: int, shared_layers: int = 0) -> int:
+        return sum((w_in * w_out + w_out) * (1 if i < shared_layers else copies) for i, (w_in, w_out) in enumerate(zip(widths, widths[1:])))
+
+    actor = mlp([obs_dim, *hidden, act_dim], heads if name in ("multi_td3", "dbddpg") else 1, shared)
+    members = {"dbddpg": heads, "ddpg": 1}.get(name, 2)
+    critic = mlp([obs_dim + act_dim, *hidden, 1], members)
+    act_heads = heads if name in ("multi_td3", "dbddpg") else 1
+    activations = 3 * batch * sum(hidden) * (act_heads + members) + (batch * heads * heads if name == "multi_td3" else 0)
+    return {"replay buffer": 4.0 * size * (2 * obs_dim + act_dim + 2 + masks), "networks": 4.0 * 5 * (actor + critic),
+            "one update's activations": 4.0 * activations}
+
+
+def _gb(n: float) -> str:
+    unit, scale = next(((u, f) for u, f in (("PB", 1e15), ("TB", 1e12), ("GB", 1e9)) if n >= f / 10), ("MB", 1e6))
+    return f"{n / scale:.3g} {unit}"
+
+
+def _number(v):
+    return int(v) if isinstance(v, float) and v.is_integer() else v
+
+
+def available_memory() -> float:
+    import psutil
+
+    return float(psutil.virtual_memory().available)
+
+
+def check_memory(algo: dict, obs_dim: int, act_dim: int, device: str = "cpu", copies: int = 1, option: str | None = None) -> None:
+    """Refuse, before any work, a trial (or `copies` trials at once, `option` naming what sets their number) that cannot
+    fit in this machine's free memory. The message names the key whose size asks for the most: the one that, set back to
+    the shipped TD3's size, frees the most. The replay buffer lives in host memory on every device; on a GPU the
+    networks and activations are measured against the GPU's free memory."""
+    if int(algo["batch_size"]) > int(algo["buffer_size"]):
+        raise ConfigError(f"algo.batch_size={_number(algo['batch_size'])}: larger than algo.buffer_size={_number(algo['buffer_size'])} (a batch is drawn from "
+                          "the replay buffer); allowed is algo.batch_size <= algo.buffer_size")
+    need = memory_need(algo, obs_dim, act_dim)
+    compute = need["networks"] + need["one update's activations"]
+    checks = [(need["replay buffer"] + (0.0 if device.startswith("cuda") else compute), available_memory, "free memory")]
+    if device.startswith("cuda"):
+        checks.append((compute, lambda: _gpu_free(device), "free GPU memory"))
+    for needed, free, where in checks:
+        if needed * copies <= (room := free()):
+            continue
+        parts = ", ".join(f"{k} {_gb(v)}" for k, v in need.items())
+        if option is not None and needed <= room:
+            raise ConfigError(f"{option}={copies}: {copies} trials at once need ~{_gb(needed * copies)} ({_gb(needed)} each: {parts}), more "
+                              f"than the {_gb(room)} of {where} here; allowed here is {option} <= {max(1, int(room // needed))}")
+        culprit = min((k for k in _REFERENCE if k in algo), key=lambda k: sum(memory_need({**algo, k: _REFERENCE[k]}, obs_dim, act_dim).values()))
+        allowed = f"lower algo.{culprit}"
+        if culprit == "buffer_size" and where == "free memory":
+            per = need["replay buffer"] / max(int(algo["buffer_size"]), 1)
+            allowed = f"allowed here is algo.buffer_size <= {max(0, int((room / copies - (needed - need['replay buffer'])) // per)):,}"
+        raise ConfigError(f"algo.{culprit}={_number(algo[culprit])}: a trial would need ~{_gb(needed * copies)} ({parts}), more than the "
+                          f"{_gb(room)} of {where} here; {allowed}")
+
+
+def _gpu_free(device: str) -> float:
+    import torch
+
+    return float(torch.cuda.mem_get_info(torch.device(device))[0])
 
 
 def to_container(cfg: DictConfig) -> dict:

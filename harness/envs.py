@@ -7,6 +7,7 @@ import difflib
 import functools
 import importlib
 import os
+import re
 import sys
 
 import gymnasium as gym
@@ -62,8 +63,9 @@ def check_env_id(env_id: str) -> None:
 
 
 @functools.cache
-def check_env_spaces(env_id: str) -> None:
-    """Fail before any work when `env_id` is not continuous control: every algorithm here needs flat, bounded Box spaces."""
+def check_env_spaces(env_id: str) -> tuple[int, int]:
+    """Fail before any work when `env_id` is not continuous control: every algorithm here needs flat, bounded Box spaces.
+    Returns (observation size, action size)."""
     env = make_env(env_id)
     obs, act = env.observation_space, env.action_space
     env.close()
@@ -73,13 +75,24 @@ def check_env_spaces(env_id: str) -> None:
         raise ConfigError(f"env={env_id!r}: its action bounds are not finite ({act}); allowed are bounded Box action spaces")
     if not isinstance(obs, gym.spaces.Box) or len(obs.shape) != 1:
         raise ConfigError(f"env={env_id!r}: its observation space is {obs}; allowed are envs with a flat Box observation space")
+    return int(obs.shape[0]), int(act.shape[0])
+
+
+def _install_hint(message: str) -> str:
+    """What to install, from a Gymnasium `DependencyNotInstalled` message (its last `pip install ...` command)."""
+    commands = re.findall(r"`(pip install [^`]+)`", message)
+    return commands[-1] if commands else "the package it names"
 
 
 def make_env(env_id: str) -> gym.Env:
     """A fresh environment (with Gymnasium's TimeLimit, so truncation is reported apart from termination)."""
     check_env_id(env_id)
     env_id = env_id.rpartition(":")[2] if ":" in env_id else env_id
-    with quiet_stdout():  # PyBullet connects (and prints) at the first reset; results use explicitly seeded resets only
-        env = gym.make(env_id)
-        env.reset(seed=0)
+    try:
+        with quiet_stdout():  # PyBullet connects (and prints) at the first reset; results use explicitly seeded resets only
+            env = gym.make(env_id)
+            env.reset(seed=0)
+    except gym.error.DependencyNotInstalled as e:  # e.g. BipedalWalker-v3 without Box2D
+        reason = str(e).strip().splitlines()[0].split(",")[0] if str(e).strip() else "a dependency is missing"
+        raise ConfigError(f"env={env_id!r}: {reason}; install it: {_install_hint(str(e))}") from None
     return env
