@@ -88,8 +88,9 @@ def cmd_profile(argv: list[str]) -> int:
     parser.add_argument("--actions", type=int, default=10000, help="timed greedy actions on random states (paper: 10,000)")
     parser.add_argument("overrides", nargs="*", help="key=value overrides, e.g. algo=multi_td3 algo.n_heads=5 env=halfcheetah")
     args = parser.parse_intermixed_args(argv)
-    if args.iterations < 1 or args.actions < 1:
-        raise ConfigError(f"--iterations={args.iterations} --actions={args.actions}: both must be whole numbers >= 1")
+    for option, value in (("--iterations", args.iterations), ("--actions", args.actions)):
+        if not 1 <= value <= 10_000_000:  # the paper's protocol is 10,000 of each
+            raise ConfigError(f"{option}={value}: allowed is a whole number from 1 to 10000000")
     from . import config
     from .profile import profile_config
 
@@ -156,10 +157,10 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:  # each running trial has checkpointed and recorded itself as interrupted
+    except KeyboardInterrupt as e:  # Ctrl-C or SIGTERM: each running trial has checkpointed and recorded itself as interrupted
         print("\ninterrupted: finished runs are kept and interrupted ones checkpointed; rerun the same command to resume",
               file=sys.stderr)
-        return 130
+        return 143 if type(e).__name__ == "Terminated" else 130  # 128 + the signal, as a shell reports it
 
 
 if __name__ == "__main__":
