@@ -132,6 +132,9 @@ def cases(n_values: list[int], precisions: list[str]) -> list[tuple[str, list[st
     return out
 
 
+BOUNDS = {"iterations": 1_000_000, "actions": 1_000_000, "repeats": 100, "threads": 1024}  # a typo is refused, not run for days
+
+
 def run_bench(args) -> int:
     from . import config as harness_config
     from . import provenance
@@ -140,9 +143,10 @@ def run_bench(args) -> int:
 
     if args.ops < 0:
         raise ConfigError(f"--ops={args.ops}: allowed is a whole number >= 0 (0 = no operator profile)")
-    for key in ("iterations", "actions", "repeats", "threads"):
-        if getattr(args, key) < 1:
-            raise ConfigError(f"--{key}={getattr(args, key)}: allowed is a whole number >= 1")
+    for key, high in BOUNDS.items():
+        if not 1 <= getattr(args, key) <= high:
+            raise ConfigError(f"--{key}={getattr(args, key)}: allowed is a whole number from 1 to {high}")
+    harness_config.check_device(args.device)  # before any timing: no GPU, or a CUDA index this machine lacks
     try:
         n_values = sorted({int(v) for v in args.n.split(",")})
     except ValueError:

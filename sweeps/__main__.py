@@ -53,6 +53,31 @@ def parse(argv: list[str]) -> argparse.Namespace:
     return p.parse_intermixed_args(argv)
 
 
+BOUNDS = {"trials": 10_000, "seeds": 1000, "workers": 1024, "heartbeat": 3600}  # far beyond any budget: a typo is refused at once
+
+
+def owned_keys(space) -> dict[str, tuple[str, str | None]]:
+    """Keys the sweep sets itself for every run: an override of one would silently replace the swept value (every grid
+    point trained with N = 3, reported as N = 1, 2, ...) or what the report says the sweep holds fixed."""
+    owned: dict[str, tuple[str, str | None]] = {
+        "seed": ("set per run by the sweep (use --seeds N)", None),
+        "run_dir": ("set per run by the sweep, under --studies (use --studies DIR)", None),
+        "budget": ("set by the sweep (use --budget NAME)", None),
+        "budget.": ("part of the budget, which the sweep sets (use --budget NAME)", None),
+        "env": ("set by the sweep (use --env NAME)", None),
+        "env.": ("set by the sweep (use --env NAME)", None),
+        "progress": ("set per run by the sweep (runs train without a progress bar)", "false"),
+        "threads": ("set per run by the sweep (one torch thread per run; --workers sets how many run at once)", "1"),
+    }
+    what = "--beta-range LOW HIGH sets its range" if space.name == "beta" else "--trials picks how many of the grid's points"
+    owned[f"algo.{space.param}"] = (f"swept by `sweeps {space.name}` ({what})", None)
+    from harness.config import override_key
+
+    for o in space.base:
+        owned.setdefault(override_key(o), (f"fixed by `sweeps {space.name}` ({space.title}: {o})", None))
+    return owned
+
+
 def settings_from(args: argparse.Namespace):
     """Every input checked, nothing touched: the sweep's settings."""
     from omegaconf import OmegaConf
@@ -69,10 +94,11 @@ def settings_from(args: argparse.Namespace):
     plan = OmegaConf.load(harness_config.CONF_DIR / "budget" / f"{args.budget}.yaml").get("sweep")
     if plan is None:
         raise ConfigError(f"--budget={args.budget!r}: this budget has no `sweep` block")
-    for key in ("trials", "seeds", "workers", "heartbeat"):
+    for key, high in BOUNDS.items():
         value = getattr(args, key)
-        if value is not None and value < 1:
-            raise ConfigError(f"--{key}={value}: allowed is a whole number >= 1")
+        if value is not None and not 1 <= value <= high:
+            raise ConfigError(f"--{key}={value}: allowed is a whole number from 1 to {high}")
+    harness_config.refuse_owned(args.overrides, owned_keys(space))
     trials = args.trials or int(plan.trials[args.sweep])
     if space.grid is not None and trials > len(space.grid):
         raise ConfigError(f"--trials={trials}: the {args.sweep} sweep is a grid of {len(space.grid)} points; allowed is 1..{len(space.grid)}")
@@ -88,7 +114,14 @@ def settings_from(args: argparse.Namespace):
     layout.check_out(Path(args.out), args.budget)
     layout.check_out(Path(args.studies), args.budget, "--studies")
     env = args.env or str(plan.env)
-    harness_config.load([*space.base, f"env={env}", f"budget={args.budget}", *args.overrides])  # checks env and overrides
+    if harness_config.unreadable_override(f"run_dir={Path(args.studies) / 'x'}"):
+        raise ConfigError(f"--studies={args.studies!r}: the runs' run_dir would hold a character Hydra's override grammar cannot read "
+                          "(e.g. a non-ASCII letter); choose a path of ASCII letters, digits and - _ . /")
+    cfg = harness_config.load([*space.base, f"env={env}", f"budget={args.budget}", *args.overrides])  # checks env and overrides
+    from harness.envs import check_env_spaces
+
+    harness_config.check_memory(harness_config.to_container(cfg)["algo"], *check_env_spaces(cfg.env.id), cfg.device,
+                                copies=args.workers, option="--workers")  # K workers train K runs at once
     name = args.study_name or f"{args.sweep}-{env}-{args.budget}"
     storage = args.storage or f"sqlite:///{Path(args.studies) / (name + '.db')}"
     return SweepSettings(sweep=args.sweep, budget=args.budget, env=env, trials=trials, seeds=args.seeds or int(plan.seeds),
@@ -102,10 +135,10 @@ def run(args: argparse.Namespace) -> int:
     from .study import check_storage_reachable, open_study, prepare_study, wait_for_stale, worker
 
     settings = settings_from(args)
-    check_storage_reachable(settings.storage)
+    check_storage_reachable(settings.storage, must_exist=args.report_only)
     t0 = time.perf_counter()
     if args.report_only:
-        study = open_study(settings, create=False)
+        study = open_study(settings, create=False)  # a missing study is one line (study.open_study), none is created
     else:
         from harness import layout
 

@@ -84,16 +84,33 @@ def make_storage(settings: SweepSettings):
         raise ConfigError(f"--storage={url!r}: cannot open it ({type(e).__name__}: {reason[:160]})") from None
 
 
-def check_storage_reachable(url: str) -> None:
-    """Before anything is created: a sqlite path must be writable, any other URL must connect."""
+SQLITE_MAGIC = b"SQLite format 3\x00"  # the first 16 bytes of every SQLite database file
+
+
+def check_storage_reachable(url: str, must_exist: bool = False) -> None:
+    """Before anything is created (folders, BUDGET stamps): a SQLite path must be a folder we can write in and, where the
+    file exists, an SQLite database; any other URL must connect. `must_exist` (--report-only): the SQLite file must be
+    there (opening a missing one would create an empty study database)."""
     if url.startswith("sqlite:///"):
         path = Path(url[len("sqlite:///"):])
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            raise ConfigError(f"--storage={url!r}: cannot create its folder {str(path.parent)!r} ({e.strerror})") from None
-        if not os.access(path.parent, os.W_OK):
-            raise ConfigError(f"--storage={url!r}: no write access to {str(path.parent)!r}")
+        if path.is_dir():
+            raise ConfigError(f"--storage={url!r}: {str(path)!r} is a folder, not a database file; name a .db file")
+        if path.exists():
+            try:
+                with open(path, "rb") as f:
+                    head = f.read(len(SQLITE_MAGIC))
+            except OSError as e:
+                raise ConfigError(f"--storage={url!r}: cannot read {str(path)!r} ({e.strerror})") from None
+            if head and head != SQLITE_MAGIC:
+                raise ConfigError(f"--storage={url!r}: {str(path)!r} is not an SQLite database; choose another --storage, or move the "
+                                  "file aside if it is yours")
+            return
+        if must_exist:
+            raise ConfigError(f"--storage={url!r}: no study database at {str(path)!r}; run the sweep first (without --report-only), "
+                              "or name its --storage or --studies")
+        parent = next((p for p in path.parents if p.exists()), Path("."))
+        if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+            raise ConfigError(f"--storage={url!r}: cannot create its folder {str(path.parent)!r} ({str(parent)!r} is not a writable folder)")
         return
     try:
         import sqlalchemy
@@ -142,11 +159,14 @@ def open_study(settings: SweepSettings, create: bool):
     sampler = optuna.samplers.TPESampler(seed=settings.sampler_seed, n_startup_trials=3)
     pruner = make_pruner(settings.pruner, settings)
     if create:
-        study = optuna.create_study(study_name=settings.study_name, storage=storage, sampler=sampler, pruner=pruner,
-                                    direction="maximize", load_if_exists=True)
-    else:
-        study = optuna.load_study(study_name=settings.study_name, storage=storage, sampler=sampler, pruner=pruner)
-    return study
+        return optuna.create_study(study_name=settings.study_name, storage=storage, sampler=sampler, pruner=pruner,
+                                   direction="maximize", load_if_exists=True)
+    try:
+        return optuna.load_study(study_name=settings.study_name, storage=storage, sampler=sampler, pruner=pruner)
+    except KeyError:  # optuna: "Record does not exist."
+        known = optuna.study.get_all_study_names(storage)
+        raise ConfigError(f"--study-name={settings.study_name!r}: no such study at {settings.storage}; "
+                          + (f"studies there: {', '.join(known)}" if known else "it holds none; run the sweep first (without --report-only)")) from None
 
 
 def prepare_study(settings: SweepSettings):
