@@ -1,0 +1,66 @@
+"""The long report's "when do the curves separate?": per-step statistics and the separation step, on synthetic curves whose
+answer is known by construction."""
+
+import numpy as np
+import pandas as pd
+import pytest
+import scipy.stats
+
+from harness.report import separation
+
+STEPS = list(range(0, 55_000, 5_000))
+
+
+def curves(gap_at, seeds=5, rng_seed=0):
+    """X and Y runs drawn from one distribution per step; at the steps in `gap_at`, X's runs are shifted up by 1,000
+    (every X run above every Y run: the exact 5 v 5 two-sided p is 2 / C(10, 5) = 0.0079)."""
+    rng = np.random.default_rng(rng_seed)
+    rows = []
+    for step in STEPS:
+        for variant in ("X", "Y"):
+            for seed in range(seeds):
+                r = float(rng.normal(100.0, 10.0)) + (1000.0 if variant == "X" and step in gap_at else 0.0)
+                rows.append({"env": "e", "variant": variant, "seed": seed, "step": step, "mean_return": r})
+    return pd.DataFrame(rows)
+
+
+def test_per_step_matches_scipy_and_the_pair_count():
+    c = curves(gap_at={30_000})
+    table = separation.per_step(c, "X", "Y", "e", reps=200)
+    assert list(table.step) == STEPS
+    for row in table.itertuples():
+        a = c[(c.variant == "X") & (c.step == row.step)].mean_return.to_numpy()
+        b = c[(c.variant == "Y") & (c.step == row.step)].mean_return.to_numpy()
+        assert row.p == pytest.approx(scipy.stats.mannwhitneyu(a, b, alternative="two-sided", method="exact").pvalue)
+        assert row.poi == pytest.approx(np.mean([[1.0 if u > v else 0.5 if u == v else 0.0 for v in b] for u in a]))
+        assert row.poi_low <= row.poi <= row.poi_high
+        assert row.iqm_x_low <= row.iqm_x <= row.iqm_x_high
+    gap = table.set_index("step").loc[30_000]
+    assert gap.p == pytest.approx(2 / 252) and gap.poi == 1.0
+
+
+def test_separated_from_is_the_start_of_the_last_unbroken_run_of_significant_steps():
+    # separated at 10k-20k, not at 25k, then again from 30k to the end: the answer is 30k, not 10k
+    c = curves(gap_at={10_000, 15_000, 20_000, *range(30_000, 55_000, 5_000)})
+    table = separation.per_step(c, "X", "Y", "e", reps=200)
+    assert separation.separated_from(table) == (30_000, "X higher")
+    assert separation.first_significant(table) == 10_000
+    # the same curves read the other way round: Y lower, the same step
+    assert separation.separated_from(separation.per_step(c, "Y", "X", "e", reps=200)) == (30_000, "Y higher")
+
+
+def test_not_separated_when_the_last_step_is_not_significant():
+    c = curves(gap_at={20_000, 25_000})
+    table = separation.per_step(c, "X", "Y", "e", reps=200)
+    assert separation.separated_from(table) == (None, None)
+    assert separation.first_significant(table) == 20_000
+
+
+def test_section_writes_one_figure_per_pair_and_names_a_pair_not_run(tmp_path):
+    c = curves(gap_at=set(range(40_000, 55_000, 5_000)))
+    lines = separation.section(c, [("(1) X beats Y", "X", "Y"), ("(2) Z beats Y", "Z", "Y")], ["e"], tmp_path, "fig2")
+    text = "\n".join(lines)
+    assert "**separated from step 40,000 on (X higher)**" in text
+    assert "(2) Z beats Y: not run" in text
+    figs = list((tmp_path / "figures").glob("fig2_separation_e_*.png"))
+    assert len(figs) == 1 and figs[0].stat().st_size > 1000
