@@ -15,10 +15,14 @@ from ..io import atomic_write  # noqa: E402
 from .stats import bootstrap_ci  # noqa: E402
 
 
-def _save(fig, path: Path) -> Path:
+def save(fig, path: Path) -> Path:
+    """Write `fig` as a PNG atomically (a reader never sees half a figure) and close it."""
     atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight"))
     plt.close(fig)
     return path
+
+
+_save = save
 
 
 def curves(df: pd.DataFrame, envs: list[str], path: Path, title: str, references: dict | None = None) -> Path:
