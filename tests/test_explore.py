@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+import yaml
 
 from harness import config as harness_config
 from harness.__main__ import main
@@ -194,6 +195,7 @@ def _synthetic(tmp_path, outcome):
         counts = np.zeros((50, 50), np.int64)
         counts[10 + s.seed, 25] = 300
         np.savez_compressed(s.run_dir / "visits.npz", counts=counts, x_edges=np.linspace(-1.2, 0.6, 51), y_edges=np.linspace(-0.07, 0.07, 51))
+        (s.run_dir / "config.yaml").write_text(yaml.safe_dump(s.config))
         (s.run_dir / "meta.json").write_text(json.dumps({"status": "finished", "wall_time_s": 1.0, "commit": "abc",
                                                          "first_success_step": first, "train_successes": 0 if first is None else 1}))
     return specs

@@ -6,7 +6,6 @@ so a report can be regenerated at any time with `python -m harness reproduce <ta
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -16,25 +15,35 @@ from algorithms import RECONSTRUCTION_NOTE
 
 from ..io import atomic_write_text
 from ..runner import TrialSpec, load_experiment
-from ..train import finished_files_problem
 from .stats import bootstrap_ci, iqm
 
 LAST_K = 5  # Fig. 3 metric: mean of the last five evaluations
 
 
+NOT_COUNTED = ("not counted", "altered")  # trial statuses of runs that say finished but are not counted (see harness.records)
+
+
 def load_trials(specs: list[TrialSpec]) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """(curves: one row per evaluation, trials: one row per trial with status, final return, provenance)."""
+    """(curves: one row per evaluation, trials: one row per trial with status, final return, provenance). Each run is read
+    once (`harness.records.load_record`, checked against its trial's config) and kept in the `record` column; a run that says
+    finished but fails a check has status `not counted` (`altered`: a file differs from its manifest) and its problem as
+    `error`, so it is listed, never counted. `algo`, `n_heads` and `beta` come from a counted run's config.yaml (the
+    trial's config for any other): reports read N and beta there, not from the variant's label."""
+    from ..records import ALTERED, derived, load_record
+
     curves, trials = [], []
     for s in specs:
-        meta_path, eval_path = s.run_dir / "meta.json", s.run_dir / "evaluations.csv"
-        meta = json.loads(meta_path.read_text()) if meta_path.exists() else {"status": "missing"}
-        if meta.get("status") == "finished" and finished_files_problem(s.run_dir, int(s.config["total_steps"])):
-            meta = {**meta, "status": "missing", "error": "finished, but " + finished_files_problem(s.run_dir, int(s.config["total_steps"]))}
-        ev = pd.read_csv(eval_path) if eval_path.exists() and meta.get("status") == "finished" else None
-        row = {"experiment": s.experiment, "env": s.env, "variant": s.variant, "seed": s.seed, "status": meta.get("status"),
-               "error": meta.get("error"), "wall_time_s": meta.get("wall_time_s", np.nan), "commit": meta.get("commit"),
+        rec = load_record(s.run_dir, s.config)
+        meta = rec.meta or {}
+        status = rec.status if not rec.flagged else ALTERED if rec.status == ALTERED else NOT_COUNTED[0]
+        error = rec.problem if rec.flagged or rec.meta is None and rec.problems else meta.get("error")
+        fields = derived(rec.config if rec.counted else s.config)  # a run not counted: the trial's planned values
+        row = {"experiment": s.experiment, "env": s.env, "variant": s.variant, "seed": s.seed, "status": status,
+               "error": error, "wall_time_s": meta.get("wall_time_s", np.nan), "commit": meta.get("commit"),
                "diverged": meta.get("diverged"), "copied_from": meta.get("copied_from"),
-               "final_return": np.nan, "last5_return": np.nan, "run_dir": str(s.run_dir)}
+               "final_return": np.nan, "last5_return": np.nan, "run_dir": str(s.run_dir),
+               "algo": fields["algo"], "n_heads": fields["n_heads"], "beta": fields["beta"], "record": rec}
+        ev = rec.evaluations if status == "finished" else None
         if ev is not None and len(ev):
             row["final_return"] = float(ev["mean_return"].iloc[-1])
             row["last5_return"] = float(ev["mean_return"].iloc[-LAST_K:].mean())
@@ -94,7 +103,9 @@ def provenance_block(title: str, budget: str, trials: pd.DataFrame | None, run_i
              f"**Budget: `{budget}`.** " + (BUDGET_NOTE.get(budget, "") if budget_note is None else budget_note), ""]
     if trials is not None and len(trials):
         n_fin, n_fail = int((trials.status == "finished").sum()), int((trials.status == "failed").sum())
-        lines.append(f"- {unit}: {len(trials)} ({n_fin} finished, {n_fail} failed, {len(trials) - n_fin - n_fail} missing)")
+        n_out = int(trials.status.isin(NOT_COUNTED).sum())  # say finished, fail a check: listed under "Runs not counted"
+        lines.append(f"- {unit}: {len(trials)} ({n_fin} finished, {n_fail} failed, {len(trials) - n_fin - n_fail - n_out} missing"
+                     + (f", {n_out} not counted: see \"Runs not counted\"" if n_out else "") + ")")
         copied = trials.copied_from.notna() if "copied_from" in trials else pd.Series(False, index=trials.index)
         note = (f"; {int(copied.sum())} finished trials are copies of an identical run (same config and seed, `copied_from` in"
                 " their meta.json), trained once and not counted again") if copied.any() else ""
@@ -137,13 +148,23 @@ def summary_table(summary: pd.DataFrame, value_name: str) -> str:
 
 
 def failures_section(trials: pd.DataFrame) -> str:
-    bad = trials[trials.status != "finished"]
-    if bad.empty:
-        return ""
-    lines = ["## Failed or missing trials", "", "| trial | status | error |", "|---|---|---|"]
-    for r in bad.itertuples():
-        lines.append(f"| `{r.run_dir}` | {r.status} | {str(r.error or '').replace('|', '/')[:200]} |")
-    return "\n".join(lines) + "\n"
+    """The trials not counted: failed or missing ones, then (their own section) runs that say finished but fail a check of
+    `harness.records`, each with its one-line problem."""
+    flagged = trials.status.isin(NOT_COUNTED)
+    bad, out = trials[(trials.status != "finished") & ~flagged], trials[flagged]
+    lines = []
+    if not bad.empty:
+        lines += ["## Failed or missing trials", "", "| trial | status | error |", "|---|---|---|"]
+        for r in bad.itertuples():
+            lines.append(f"| `{r.run_dir}` | {r.status} | {str(r.error or '').replace('|', '/')[:200]} |")
+    if not out.empty:
+        lines += ["" if lines else None, "## Runs not counted", "",
+                  "These runs say they finished, but a file does not hold what a finished run of this trial writes (or no longer "
+                  "matches the sha256 its run recorded): no number above comes from them.", "",
+                  "| trial | status | problem |", "|---|---|---|"]
+        for r in out.itertuples():
+            lines.append(f"| `{r.run_dir}` | {r.status} | {str(r.error or '').replace('|', '/')[:300]} |")
+    return "\n".join(x for x in lines if x is not None) + "\n" if lines else ""
 
 
 # --- claims -------------------------------------------------------------------------------------------
@@ -180,11 +201,11 @@ def fig2_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dict) 
     fig = figures.curves(curves, envs, out / "figures" / "fig2.png",
                          "Fig. 2: evaluation return (mean, 95% bootstrap CI; dashed: best trial; dotted: RL Zoo at 1M steps)", refs)
     cfg0 = specs[0].config if specs else {}
-    extra = [f"- DBDDPG: {RECONSTRUCTION_NOTE}"] + _dbddpg_rules(specs)
+    extra = [f"- DBDDPG: {RECONSTRUCTION_NOTE}"] + _dbddpg_rules(trials)
     if cfg0:
         extra.append(f"- per trial: {cfg0['total_steps']:,} steps ({cfg0['start_steps']:,} random warm-up), evaluation every "
                      f"{cfg0['eval_every']:,} steps over {cfg0['eval_episodes']} seeded greedy episodes, precision {cfg0['precision']}")
-    extra += _outside_notes(specs)
+    extra += _outside_notes(trials)
     parts = [provenance_block("Fig. 2: return over training (DDPG, TD3, DBDDPG, Multi-TD3)", budget, trials, run_info, extra,
                               targets=("fig2", "all")),
              "Solid lines: mean over trials with a 95% bootstrap CI band (the honest view). Dashed lines: the best trial, "
@@ -206,22 +227,20 @@ def fig2_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dict) 
     return _write(out / "fig2.md", parts)
 
 
-def _dbddpg_rules(specs: list[TrialSpec]) -> list[str]:
-    """Which confidence rule the DBDDPG runs on disk used (runs made before the rule was a config key used `absolute`)."""
-    from ..train import read_config
-
+def _dbddpg_rules(trials: pd.DataFrame) -> list[str]:
+    """Which confidence rule the DBDDPG runs on disk used (runs made before the rule was a config key used `absolute`):
+    read from each run's config.yaml, as `load_trials` read it."""
     rules = {}
-    for s in specs:
-        if s.config["algo"]["name"] == "dbddpg":
-            stored = read_config(s.run_dir)
-            if stored is None:
-                continue
-            rules.setdefault(stored["algo"].get("confidence_rule", "absolute (the earlier rule, softmax(-e / T))"), []).append(s.trial_id)
+    for r in trials.itertuples():
+        stored = r.record.config
+        if stored is None or r.algo != "dbddpg":
+            continue
+        rules.setdefault(stored["algo"].get("confidence_rule", "absolute (the earlier rule, softmax(-e / T))"), []).append(r.run_dir)
     return [f"- DBDDPG runs here use confidence_rule={rule} ({len(ids)} runs)" for rule, ids in rules.items()]
 
 
-def _outside_notes(specs: list[TrialSpec]) -> list[str]:
-    if any(s.config["algo"]["name"] == "sb3_td3" for s in specs):
+def _outside_notes(trials: pd.DataFrame) -> list[str]:
+    if "algo" in trials and (trials.algo == "sb3_td3").any():
         return ["- SB3 TD3: Stable-Baselines3's TD3 with our set B where SB3 allows (harness/conf/algo/sb3_td3.yaml), at the same "
                 "steps, seeds and evaluation protocol: an outside reference for our TD3 (a lockstep test shows the two updates agree "
                 "to float32 rounding from the same weights and batches, so a difference in the curves lies in the loop, not the update)"]
@@ -346,7 +365,7 @@ def fig3_report(specs_n: list[TrialSpec], specs_beta: list[TrialSpec], budget: s
 
     parts = []
     curves_n, trials_n = load_trials(specs_n)
-    _, trials_b = load_trials(specs_beta)
+    curves_b, trials_b = load_trials(specs_beta)
     all_trials = pd.concat([trials_n, trials_b], ignore_index=True)
     envs_here = ", ".join(dict.fromkeys(s.env for s in [*specs_n, *specs_beta]))  # the paper's Fig. 3 is on Ant; a budget picks
     parts.append(provenance_block(f"Fig. 3: degree of bootstrapping N and potential penalty beta ({envs_here})", budget, all_trials, run_info,
@@ -359,8 +378,7 @@ def fig3_report(specs_n: list[TrialSpec], specs_beta: list[TrialSpec], budget: s
                   f"![Fig. 3 left]({fig.relative_to(out)})", "",
                   summary_table(summarise(trials_n, "last5_return"), f"return (mean of the last {LAST_K} evaluations)"), ""]
     if specs_beta:
-        exp = load_experiment("fig3_beta", budget)
-        betas = {f"beta={b:g}": float(b) for b in exp.beta_grid}
+        betas = _by_variant(trials_b, "beta")
         summary_b = summarise(trials_b, "last5_return")
         summary_b["beta"] = summary_b.variant.map(betas)
         summary_b = summary_b.sort_values("beta")
@@ -376,14 +394,13 @@ def fig3_report(specs_n: list[TrialSpec], specs_beta: list[TrialSpec], budget: s
             best = summary_b.loc[summary_b["mean"].idxmax()]
             parts += ["", f"Highest mean here: beta = {best.beta:g} ({_fmt(best['mean'])}). " + BUDGET_NOTE.get(budget, "")]
         parts.append("")
-    parts += _fig3_claims(specs_n, specs_beta, budget)
+    parts += _fig3_claims((curves_n, trials_n), (curves_b, trials_b) if specs_beta else None, budget)
     parts.append(failures_section(all_trials))
     return _write(out / "fig3.md", parts)
 
 
-def _raw_scores(specs: list[TrialSpec]) -> pd.DataFrame:
-    """Fig. 3's metric per run (mean of the last LAST_K evaluations), as evidence.run_scores' frame."""
-    curves, trials = load_trials(specs)
+def _raw_scores(curves: pd.DataFrame, trials: pd.DataFrame) -> pd.DataFrame:
+    """Fig. 3's metric per run (mean of the last LAST_K evaluations), as evidence.run_scores' frame (`load_trials`' frames)."""
     scores = []
     for r in trials[trials.status == "finished"].itertuples():
         c = curves[(curves.env == r.env) & (curves.variant == r.variant) & (curves.seed == r.seed)]
@@ -392,15 +409,26 @@ def _raw_scores(specs: list[TrialSpec]) -> pd.DataFrame:
     return pd.DataFrame(scores, columns=["env", "variant", "seed", "score", "norm"])
 
 
-def _fig3_claims(specs_n: list[TrialSpec], specs_beta: list[TrialSpec], budget: str) -> list[str]:
-    """Claims (4) and (5), by the rule of harness/report/evidence.py (P(X > Y) on the Fig. 3 metric, one env)."""
+def _by_variant(trials: pd.DataFrame, key: str) -> dict[str, float]:
+    """variant -> its `key` (n_heads or beta) as `load_trials` read it from the runs' config.yaml, in the variants' order
+    (variants whose config has no such value are left out)."""
+    if not len(trials):
+        return {}
+    return {v: g[key].iloc[0] for v, g in trials.dropna(subset=[key]).groupby("variant", sort=False)}
+
+
+def _fig3_claims(n_frames: tuple[pd.DataFrame, pd.DataFrame], beta_frames: tuple[pd.DataFrame, pd.DataFrame] | None, budget: str) -> list[str]:
+    """Claims (4) and (5), by the rule of harness/report/evidence.py (P(X > Y) on the Fig. 3 metric, one env), from
+    `load_trials`' (curves, trials) of each panel; N and beta as the runs' configs give them."""
     from . import evidence
 
     lines = ["## Claims check", "", "By the rule of `harness/report/evidence.py`: P(X > Y) on the Fig. 3 metric with its 95% "
              "bootstrap CI; supported above 0.5, contradicted below, undecided otherwise.", ""]
-    ns = {int(v.split("N=")[1].rstrip(")")): v for v in dict.fromkeys(s.variant for s in specs_n) if v.startswith("Multi-TD3 (N=")}
+    trials_n = n_frames[1]
+    multi = trials_n[trials_n.algo == "multi_td3"] if len(trials_n) else trials_n
+    ns = {int(n): v for v, n in _by_variant(multi, "n_heads").items()}
     if len(ns) >= 2:
-        sc = _raw_scores(specs_n)
+        sc = _raw_scores(*n_frames)
         lo_n, hi_n = min(ns), max(ns)
         iv = evidence.poi(sc, ns[hi_n], ns[lo_n], evidence.envs_of(sc, ns[hi_n], ns[lo_n])) if len(sc) else None
         iqms = ", ".join(f"N={n}: {_fmt(iqm(sc[sc.variant == v].score))}" for n, v in sorted(ns.items())) if len(sc) else "n/a"
@@ -408,11 +436,10 @@ def _fig3_claims(specs_n: list[TrialSpec], specs_beta: list[TrialSpec], budget: 
                      f"IQM of the metric by N: {iqms}")
     else:
         lines.append("- (4) return grows with N: undecided (fewer than two N at this budget)")
-    if specs_beta:
-        exp = load_experiment("fig3_beta", budget)
-        betas = {f"beta={b:g}": float(b) for b in exp.beta_grid}
-        sc = _raw_scores(specs_beta)
-        have = [v for v in betas if len(sc) and ((sc.variant == v).sum() >= 2)]
+    if beta_frames is not None:
+        betas = _by_variant(beta_frames[1], "beta")
+        sc = _raw_scores(*beta_frames)
+        have = [v for v in sorted(betas, key=betas.get) if len(sc) and ((sc.variant == v).sum() >= 2)]  # the grid's ends: the extreme betas
         if len(have) >= 3:
             by_iqm = {v: iqm(sc[sc.variant == v].score) for v in have}
             best = max(by_iqm, key=by_iqm.get)

@@ -20,7 +20,6 @@ Definitions used below:
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -93,17 +92,17 @@ def km_median(times: list[float], observed: list[bool]) -> float | None:
 
 # --- reading the runs ---------------------------------------------------------------------------------
 def load_explore(specs: list[TrialSpec]) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """(curves, trials): `report.load_trials` plus, per trial, the final success rate, its episodes, first_success_step."""
+    """(curves, trials): `report.load_trials` plus, per trial, the final success rate, its episodes, first_success_step,
+    from the run's record (read once by `load_trials`)."""
     curves, trials = load_trials(specs)
     extra = []
     for s, row in zip(specs, trials.itertuples()):
         rec = {"final_success": np.nan, "eval_episodes": int(s.config["eval_episodes"]), "total_steps": int(s.config["total_steps"]),
                "first_success_step": np.nan, "reached_in_training": False, "training_known": False, "train_successes": np.nan}
         if row.status == "finished":
-            ev = pd.read_csv(s.run_dir / "evaluations.csv")
+            ev, meta = row.record.evaluations, row.record.meta
             if "success_rate" in ev and len(ev):
                 rec["final_success"] = float(ev["success_rate"].iloc[-1])
-            meta = json.loads((s.run_dir / "meta.json").read_text())
             first = meta.get("first_success_step")
             rec["training_known"] = "first_success_step" in meta  # absent (a run from before the field): unknown, not censored
             rec["reached_in_training"] = first is not None
@@ -143,14 +142,13 @@ def load_visits(trials: pd.DataFrame, variants: list[str]) -> dict[str, dict]:
     out = {}
     for variant in variants:
         total, edges, n = None, None, 0
-        for run_dir in trials[(trials.variant == variant) & (trials.status == "finished")].run_dir:
-            path = Path(run_dir) / "visits.npz"
-            if not path.exists():
+        for r in trials[(trials.variant == variant) & (trials.status == "finished")].itertuples():
+            z = r.record.visits
+            if z is None:
                 continue
-            with np.load(path) as z:
-                counts, these = z["counts"], (z["x_edges"], z["y_edges"])
+            counts, these = z["counts"], (z["x_edges"], z["y_edges"])
             if edges is not None and not all(np.array_equal(a, b) for a, b in zip(edges, these)):
-                raise ValueError(f"{path}: other bins than the variant's other seeds")
+                raise ValueError(f"{Path(r.run_dir) / 'visits.npz'}: other bins than the variant's other seeds")
             total, edges, n = (counts if total is None else total + counts), these, n + 1
         if total is not None:
             out[variant] = {"counts": total, "x_edges": edges[0], "y_edges": edges[1], "seeds": n}
@@ -161,11 +159,8 @@ def load_head_spread(trials: pd.DataFrame) -> pd.DataFrame:
     """Rows (variant, seed, step, head_spread) from the metrics.csv of every finished trial that logs it."""
     frames = []
     for r in trials[trials.status == "finished"].itertuples():
-        path = Path(r.run_dir) / "metrics.csv"
-        if not path.exists():
-            continue
-        m = pd.read_csv(path)
-        if "head_spread" in m:
+        m = r.record.metrics
+        if m is not None and "head_spread" in m:
             m = m[["step", "head_spread"]].dropna()
             frames.append(m.assign(variant=r.variant, seed=r.seed))
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=["step", "head_spread", "variant", "seed"])
@@ -178,11 +173,10 @@ def exploration_per_run(trials: pd.DataFrame, spread: pd.DataFrame | None = None
     spread = (load_head_spread(trials) if spread is None else spread).groupby(["variant", "seed"]).head_spread.mean()
     rows = []
     for r in trials[trials.status == "finished"].itertuples():
-        path = Path(r.run_dir) / "visits.npz"
-        if not path.exists():
+        z = r.record.visits
+        if z is None:
             continue
-        with np.load(path) as z:
-            counts, x_edges = z["counts"], z["x_edges"]
+        counts, x_edges = z["counts"], z["x_edges"]
         cols = np.nonzero(counts.sum(1))[0]  # counts[position bin, velocity bin]
         rows.append({"env": r.env, "variant": r.variant, "seed": r.seed, "coverage": float((counts > 0).mean()),
                      "farthest": float(x_edges[cols.max() + 1]) if len(cols) else float("nan"),

@@ -1,0 +1,254 @@
+"""A run directory read once and checked: `RunRecord`, the only thing a report counts.
+
+`load_record(run_dir, expected_config)` reads config.yaml, meta.json, evaluations.csv, metrics.csv and visits.npz
+(names and identity from `harness.rundir`) and checks them strictly; whatever does not hold is a one-line problem that
+names the file. A run is *counted* as a finished run of the experiment only when its meta.json says `finished` and it has
+no problem:
+
+  meta.json        parses to a mapping; its status is read by `rundir.effective_status` (a `running` run whose process
+                   is dead is `interrupted`); its manifest, when it has one, matches every file (else the run is `altered`)
+  config.yaml      parses to a mapping; with `expected_config` (the trial the report plans), its comparable config is
+                   the same (a hand-edited config.yaml is another run, not this trial's)
+  evaluations.csv  exactly EVAL_COLUMNS (+ success_rate where the config says env.success), whole lines (every row has
+                   every field, the file ends with a newline), finite values, steps from 0, strictly increasing, and for a
+                   finished run reaching total_steps
+  metrics.csv      there for a finished run, and whole lines (its values may be empty or nan: a metric not logged yet)
+  visits.npz       where present, readable with its counts and edges
+
+Nothing here imports torch or gymnasium: a report is rendered from records alone.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import yaml
+
+from .rundir import CONFIG, EVAL_COLUMNS, EVALUATIONS, META, METRICS, VISITS, comparable_config, effective_status, verify_manifest
+
+SUCCESS_COLUMN = "success_rate"  # evaluations.csv of an env whose config says env.success (harness.train writes it)
+ALTERED = "altered"  # the status of a finished run whose files no longer match its manifest
+UNREADABLE = "unreadable"  # the status of a run whose meta.json cannot be read
+MISSING = "missing"  # no meta.json: the run has not started
+
+
+@dataclass
+class RunRecord:
+    """One run directory as read from disk. `status`: meta.json's status read honestly (`rundir.effective_status`),
+    `altered` when a file does not match the manifest, `unreadable` for a meta.json that does not parse, `missing`
+    without one. `problems`: one line each, naming the file. The derived fields come from the stored config.yaml (None
+    without one): reports read N and beta here, never from a variant's display label."""
+
+    run_dir: Path
+    config: dict | None
+    meta: dict | None
+    status: str
+    evaluations: pd.DataFrame | None
+    metrics: pd.DataFrame | None
+    visits: dict | None = None  # {"counts", "x_edges", "y_edges"} from visits.npz
+    problems: list[str] = field(default_factory=list)
+    algo: str | None = None
+    n_heads: int | None = None  # N (Multi-TD3), K (DBDDPG); 1 for a one-actor algorithm
+    beta: float | None = None  # Multi-TD3's potential penalty weight; None where the algorithm has none
+    env_id: str | None = None
+    seed: int | None = None
+    total_steps: int | None = None
+
+    @property
+    def counted(self) -> bool:
+        """A finished run of the experiment: meta.json says finished, and every check above holds."""
+        return self.status == "finished" and not self.problems
+
+    @property
+    def flagged(self) -> bool:
+        """Says (or said) finished, but is not counted: altered, or a problem in its files."""
+        return self.status == ALTERED or (self.status == "finished" and bool(self.problems))
+
+    @property
+    def problem(self) -> str:
+        """Every problem on one line."""
+        return "; ".join(self.problems)
+
+
+def derived(cfg: Mapping | None) -> dict:
+    """The record's derived fields from a config: algo, n_heads, beta, env_id, seed, total_steps (None where absent)."""
+    cfg = cfg if isinstance(cfg, Mapping) else {}
+    algo = cfg.get("algo") if isinstance(cfg.get("algo"), Mapping) else {}
+    env = cfg.get("env") if isinstance(cfg.get("env"), Mapping) else {}
+    name = algo.get("name")
+
+    def number(value, kind):
+        try:
+            return kind(value) if value is not None else None
+        except (TypeError, ValueError):
+            return None
+
+    return {"algo": name, "n_heads": number(algo.get("n_heads", 1 if name else None), int), "beta": number(algo.get("beta"), float),
+            "env_id": env.get("id"), "seed": number(cfg.get("seed"), int), "total_steps": number(cfg.get("total_steps"), int)}
+
+
+def _one_line(e: Exception) -> str:
+    text = str(e).strip().splitlines()
+    return f"{type(e).__name__}: {text[0][:80]}" if text else type(e).__name__
+
+
+def _read_mapping(path: Path, parse, problems: list[str]) -> dict | None:
+    """A mapping from `path`; None and a problem if it does not parse to one, None alone if there is no file."""
+    try:
+        value = parse(path.read_text())
+    except (FileNotFoundError, NotADirectoryError):
+        return None
+    except (OSError, UnicodeDecodeError, ValueError, yaml.YAMLError) as e:
+        problems.append(f"{path.name}: unreadable ({_one_line(e)}; cut or edited?)")
+        return None
+    if not isinstance(value, dict):
+        problems.append(f"{path.name}: not a run's {path.name} (holds a {type(value).__name__})")
+        return None
+    return value
+
+
+def _whole_lines(path: Path, problems: list[str]) -> str | None:
+    """The text of a CSV whose every line is whole: it ends with a newline and every row has the header's number of fields."""
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        problems.append(f"{path.name}: unreadable ({_one_line(e)})")
+        return None
+    if not text:
+        problems.append(f"{path.name}: empty")
+        return None
+    if not text.endswith("\n"):
+        problems.append(f"{path.name}: does not end with a newline (cut mid-line?)")
+        return None
+    rows = list(csv.reader(io.StringIO(text)))
+    width = len(rows[0])
+    for i, row in enumerate(rows[1:], start=2):
+        if len(row) != width:
+            problems.append(f"{path.name}: line {i} has {len(row)} field(s), the header {width} (a row cut or edited?)")
+            return None
+    return text
+
+
+def _diff_keys(a: Mapping, b: Mapping, prefix: str = "") -> list[str]:
+    """Dotted keys where two nested mappings differ."""
+    out = []
+    for k in sorted(set(a) | set(b), key=str):
+        x, y = a.get(k), b.get(k)
+        if isinstance(x, Mapping) and isinstance(y, Mapping):
+            out += _diff_keys(x, y, f"{prefix}{k}.")
+        elif x != y:
+            out.append(f"{prefix}{k}")
+    return out
+
+
+def _lookup(cfg: Mapping, dotted: str):
+    for part in dotted.split("."):
+        cfg = cfg.get(part) if isinstance(cfg, Mapping) else None
+    return cfg
+
+
+def _check_config(config: dict, expected: Mapping, problems: list[str]) -> None:
+    mine, theirs = comparable_config(config), comparable_config(expected)
+    if mine != theirs:
+        keys = _diff_keys(mine, theirs)
+        shown = ", ".join(f"{k}={_lookup(mine, k)!r} (the trial's: {_lookup(theirs, k)!r})" for k in keys[:3])
+        more = f" and {len(keys) - 3} more" if len(keys) > 3 else ""
+        problems.append(f"{CONFIG}: another config than the trial's: {shown}{more} (edited, or another run?)")
+
+
+def _read_evaluations(path: Path, config: Mapping | None, finished: bool, problems: list[str]) -> pd.DataFrame | None:
+    if not path.exists():
+        if finished:
+            problems.append(f"{EVALUATIONS}: missing")
+        return None
+    text = _whole_lines(path, problems)
+    if text is None:
+        return None
+    ev = pd.read_csv(io.StringIO(text))
+    expected = [*EVAL_COLUMNS, *([SUCCESS_COLUMN] if config is not None and (config.get("env") or {}).get("success") else [])]
+    if list(ev.columns) != expected:
+        problems.append(f"{EVALUATIONS}: columns {','.join(map(str, ev.columns))}, expected {','.join(expected)}")
+        return None
+    if not len(ev):
+        problems.append(f"{EVALUATIONS}: no evaluations")
+        return None
+    values = ev.apply(pd.to_numeric, errors="coerce").to_numpy(float)
+    bad = ~np.isfinite(values)
+    if bad.any():
+        row, col = map(int, np.argwhere(bad)[0])
+        problems.append(f"{EVALUATIONS}: {ev.columns[col]} is {ev.iloc[row, col]!r} on line {row + 2} "
+                        f"({int(bad.any(axis=1).sum())} row(s) not finite)")
+        return None
+    steps = values[:, 0]
+    if not (steps == np.round(steps)).all() or steps[0] != 0 or (np.diff(steps) <= 0).any():
+        problems.append(f"{EVALUATIONS}: steps {', '.join(f'{s:g}' for s in steps[:6])}{' ...' if len(steps) > 6 else ''}: "
+                        "expected whole numbers from 0, strictly increasing")
+        return None
+    total = derived(config)["total_steps"]
+    if finished and total is not None and int(steps[-1]) != total:
+        problems.append(f"{EVALUATIONS}: ends at step {int(steps[-1])}, not at total_steps={total}")
+        return None
+    if SUCCESS_COLUMN in ev and not ev[SUCCESS_COLUMN].between(0, 1).all():
+        problems.append(f"{EVALUATIONS}: {SUCCESS_COLUMN} outside [0, 1]")
+        return None
+    return ev
+
+
+def _read_metrics(path: Path, finished: bool, problems: list[str]) -> pd.DataFrame | None:
+    if not path.exists():
+        if finished:
+            problems.append(f"{METRICS}: missing")
+        return None
+    text = _whole_lines(path, problems)
+    return None if text is None else pd.read_csv(io.StringIO(text))
+
+
+def _read_visits(path: Path, problems: list[str]) -> dict | None:
+    if not path.exists():
+        return None
+    try:
+        with np.load(path) as z:
+            visits = {k: z[k] for k in ("counts", "x_edges", "y_edges")}
+    except (OSError, ValueError, KeyError, EOFError) as e:
+        problems.append(f"{VISITS}: unreadable ({_one_line(e)})")
+        return None
+    return visits
+
+
+def load_record(run_dir: Path | str, expected_config: Mapping | None = None) -> RunRecord:
+    """The run in `run_dir`, read once and checked (see the module's docstring). `expected_config`: the config of the trial
+    this run should be; a stored config.yaml whose comparable config differs is a problem. Never raises on what it reads."""
+    run_dir = Path(run_dir)
+    problems: list[str] = []
+    meta_path = run_dir / META
+    meta = _read_mapping(meta_path, json.loads, problems)
+    if meta is None:
+        status = UNREADABLE if problems else MISSING
+    else:
+        status = effective_status(meta)
+    config = _read_mapping(run_dir / CONFIG, yaml.safe_load, problems)
+    finished = status == "finished"
+    if config is None and finished and not any(p.startswith(CONFIG) for p in problems):
+        problems.append(f"{CONFIG}: missing")
+    if config is not None and expected_config is not None:
+        _check_config(config, expected_config, problems)
+    if finished:
+        altered = verify_manifest(run_dir, meta)
+        if altered:
+            problems += altered
+            status = ALTERED
+    fields = derived(config)
+    if fields["total_steps"] is None and expected_config is not None:  # no stored config: the planned length
+        fields = {**fields, "total_steps": derived(expected_config)["total_steps"]}
+    evaluations = _read_evaluations(run_dir / EVALUATIONS, config if config is not None else expected_config, finished, problems)
+    metrics = _read_metrics(run_dir / METRICS, finished, problems)
+    visits = _read_visits(run_dir / VISITS, problems)
+    return RunRecord(run_dir, config, meta, status, evaluations, metrics, visits, problems, **fields)
+
