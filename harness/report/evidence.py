@@ -14,9 +14,18 @@ Verdicts. A claim "X beats Y" is judged on the probability of improvement P(X > 
 stratified-bootstrap interval: supported when the interval lies above 0.5, contradicted when it lies below 0.5, undecided
 otherwise. "Beats relative to its base" compares normalised IQM gains (X - X's base vs Y - Y's base) by the 95% bootstrap
 interval of the difference of gains: supported above 0, contradicted below 0. A verdict is never stronger than this rule.
+
+The exact rule (`claim_exact`). That interval rule is not a 5% test: at 5 v 5 runs on one env it decides about whenever an
+exact rank test has p <= 0.095 (tests/test_exact.py measures 9.5% on identical distributions). `claim_exact` decides "X beats
+Y" by an exact two-sided rank test at ALPHA instead (`exact_test`: Mann-Whitney U on one env, the sum of per-env U permuted
+within env over several): supported when p <= ALPHA and P(X > Y) > 0.5, contradicted when p <= ALPHA and P(X > Y) < 0.5,
+undecided otherwise (`verdict_exact`), with P(X > Y) and its bootstrap CI beside it as the effect size. A difference of gains
+keeps its bootstrap interval, with GAIN_REPS samples when it decides (`gain_difference(..., reps=GAIN_REPS)`).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -32,6 +41,8 @@ NORMALISATION_NOTE = (
     "Normalised score per env: (score - mean step-0 return of all runs on that env) / (RL Zoo's TD3 at 1M steps - that), "
     "so 0 = untrained and 1 = RL Zoo's published TD3 after 1M steps (one run, gym's pybullet_envs v0 tasks).")
 REPS = 2000
+GAIN_REPS = 10_000  # bootstrap samples for a verdict on a difference of gains (its interval is the test there)
+ALPHA = stats.ALPHA  # the exact tests' level, two-sided
 MIN_RUNS = 5  # a pair is decided only with at least this many runs of each: with 3 v 3 no rank test reaches p < 0.05, and a
               # bootstrap over 2 runs gives intervals like [0, 0] that look certain and mean nothing
 
@@ -113,21 +124,15 @@ def verdict_poi(iv: stats.Interval | None) -> str:
     return "undecided"
 
 
-def gain_difference(norm: pd.DataFrame, x: str, x_base: str, y: str, y_base: str, envs: list[str]) -> tuple[float, float, float] | None:
-    """IQM(x) - IQM(x_base) - (IQM(y) - IQM(y_base)) over `envs`, with a 95% stratified bootstrap interval."""
+def gain_difference(norm: pd.DataFrame, x: str, x_base: str, y: str, y_base: str, envs: list[str],
+                    reps: int = REPS) -> tuple[float, float, float] | None:
+    """IQM(x) - IQM(x_base) - (IQM(y) - IQM(y_base)) over `envs`, with a 95% stratified bootstrap interval of `reps` samples
+    (`stats.gain_difference_ci`, seed 0). Deciding a claim on it wants reps >= GAIN_REPS."""
     mats = [score_matrix(norm, v, envs) for v in (x, x_base, y, y_base)]
     if any(m is None or len(m) < MIN_RUNS for m in mats):
         return None
-    rng = np.random.default_rng(0)
-
-    def stat(ms):
-        a, b, c, d = (stats.aggregate_iqm(m) for m in ms)
-        return (a - b) - (c - d)
-
-    point = stat(mats)
-    boot = [stat([stats.stratified_bootstrap(m, 1, rng)[0] for m in mats]) for _ in range(REPS)]
-    lo, hi = np.quantile(boot, [0.025, 0.975])
-    return float(point), float(lo), float(hi)
+    iv = stats.gain_difference_ci(*mats, reps=reps, seed=0)
+    return iv.point, iv.low, iv.high
 
 
 def verdict_interval(lo: float, hi: float, null: float = 0.0) -> str:
@@ -157,3 +162,56 @@ def iqm_table(norm: pd.DataFrame, variants: list[str]) -> list[str]:
             cells.append(f"{iv.point:.3f} [{iv.low:.3f}, {iv.high:.3f}] ({', '.join(ran)})")
         lines.append(f"| {v} | " + " | ".join(cells) + " |")
     return lines
+
+
+# --- verdicts by exact tests ------------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ExactClaim:
+    """A claim "x beats y" decided by an exact rank test: its verdict, the rank statistic (U on one env, the sum of per-env U
+    over several), its exact two-sided p-value, the runs each side had (per env: the seeds every env has), and P(x > y) with
+    its stratified bootstrap CI as the effect size (no interval below MIN_RUNS runs each, as `poi`)."""
+
+    verdict: str
+    statistic: float
+    pvalue: float
+    runs: tuple[int, int]
+    envs: tuple[str, ...]
+    poi: stats.Interval
+
+
+def verdict_exact(p: float, poi_point: float, alpha: float = ALPHA) -> str:
+    """A claim "x beats y" from the exact two-sided p and P(x > y): supported when p <= alpha and P(x > y) > 0.5, contradicted when
+    p <= alpha and P(x > y) < 0.5, undecided otherwise. The bootstrap interval plays no part, so no seed can move it."""
+    if not (np.isfinite(p) and np.isfinite(poi_point)):
+        return "undecided"
+    if p <= alpha and poi_point > 0.5:
+        return "supported"
+    if p <= alpha and poi_point < 0.5:
+        return "contradicted"
+    return "undecided"
+
+
+def exact_test(norm: pd.DataFrame, x: str, y: str, envs: list[str]) -> tuple[float, float] | None:
+    """(U, p) of x's runs against y's on the rows of `norm` (columns env, variant, seed, norm) over `envs`: Mann-Whitney U
+    with its exact p on one env, the sum of per-env U permuted within env (`stats.stratified_rank_test`) over several. The
+    runs are those `poi` compares (`score_matrix`: on several envs, the seeds every env has). None without runs."""
+    mx, my = score_matrix(norm, x, envs), score_matrix(norm, y, envs)
+    if mx is None or my is None:
+        return None
+    return stats.rank_test_tasks(mx, my)
+
+
+def claim_exact(norm: pd.DataFrame, x: str, y: str, envs: list[str], *, reps: int = REPS, seed: int = 0,
+                alpha: float = ALPHA) -> ExactClaim | None:
+    """A claim "x beats y" over `envs` decided by `exact_test` and `verdict_exact`, with P(x > y) and its bootstrap CI (`reps` samples,
+    `seed`; at reps=REPS, seed=0 the interval `poi` gives) beside it. None without runs of both."""
+    mx, my = score_matrix(norm, x, envs), score_matrix(norm, y, envs)
+    if mx is None or my is None:
+        return None
+    u, p = stats.rank_test_tasks(mx, my)
+    if min(len(mx), len(my)) < MIN_RUNS:
+        iv = stats.Interval(stats.probability_of_improvement(mx, my), float("nan"), float("nan"))
+    else:
+        iv = stats.probability_of_improvement_ci(mx, my, reps=reps, seed=seed)
+    return ExactClaim(verdict_exact(p, iv.point, alpha), u, p, (len(mx), len(my)), tuple(envs), iv)
