@@ -48,18 +48,29 @@ def load_weights_only(path: Path, what: str, way_out: str, map_location="cpu") -
     return state
 
 
+def atomic_torch_save(path: Path, obj) -> None:
+    """`torch.save(obj)` to `path`, atomically. Through a file object, not the path: torch then names the archive's folder
+    `archive` rather than after the temporary's random name, and a full disk is an OSError (ENOSPC), which a path turns into
+    an opaque RuntimeError."""
+    from .io import atomic_write
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as f:
+            torch.save(obj, f)
+
+    atomic_write(Path(path), write)
+
+
 def _space(space) -> dict:
     return {"low": torch.as_tensor(np.asarray(space.low, np.float32)), "high": torch.as_tensor(np.asarray(space.high, np.float32))}
 
 
 def save_agent(path: Path, agent: algorithms.Agent, cfg: dict, observation_space, action_space) -> None:
-    from .io import atomic_write
-
     state = {"format": AGENT_FORMAT, "kind": "agent", "algorithm": agent.name, "config": cfg,
              "observation_space": _space(observation_space), "action_space": _space(action_space),
              "networks": {k: v.state_dict() for k, v in agent.networks().items() if not k.endswith("_target")},
              "extra": tensors_for_weights_only(agent.extra_state())}
-    atomic_write(Path(path), lambda tmp: torch.save(state, tmp))
+    atomic_torch_save(path, state)
 
 
 def load_agent(path: Path, device: str = "cpu") -> tuple[algorithms.Agent, dict]:

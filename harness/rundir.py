@@ -37,8 +37,6 @@ from pathlib import Path
 
 import yaml
 
-from algorithms.config import ConfigError
-
 from .io import atomic_write, atomic_write_json, atomic_write_text
 
 __all__ = [
@@ -67,6 +65,14 @@ NOT_IN_MANIFEST_DIRS = frozenset({TB})
 IDENTITY_EXCLUDED = ("progress", "logger", "run_dir", "budget")
 
 
+def _config_error(message: str) -> Exception:
+    """The harness's one-line error (`ConfigError`), imported only when raised: `algorithms` imports torch, which a reader of
+    run directories (a report) does not need."""
+    from algorithms.config import ConfigError
+
+    return ConfigError(message)
+
+
 # --- identity -------------------------------------------------------------------------------------------------
 def comparable_config(cfg: Mapping) -> dict:
     """Config keys that change results: not where progress is shown, where the scalars are also logged (`logger`) or where the
@@ -88,9 +94,9 @@ def _read_run_file(run_dir: Path, name: str, parse, errors: tuple) -> dict | Non
     except (FileNotFoundError, NotADirectoryError):
         return None
     except (OSError, *errors) as e:
-        raise ConfigError(f"{path}: unreadable ({type(e).__name__}: {str(e).splitlines()[0][:80]}); {fresh_start_hint(run_dir)}") from None
+        raise _config_error(f"{path}: unreadable ({type(e).__name__}: {str(e).splitlines()[0][:80]}); {fresh_start_hint(run_dir)}") from None
     if not isinstance(value, dict):
-        raise ConfigError(f"{path}: not a run's {name} (holds a {type(value).__name__}); {fresh_start_hint(run_dir)}")
+        raise _config_error(f"{path}: not a run's {name} (holds a {type(value).__name__}); {fresh_start_hint(run_dir)}")
     return value
 
 
@@ -275,11 +281,11 @@ def verify_checkpoint(path: Path) -> None:
         with zipfile.ZipFile(path) as zf:
             bad = zf.testzip()
     except FileNotFoundError:
-        raise ConfigError(f"{path}: no checkpoint here; {way_out}") from None
+        raise _config_error(f"{path}: no checkpoint here; {way_out}") from None
     except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, EOFError, ValueError) as e:
-        raise ConfigError(f"{path}: not a readable checkpoint ({type(e).__name__}: {str(e)[:100]}); {way_out}") from None
+        raise _config_error(f"{path}: not a readable checkpoint ({type(e).__name__}: {str(e)[:100]}); {way_out}") from None
     if bad is not None:
-        raise ConfigError(f"{path}: corrupted (entry {bad} fails its CRC check: the file changed after it was written); {way_out}")
+        raise _config_error(f"{path}: corrupted (entry {bad} fails its CRC check: the file changed after it was written); {way_out}")
 
 
 # --- copy ---------------------------------------------------------------------------------------------------------
@@ -291,10 +297,10 @@ def copy_run(source_dir: Path, twin_dir: Path, config: Mapping | None = None) ->
     source_dir, twin_dir = Path(source_dir), Path(twin_dir)
     meta = read_meta(source_dir)
     if meta is None:
-        raise ConfigError(f"{source_dir}: no {META}; not a run directory to copy")
+        raise _config_error(f"{source_dir}: no {META}; not a run directory to copy")
     problems = verify_manifest(source_dir, meta)
     if problems:
-        raise ConfigError(f"{source_dir}: altered since it finished ({problems[0]}); not copied to {twin_dir}")
+        raise _config_error(f"{source_dir}: altered since it finished ({problems[0]}); not copied to {twin_dir}")
     twin_dir.mkdir(parents=True, exist_ok=True)
     (twin_dir / CHECKPOINT).unlink(missing_ok=True)
     for name in _recorded_files(source_dir):
