@@ -54,7 +54,8 @@ from algorithms.td3 import TD3Config
 
 from .envs import make_env
 from .io import atomic_write_text
-from .train import EVAL_COLUMNS, TrialFailed, TrialStopped, _metric_columns, _progress_bar, _write_csv, episode_seed, evaluate, resolve_device
+from .rundir import CHECKPOINT, EVAL_COLUMNS, EVALUATIONS, METRICS, PROGRESS
+from .train import TrialFailed, TrialStopped, episode_seed, evaluate, metric_columns, progress_bar, resolve_device, write_csv
 
 OUTSIDE_ALGOS = ("sb3_td3",)
 
@@ -258,7 +259,7 @@ class SB3Trial:
 
     @property
     def checkpoint_path(self) -> Path:
-        return self.run_dir / "checkpoint.pt"
+        return self.run_dir / CHECKPOINT
 
     @property
     def episode_returns(self) -> list[float]:
@@ -267,7 +268,7 @@ class SB3Trial:
     def run(self) -> None:
         cfg = self.cfg
         total, eval_every, log_every = int(cfg["total_steps"]), int(cfg["eval_every"]), int(cfg["log_every"])
-        bar = _progress_bar(total, 0, f"{cfg['algo']['name']} {cfg['env']['name']} s{self.seed}", self.progress)
+        bar = progress_bar(total, 0, f"{cfg['algo']['name']} {cfg['env']['name']} s{self.seed}", self.progress)
         t0 = time.perf_counter()
         self.record_evaluation(bar)  # step 0
         while self.step < total:
@@ -279,7 +280,7 @@ class SB3Trial:
             self.step, self.episode = target, self.env.episodes
             if self.step % log_every == 0:
                 self.record_metrics(time.perf_counter() - t0)
-                atomic_write_text(self.run_dir / "progress", f"{self.step}\n")  # read by the runner's progress bar
+                atomic_write_text(self.run_dir / PROGRESS, f"{self.step}\n")  # read by the runner's progress bar
             if self.step % eval_every == 0 or self.step == total:
                 self.record_evaluation(bar)
         self.wall = time.perf_counter() - t0
@@ -291,8 +292,8 @@ class SB3Trial:
         if not math.isfinite(mean):
             raise TrialFailed(f"non-finite evaluation return at step {self.step}")
         self.evaluations.append({"step": self.step, "mean_return": mean, "std_return": std})
-        _write_csv(self.run_dir / "evaluations.csv", self.evaluations, list(EVAL_COLUMNS))
-        _write_csv(self.run_dir / "metrics.csv", self.metrics, _metric_columns(self.metrics) or ["step"])
+        write_csv(self.run_dir / EVALUATIONS, self.evaluations, list(EVAL_COLUMNS))
+        write_csv(self.run_dir / METRICS, self.metrics, metric_columns(self.metrics) or ["step"])
         bar.set_postfix(eval=f"{mean:.1f}", refresh=False)
         if self.on_evaluation is not None and self.on_evaluation(self.step, list(self.evaluations)):
             raise TrialStopped(f"stopped by the evaluation callback at step {self.step}")

@@ -22,6 +22,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from . import config as harness_config
 from .config import ConfigError
+from .rundir import CHECKPOINT, PROGRESS, comparable_config, copy_run, effective_status, finished_files_problem, read_config, read_meta, verify_manifest
 
 EXPERIMENTS = ("fig2", "fig3_n", "fig3_beta")
 TARGETS = {"fig2": ("fig2",), "fig3": ("fig3_n", "fig3_beta"), "table1": (), "all": EXPERIMENTS, "precision": ("precision",), "explore": ("explore",)}
@@ -94,7 +95,7 @@ def _run_one(spec: TrialSpec) -> dict:
     """Worker body: one trial in its own process, one torch thread; never raises."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     from .isolate import exit_with_parent
-    from .train import read_meta, run_trial
+    from .train import run_trial
 
     exit_with_parent(spec.launcher_pid)
     t0 = time.perf_counter()
@@ -109,19 +110,24 @@ def _run_one(spec: TrialSpec) -> dict:
 
 
 def status_of(spec: TrialSpec) -> str:
-    """new | finished | broken (says finished, files are not whole: trained again) | resumable | restart |
-    stale (the run directory holds a run with another config)."""
-    from .train import _comparable, finished_files_problem, read_config, read_meta
-
+    """new | finished | broken (says finished, files are not whole: trained again) | altered (says finished, a file differs
+    from its manifest: trained again) | running (its process lives on this host) | resumable | restart (interrupted, failed,
+    or `running` with a dead process: `harness.rundir.effective_status`) | stale (the run directory holds a run with another
+    config)."""
     meta = read_meta(spec.run_dir)
     if meta is None:
         return "new"
     stored = read_config(spec.run_dir)
-    if stored is not None and _comparable(stored) != _comparable(spec.config):
+    if stored is not None and comparable_config(stored) != comparable_config(spec.config):
         return "stale"
-    if meta.get("status") == "finished":
-        return "broken" if finished_files_problem(spec.run_dir, int(spec.config["total_steps"])) else "finished"
-    return "resumable" if (spec.run_dir / "checkpoint.pt").exists() else "restart"
+    status = effective_status(meta)
+    if status == "finished":
+        if finished_files_problem(spec.run_dir, int(spec.config["total_steps"])):
+            return "broken"
+        return "altered" if verify_manifest(spec.run_dir, meta) else "finished"
+    if status == "running":
+        return "running"
+    return "resumable" if (spec.run_dir / CHECKPOINT).exists() else "restart"
 
 
 def refuse_stale(specs: list[TrialSpec]) -> None:
@@ -179,7 +185,7 @@ def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", schedul
     refuse_stale(specs)
     todo = run_order([s for s in specs if status_of(s) != "finished"])
     results = [{"trial_id": s.trial_id, "status": "finished", "error": None, "seconds": 0.0} for s in specs if s not in todo]
-    todo, twins = _dedupe(todo, [*sources, *specs])  # the same config in two experiments (fig2 N=10 = fig3 N=10) trains once
+    todo, twins = dedupe(todo, [*sources, *specs])  # the same config in two experiments (fig2 N=10 = fig3 N=10) trains once
     for s in todo:
         s.launcher_pid = os.getpid()
     for s in [t for t in twins if status_of(twins[t][0]) == "finished"]:
@@ -226,12 +232,10 @@ def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", schedul
 def _config_key(spec: TrialSpec) -> str:
     import json
 
-    from .train import _comparable
-
-    return json.dumps(_comparable(spec.config), sort_keys=True, default=str)
+    return json.dumps(comparable_config(spec.config), sort_keys=True, default=str)
 
 
-def _dedupe(todo: list[TrialSpec], candidates: list[TrialSpec]) -> tuple[list[TrialSpec], dict[str, tuple[TrialSpec, TrialSpec]]]:
+def dedupe(todo: list[TrialSpec], candidates: list[TrialSpec]) -> tuple[list[TrialSpec], dict[str, tuple[TrialSpec, TrialSpec]]]:
     """(trials to run, {twin id: (source, twin)}): a trial to run whose config equals an earlier candidate's that is
     finished or about to run becomes that one's twin. A candidate that will not run (left out by --only, another
     experiment's unfinished run) is no source: its twins train themselves."""
@@ -251,27 +255,17 @@ def _dedupe(todo: list[TrialSpec], candidates: list[TrialSpec]) -> tuple[list[Tr
     return run, twins
 
 
+_dedupe = dedupe  # the old private name (harness.reproduce still uses it)
+
+
 def _copy_twin(source: TrialSpec, twin: TrialSpec) -> dict:
-    """Give `twin` the files of `source` (an identical config elsewhere), its own config.yaml, and a note."""
-    import json
-
-    import yaml
-
-    from .io import atomic_write_text
-
-    twin.run_dir.mkdir(parents=True, exist_ok=True)
-    (twin.run_dir / "checkpoint.pt").unlink(missing_ok=True)
-    for name in ("evaluations.csv", "metrics.csv"):
-        atomic_write_text(twin.run_dir / name, (source.run_dir / name).read_text())
-    atomic_write_text(twin.run_dir / "config.yaml", yaml.safe_dump(twin.config, sort_keys=False))
-    meta = json.loads((source.run_dir / "meta.json").read_text())
-    meta["copied_from"] = str(source.run_dir)  # same config, same seed: the same run, trained once
-    atomic_write_text(twin.run_dir / "meta.json", json.dumps(meta, indent=2, sort_keys=True) + "\n")
+    """Give `twin` the record of `source` (an identical config elsewhere), its own config.yaml, and a note (`rundir.copy_run`)."""
+    copy_run(source.run_dir, twin.run_dir, twin.config)
     return {"trial_id": twin.trial_id, "status": "finished", "error": None, "seconds": 0.0}
 
 
 def _progress(run_dir: Path) -> int:
     try:
-        return int((run_dir / "progress").read_text())
+        return int((run_dir / PROGRESS).read_text())
     except (OSError, ValueError):
         return 0

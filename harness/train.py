@@ -6,9 +6,10 @@ Run directory (the unit of truth for every report):
                      says `env.success: terminated` (MountainCarContinuous), also success_rate: the fraction of the
                      evaluation's episodes that terminated (reached the goal) before the time limit
   metrics.csv        training losses, Q means, penalty, head, episode returns (every `log_every` steps)
-  meta.json          status, git commit, package versions, machine, device, wall time (error if failed); for a
+  meta.json          status, git commit, package versions, machine, device, pid and host, wall time (error if failed); for a
                      success env, first_success_step (the step at which the first training episode reached the goal;
-                     null if none did: censored at total_steps) and train_successes (training episodes that did)
+                     null if none did: censored at total_steps) and train_successes (training episodes that did); once
+                     finished, the manifest: the sha256 of every file above that the run wrote (`harness.rundir`)
   visits.npz         where the training data lies: a 2D histogram of the replay buffer's observations over their
                      first two dimensions, on fixed bins over the observation space's bounds (envs whose first two
                      dimensions are bounded, e.g. MountainCar's position and velocity), at each checkpoint and at the end
@@ -17,6 +18,9 @@ Run directory (the unit of truth for every report):
                      format and the run's config and seed (a checkpoint of another run is refused)
   agent.pt           once finished: the networks and what rebuilds the agent (`harness.agent_file`)
   progress           the latest step (every `log_every` steps), for progress bars of other processes
+
+File names, the run's identity and the checks of its files live in `harness.rundir`. Ctrl-C, SIGTERM and a full disk leave
+meta.json `interrupted` and the run resumable; a resume checks the checkpoint's CRCs before it loads it.
 
 Determinism across interruption: a checkpoint is taken only at an episode boundary, and the training
 env is rebuilt right after every checkpoint, in an uninterrupted run as in a resumed one; every episode
@@ -27,12 +31,16 @@ convention, generalised), so evaluations are comparable along the curve.
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import errno
 import fcntl
 import io
 import math
 import os
+import signal
 import sys
+import threading
 import time
 from collections.abc import Mapping
 from datetime import datetime, timezone
@@ -45,13 +53,13 @@ from omegaconf import DictConfig, OmegaConf
 
 import algorithms
 
-from . import provenance
-from .agent_file import CHECKPOINT_FORMAT, load_weights_only, save_agent, tensors_for_weights_only
+from . import provenance, rundir
+from .agent_file import CHECKPOINT_FORMAT, atomic_torch_save, load_weights_only, save_agent, tensors_for_weights_only
 from .config import ConfigError, validate
 from .envs import make_env
-from .io import atomic_write, atomic_write_json, atomic_write_text
+from .io import atomic_write, atomic_write_json, atomic_write_text, json_text
+from .rundir import AGENT, CHECKPOINT, CONFIG, EVAL_COLUMNS, EVALUATIONS, LOCK, META, METRICS, PROGRESS, VISITS, comparable_config
 
-EVAL_COLUMNS = ("step", "mean_return", "std_return")
 SUCCESS_COLUMN = "success_rate"  # evaluations.csv, only for envs whose config says env.success: terminated
 SUCCESS_RULES = ("terminated",)  # env.success: an episode succeeds if it terminates (reaches the goal) before truncation
 LOGGERS = ("none", "tensorboard")
@@ -79,16 +87,53 @@ class TrialStopped(Exception):
     """The `on_evaluation` callback asked to stop (an Optuna pruner, say); the run dir says `stopped`."""
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM while a trial trains: handled as Ctrl-C is (the run dir says `interrupted` and resumes from its checkpoint)."""
+
+
+DISK_FULL = (errno.ENOSPC, errno.EDQUOT)
+
+
+@contextlib.contextmanager
+def sigterm_interrupts():
+    """While inside: SIGTERM raises `Terminated` where the main thread is, so the trial records itself `interrupted` as on
+    Ctrl-C instead of dying with `running` in its meta.json. A second SIGTERM while that is recorded is ignored. Off the main
+    thread (where Python cannot take signals) it does nothing. The previous handler comes back on the way out."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        raise Terminated(f"terminated by {signal.Signals(signum).name}")
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def episode_seed(seed: int, episode: int, stream: int) -> int:
     """Seed of one env reset: stream 0 trains, stream 1 evaluates."""
     return int(np.random.SeedSequence([seed, stream, episode]).generate_state(1)[0])
 
 
 def resolve_device(device: str) -> str:
+    """`auto` -> cuda if there is a GPU, else cpu; a CUDA device that is not here (no GPU, or an index past the last) is refused."""
     if device == "auto":
         return "cuda" if torch.cuda.is_available() else "cpu"
-    if device.startswith("cuda") and not torch.cuda.is_available():
-        raise ConfigError(f"device={device!r}: no CUDA device is available here; use device=cpu")
+    if device.startswith("cuda"):
+        if not torch.cuda.is_available():
+            raise ConfigError(f"device={device!r}: no CUDA device is available here; use device=cpu")
+        try:
+            index = torch.device(device).index
+        except (RuntimeError, ValueError):
+            raise ConfigError(f"device={device!r}: not a device name; allowed is cpu, cuda, cuda:<index> or auto") from None
+        count = torch.cuda.device_count()
+        if index is not None and index >= count:  # worded as harness.config's check of a composed config
+            raise ConfigError(f"device={device!r}: this machine has {count} CUDA device(s); allowed are cpu, cuda, "
+                              + ", ".join(f"cuda:{i}" for i in range(count)))
     return device
 
 
@@ -147,7 +192,7 @@ def visit_histogram(obs: np.ndarray, low: np.ndarray, high: np.ndarray, bins: in
     return counts.astype(np.int64), x_edges, y_edges
 
 
-def _csv_text(rows: list[dict], columns: list[str]) -> str:
+def csv_text(rows: list[dict], columns: list[str]) -> str:
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n", extrasaction="ignore")
     writer.writeheader()
@@ -155,65 +200,15 @@ def _csv_text(rows: list[dict], columns: list[str]) -> str:
     return buf.getvalue()
 
 
-def _write_csv(path: Path, rows: list[dict], columns: list[str]) -> None:
-    atomic_write_text(path, _csv_text(rows, columns))
+def write_csv(path: Path, rows: list[dict], columns: list[str]) -> None:
+    atomic_write_text(path, csv_text(rows, columns))
 
 
-def _metric_columns(rows: list[dict]) -> list[str]:
+def metric_columns(rows: list[dict]) -> list[str]:
     cols: dict[str, None] = {}
     for row in rows:
         cols.update(dict.fromkeys(row))
     return list(cols)
-
-
-def _fresh_start_hint(run_dir: Path) -> str:
-    return f"delete the run dir to start it afresh (rm -r {run_dir})"
-
-
-def _read_run_file(run_dir: Path, name: str, parse, errors: tuple) -> dict | None:
-    """A run dir's `name` parsed to a dict, None if there is none; an unreadable one is one line naming the file and the way out."""
-    path = Path(run_dir) / name
-    try:
-        value = parse(path.read_text())
-    except (FileNotFoundError, NotADirectoryError):
-        return None
-    except (OSError, *errors) as e:
-        raise ConfigError(f"{path}: unreadable ({type(e).__name__}: {str(e).splitlines()[0][:80]}); {_fresh_start_hint(run_dir)}") from None
-    if not isinstance(value, dict):
-        raise ConfigError(f"{path}: not a run's {name} (holds a {type(value).__name__}); {_fresh_start_hint(run_dir)}")
-    return value
-
-
-def read_meta(run_dir: Path) -> dict | None:
-    """`meta.json` of a run dir (see `_read_run_file`)."""
-    import json
-
-    return _read_run_file(run_dir, "meta.json", json.loads, (ValueError,))
-
-
-def read_config(run_dir: Path) -> dict | None:
-    """`config.yaml` of a run dir (see `_read_run_file`)."""
-    return _read_run_file(run_dir, "config.yaml", yaml.safe_load, (yaml.YAMLError,))
-
-
-def finished_files_problem(run_dir: Path, total_steps: int) -> str | None:
-    """Why a run that says `finished` cannot be counted as finished (None if its files are whole): its evaluations
-    must parse and reach `total_steps`, and its metrics must be there."""
-    ev_path = Path(run_dir) / "evaluations.csv"
-    try:
-        lines = ev_path.read_text().strip().splitlines()
-        header, last = lines[0].split(","), lines[-1].split(",")
-        if header[: len(EVAL_COLUMNS)] != list(EVAL_COLUMNS) or len(lines) < 2:
-            return f"{ev_path.name} has no evaluations"
-        if int(float(last[0])) != int(total_steps) or not all(math.isfinite(float(v)) for v in last[1:3]):
-            return f"{ev_path.name} ends at step {last[0]}, not {total_steps}"
-    except FileNotFoundError:
-        return f"{ev_path.name} is missing"
-    except (OSError, ValueError, IndexError):
-        return f"{ev_path.name} is unreadable"
-    if not (Path(run_dir) / "metrics.csv").is_file():
-        return "metrics.csv is missing"
-    return None
 
 
 class Trial:
@@ -246,11 +241,11 @@ class Trial:
     # --- checkpoints ------------------------------------------------------------------------------
     @property
     def checkpoint_path(self) -> Path:
-        return self.run_dir / "checkpoint.pt"
+        return self.run_dir / CHECKPOINT
 
     def identity(self) -> dict:
         """What a checkpoint belongs to: the config keys that change results (seed included)."""
-        return _comparable(self.cfg)
+        return comparable_config(self.cfg)
 
     def save_checkpoint(self) -> None:
         state = {"format": CHECKPOINT_FORMAT, "identity": self.identity(),
@@ -258,7 +253,7 @@ class Trial:
                  "wall": self.wall, "evaluations": self.evaluations, "metrics": self.metrics,
                  "episode_returns": self.episode_returns, "reward_abs_max": self.reward_abs_max, "diverged": self.diverged,
                  "first_success_step": self.first_success_step, "train_successes": self.train_successes}
-        atomic_write(self.checkpoint_path, lambda tmp: torch.save(state, tmp))
+        atomic_torch_save(self.checkpoint_path, state)
         self.last_checkpoint = self.step
         self.save_visits()
         if self.tb is not None:
@@ -269,6 +264,7 @@ class Trial:
     def load_checkpoint(self) -> None:
         path = self.checkpoint_path
         way_out = f"delete it to restart this run from step 0 (rm {path})"
+        rundir.verify_checkpoint(path)  # torch.load checks no CRC: bytes changed on disk would resume into other results
         state = load_weights_only(path, "checkpoint", way_out, self.device)
         if state.get("format") != CHECKPOINT_FORMAT:
             raise ConfigError(f"{path}: checkpoint format {state.get('format')!r}, this harness resumes format {CHECKPOINT_FORMAT}; {way_out}")
@@ -302,7 +298,7 @@ class Trial:
             with open(tmp, "wb") as f:  # a file object: np.savez would append .npz to the temporary's name
                 np.savez_compressed(f, **arrays)
 
-        atomic_write(self.run_dir / "visits.npz", write)
+        atomic_write(self.run_dir / VISITS, write)
 
     def open_logger(self) -> None:
         """logger=tensorboard: a writer that purges what an interrupted process wrote at or after this step, then the rows at
@@ -336,7 +332,7 @@ class Trial:
 
     def _loop(self, total: int, start_steps: int, eval_every: int, ckpt_every: int, log_every: int) -> None:
         cfg = self.cfg
-        bar = _progress_bar(total, self.step, f"{cfg['algo']['name']} {cfg['env']['name']} s{self.seed}", self.progress)
+        bar = progress_bar(total, self.step, f"{cfg['algo']['name']} {cfg['env']['name']} s{self.seed}", self.progress)
         t0, obs, ep_return, last_metrics = time.perf_counter() - self.wall, None, 0.0, {}
         while True:
             due = self.step % eval_every == 0 or self.step == total
@@ -358,7 +354,7 @@ class Trial:
                 last_metrics.update(self.agent.update())
             if self.step % log_every == 0:
                 self.record_metrics(last_metrics, time.perf_counter() - t0)
-                atomic_write_text(self.run_dir / "progress", f"{self.step}\n")  # read by the runner's progress bar
+                atomic_write_text(self.run_dir / PROGRESS, f"{self.step}\n")  # read by the runner's progress bar
             if terminated or truncated:
                 obs = None
                 self.episode += 1
@@ -387,10 +383,10 @@ class Trial:
         if self.success:
             row[SUCCESS_COLUMN] = float(np.mean(terminations))
         self.evaluations.append(row)
-        _write_csv(self.run_dir / "evaluations.csv", self.evaluations, [*EVAL_COLUMNS, *([SUCCESS_COLUMN] if self.success else [])])
+        write_csv(self.run_dir / EVALUATIONS, self.evaluations, [*EVAL_COLUMNS, *([SUCCESS_COLUMN] if self.success else [])])
         if self.tb is not None:
             self.tb.evaluation(row)
-        _write_csv(self.run_dir / "metrics.csv", self.metrics, _metric_columns(self.metrics) or ["step"])
+        write_csv(self.run_dir / METRICS, self.metrics, metric_columns(self.metrics) or ["step"])
         bar.set_postfix(eval=f"{mean:.1f}", refresh=False)
         if self.on_evaluation is not None and self.on_evaluation(self.step, list(self.evaluations)):
             raise TrialStopped(f"stopped by the evaluation callback at step {self.step}")
@@ -413,7 +409,7 @@ class Trial:
                   f"= {DIVERGENCE_FACTOR:g} x max|reward| / (1 - gamma); training goes on, the run is flagged", file=sys.stderr, flush=True)
 
 
-def _progress_bar(total: int, initial: int, desc: str, enabled: bool):
+def progress_bar(total: int, initial: int, desc: str, enabled: bool):
     from tqdm.auto import tqdm
 
     return tqdm(total=total, initial=initial, desc=desc, unit="step", disable=not enabled, dynamic_ncols=True,
@@ -437,16 +433,47 @@ def run_trial(cfg: DictConfig | Mapping, progress: bool | None = None, on_evalua
     resolve_device(cfg["device"])  # every check that needs no file comes before the first file is written
     success_rule(cfg)
     _check_logger(cfg.get("logger", "none"))
-    if run_dir.exists() and not run_dir.is_dir():
-        raise ConfigError(f"run_dir={str(run_dir)!r}: is a file, not a folder; choose another run_dir")
+    check_run_dir(run_dir)
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
-        lock = open(run_dir / ".lock", "a+")
+        lock = open(run_dir / LOCK, "a+")
     except OSError as e:
         raise ConfigError(f"run_dir={str(run_dir)!r}: cannot write there ({e.strerror}); choose another run_dir") from None
-    with lock:  # one writer per run directory: a rerun waits for an orphaned worker
+    with lock, sigterm_interrupts():  # one writer per run directory: a rerun waits for an orphaned worker
         _acquire(lock, run_dir)
-        return _run_trial_locked(cfg, run_dir, progress, on_evaluation)
+        try:
+            return _run_trial_locked(cfg, run_dir, progress, on_evaluation)
+        except OSError as e:
+            if e.errno not in DISK_FULL:
+                raise
+            where = f" writing {e.filename}" if e.filename else ""
+            raise ConfigError(f"run_dir={str(run_dir)!r}: {os.strerror(e.errno).lower()}{where}; free some space and rerun the same "
+                              "command: the run resumes from its last checkpoint") from None
+
+
+RUN_MARKERS = (CONFIG, META, CHECKPOINT, LOCK)  # a folder holding one of these is a run directory (perhaps one cut short)
+
+
+def check_run_dir(run_dir: Path) -> None:
+    """Refuse, before anything is created, a run_dir that cannot be one: a file, a symlink to nothing (on the way to it), or a
+    folder with files that no run wrote (training there would mix a run's files into someone else's)."""
+    run_dir = Path(run_dir)
+    for p in (run_dir, *run_dir.parents):
+        if p.is_symlink() and not p.exists():
+            raise ConfigError(f"run_dir={str(run_dir)!r}: {p} is a dangling symlink (to {os.readlink(p)!r}); remove it or point it at a "
+                              "folder")
+    if run_dir.exists() and not run_dir.is_dir():
+        raise ConfigError(f"run_dir={str(run_dir)!r}: is a file, not a folder; choose another run_dir")
+    if not run_dir.is_dir():
+        return
+    try:
+        entries = sorted(p.name for p in run_dir.iterdir())
+    except OSError as e:
+        raise ConfigError(f"run_dir={str(run_dir)!r}: cannot read there ({e.strerror}); choose another run_dir") from None
+    if entries and not any(name in entries for name in RUN_MARKERS):
+        shown = ", ".join(entries[:3]) + (f" and {len(entries) - 3} more" if len(entries) > 3 else "")
+        raise ConfigError(f"run_dir={str(run_dir)!r}: holds files that are not a run's ({shown}); a run_dir is a new or empty folder "
+                          "or one a run wrote; choose another run_dir")
 
 
 def _acquire(lock, run_dir: Path) -> None:
@@ -466,14 +493,14 @@ def _acquire(lock, run_dir: Path) -> None:
 
 def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None, on_evaluation) -> Path:
     config_text = yaml.safe_dump(cfg, sort_keys=False)
-    existing = run_dir / "config.yaml"
-    old = read_config(run_dir)
+    existing = run_dir / CONFIG
+    old = rundir.read_config(run_dir)
     if old is not None:
-        if _comparable(old) != _comparable(cfg):
+        if comparable_config(old) != comparable_config(cfg):
             raise ConfigError(f"run_dir={str(run_dir)!r}: holds a run with a different config; choose another run_dir or delete it")
-        meta = read_meta(run_dir)
+        meta = rundir.read_meta(run_dir)
         if meta and meta.get("status") == "finished":
-            problem = finished_files_problem(run_dir, int(cfg["total_steps"]))
+            problem = rundir.finished_files_problem(run_dir, int(cfg["total_steps"])) or next(iter(rundir.verify_manifest(run_dir, meta)), None)
             if problem is None:
                 return run_dir
             print(f"warning: {run_dir} says finished but {problem}: training it again from step 0", file=sys.stderr, flush=True)
@@ -482,8 +509,8 @@ def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None, on_evalua
     meta = {"status": "running", "seed": cfg["seed"], "algo": cfg["algo"]["name"], "env": cfg["env"]["id"],
             "commit": provenance.git_commit(), "versions": provenance.versions(), "machine": provenance.machine(device),
             "threads": cfg["threads"], "flush_denormal": True, "started": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-            "pid": os.getpid()}
-    atomic_write_json(run_dir / "meta.json", meta)
+            "pid": os.getpid(), "host": rundir.host_name()}
+    atomic_write_json(run_dir / META, meta)
     trial = None
     try:
         from .outside import OUTSIDE_ALGOS, SB3Trial  # lazy: outside imports this module
@@ -494,24 +521,54 @@ def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None, on_evalua
                   "loop); its CSVs are the record", file=sys.stderr, flush=True)
         trial = trial_class(cfg, run_dir, cfg["progress"] if progress is None else progress, on_evaluation)
         trial.run()
+        write_csv(run_dir / METRICS, trial.metrics, metric_columns(trial.metrics) or ["step"])
+        if isinstance(trial, Trial):
+            save_agent(run_dir / AGENT, trial.agent, cfg, trial.env.observation_space, trial.env.action_space)
+        else:
+            trial.save_model()  # an outside library's agent: its own file format (sb3_model.zip), not agent.pt
+        finished = {"status": "finished", "wall_time_s": round(trial.wall, 3), "steps": trial.step, "episodes": trial.episode,
+                    "diverged": trial.diverged, "finished": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+        if getattr(trial, "success", False):  # null first_success_step: no training episode reached the goal (censored at steps)
+            finished.update(first_success_step=trial.first_success_step, train_successes=trial.train_successes, success_rule=success_rule(cfg))
+        finished["manifest"] = rundir.manifest_of(run_dir, _written_files(trial))  # what a reader checks the run against
+        atomic_write_json(run_dir / META, {**meta, **finished})
     except BaseException as e:
-        status = {KeyboardInterrupt: "interrupted", TrialStopped: "stopped"}.get(type(e), "failed")
-        meta.update(status=status,
-                    error=f"{type(e).__name__}: {e}", failed_at_step=trial.step if trial else 0)
-        atomic_write_json(run_dir / "meta.json", meta)
+        meta.update(status=_failure_status(e), error=f"{type(e).__name__}: {e}", failed_at_step=trial.step if trial else 0)
+        _write_meta_anyway(run_dir / META, meta)
         raise
-    _write_csv(run_dir / "metrics.csv", trial.metrics, _metric_columns(trial.metrics) or ["step"])
-    if isinstance(trial, Trial):
-        save_agent(run_dir / "agent.pt", trial.agent, cfg, trial.env.observation_space, trial.env.action_space)
-    else:
-        trial.save_model()  # an outside library's agent: its own file format (sb3_model.zip), not agent.pt
-    meta.update(status="finished", wall_time_s=round(trial.wall, 3), steps=trial.step, episodes=trial.episode,
-                diverged=trial.diverged, finished=datetime.now(timezone.utc).isoformat(timespec="seconds"))
-    if getattr(trial, "success", False):  # null first_success_step: no training episode reached the goal (censored at steps)
-        meta.update(first_success_step=trial.first_success_step, train_successes=trial.train_successes, success_rule=success_rule(cfg))
-    atomic_write_json(run_dir / "meta.json", meta)
     trial.checkpoint_path.unlink(missing_ok=True)  # the run is complete; its files are the record
     return run_dir
+
+
+def _written_files(trial) -> list[str]:
+    """The files of the record a finished trial wrote (not a stranger's file that happens to lie in its folder)."""
+    from .outside import MODEL_FILE
+
+    own = [AGENT, *([VISITS] if trial.visit_bounds is not None else [])] if isinstance(trial, Trial) else [MODEL_FILE]
+    return [CONFIG, EVALUATIONS, METRICS, *own]
+
+
+def _failure_status(e: BaseException) -> str:
+    """meta.json's status for a run that ended by `e`: Ctrl-C, SIGTERM and a full disk leave it resumable (`interrupted`), a
+    callback's stop is `stopped`, anything else `failed`."""
+    if isinstance(e, KeyboardInterrupt) or (isinstance(e, OSError) and e.errno in DISK_FULL):
+        return "interrupted"
+    return "stopped" if isinstance(e, TrialStopped) else "failed"
+
+
+def _write_meta_anyway(path: Path, meta: dict) -> None:
+    """meta.json, atomically if the disk allows; on a full disk in place (the old file's blocks are freed as it is truncated, so
+    a file of about its size fits). If even that fails it keeps `running` with this process's pid, which readers take for
+    `interrupted` once the process has ended (`harness.rundir.effective_status`)."""
+    try:
+        atomic_write_json(path, meta)
+        return
+    except OSError as e:
+        if e.errno not in DISK_FULL:
+            raise
+    with contextlib.suppress(OSError):
+        with open(path, "w") as f:
+            f.write(json_text(meta))
 
 
 def _check_logger(logger: str) -> None:
@@ -527,8 +584,6 @@ def _check_logger(logger: str) -> None:
             raise ConfigError(f"logger=tensorboard: the tensorboard package is not installed; {INSTALL_HINT}, or logger=none")
 
 
-def _comparable(cfg: Mapping) -> dict:
-    """Config keys that change results: not where progress is shown, where the scalars are also logged (`logger`) or where the
-    run lives, nor the budget block (its values that matter are already resolved into the top-level keys; its
-    `reproduce`/`sweep` plans do not touch a trial)."""
-    return {k: v for k, v in cfg.items() if k not in ("progress", "logger", "run_dir", "budget")}
+# Names callers found here before harness.rundir owned them; new code imports them from harness.rundir.
+_comparable = comparable_config
+read_meta, read_config, finished_files_problem = rundir.read_meta, rundir.read_config, rundir.finished_files_problem

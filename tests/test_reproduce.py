@@ -32,6 +32,17 @@ def _cli(*args: str, **kw) -> subprocess.Popen:
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, **kw)
 
 
+def _past_checkpoint(run_dir: Path) -> bool:
+    """True once a run has logged a step after its checkpoint's (its `progress` file): killed then, it dies between two checkpoints."""
+    import torch
+
+    try:
+        step = torch.load(run_dir / "checkpoint.pt", weights_only=True)["step"]
+        return int((run_dir / "progress").read_text()) > step
+    except (OSError, ValueError, RuntimeError, KeyError):  # not there yet (each file is replaced atomically, never half-written)
+        return False
+
+
 def _wait_for(predicate, timeout: float, proc: subprocess.Popen) -> None:
     end = time.time() + timeout
     while time.time() < end:
@@ -50,8 +61,7 @@ def test_sigkill_after_checkpoint_then_resume_is_bit_identical(tmp_path, env, st
     ref = _cli(*args, f"run_dir={tmp_path / 'ref'}")
     killed_dir = tmp_path / "killed"
     victim = _cli(*args, f"run_dir={killed_dir}")
-    _wait_for(lambda: (killed_dir / "checkpoint.pt").exists(), 240, victim)
-    time.sleep(0.3)  # let it get past the checkpoint, mid-episode
+    _wait_for(lambda: _past_checkpoint(killed_dir), 240, victim)  # past the checkpoint, mid-way to the next one
     victim.send_signal(signal.SIGKILL)
     victim.wait()
     meta = json.loads((killed_dir / "meta.json").read_text())

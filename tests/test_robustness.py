@@ -122,15 +122,14 @@ def test_divergence_with_finite_numbers_is_flagged_by_the_stated_rule(tmp_path, 
 
 @pytest.mark.parametrize("overrides,message", [
     (["env=CartPole-v1"], "env='CartPole-v1': its action space is Discrete(2)"),
-    (["device=cuda:0"], "no CUDA device is available here"),
+    (["device=cuda:99"], "cuda"),  # an index no machine has: refused with or without a GPU (see below)
     (["seed=1e30"], "seed=1e+30: allowed is a whole number in [0, 2^32)"),
 ])
 def test_refused_before_any_file_is_written(tmp_path, capsys, overrides, message):
-    if "cuda" in overrides[0]:
+    if message == "cuda":
         import torch
 
-        if torch.cuda.is_available():
-            pytest.skip("a GPU is here")
+        message = "CUDA device(s)" if torch.cuda.is_available() else "no CUDA device is available here"
     run_dir = tmp_path / "run"
     assert message in _one_line_error(capsys, ["train", *SMOKE, f"run_dir={run_dir}", *overrides])
     assert not run_dir.exists()
