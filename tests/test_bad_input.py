@@ -1,4 +1,6 @@
-"""Every malformed input a probe tried: one `error:` line, exit 2, and nothing written (not a file, not a folder).
+"""Every malformed input a probe tried: one `error:` line, exit 2, and nothing written (not a file, not a folder). Each
+message is checked for what it must say (the key or option, its value, and what is allowed or what to do), so an error
+that merely echoes the input does not pass.
 
 `python -m pytest -q tests/test_bad_input.py` counts them: one test per input.
 """
@@ -9,88 +11,100 @@ import os
 from pathlib import Path
 
 import pytest
+import torch
 
+from harness import config as harness_config
 from harness.__main__ import main as harness_main
 from sweeps.__main__ import main as sweeps_main
 
 T = "{tmp}"  # placeholder for the test's own folder
 SMOKE = ["budget=smoke", "progress=false", f"run_dir={T}/run"]
 
-CASES = [
+BUDGETS = ", ".join(harness_config.group_options("budget"))
+# a CUDA index no machine has: refused on a CPU host (no CUDA) and on a GPU host (no such index) alike
+CUDA_99 = ("device='cuda:99': this machine has" if torch.cuda.is_available() else "device='cuda:99': no CUDA device is available here; use device=cpu")
+
+CASES = [  # (command, argv, the message: the key or option, its value, and what is allowed or what to do)
     # train: config values, keys, envs, devices, paths
-    ("train", ["algo=td4", *SMOKE], "unknown algo"),
-    ("train", ["env=CartPole-v1", *SMOKE], "env='CartPole-v1': its action space is Discrete(2)"),
-    ("train", ["env=NoSuchEnv-v0", *SMOKE], "not a registered Gymnasium id"),
-    ("train", ["device=cuda", *SMOKE], "device="),
-    ("train", ["device=tpu", *SMOKE], "device='tpu'"),
-    ("train", ["seed=-1", *SMOKE], "seed=-1"),
-    ("train", ["seed=1e30", *SMOKE], "seed=1e+30"),
-    ("train", ["seed=abc", *SMOKE], "seed='abc'"),
-    ("train", ["total_steps=0", *SMOKE], "total_steps=0"),
-    ("train", ["eval_every=0", *SMOKE], "eval_every=0"),
-    ("train", ["eval_episodes=-3", *SMOKE], "eval_episodes=-3"),
-    ("train", ["precision=fp16", *SMOKE], "precision='fp16'"),
-    ("train", ["threads=0", *SMOKE], "threads=0"),
-    ("train", ["algo.gamma=1.5", *SMOKE], "algo.gamma=1.5"),
-    ("train", ["algo.tau=0", *SMOKE], "algo.tau=0"),
-    ("train", ["algo.hidden=[0,256]", *SMOKE], "algo.hidden"),
-    ("train", ["algo.hidden=256", *SMOKE], "algo.hidden=256"),
-    ("train", ["algo.critic_lr=-1", *SMOKE], "algo.critic_lr=-1"),
-    ("train", ["algo.batch_size=2.5", *SMOKE], "algo.batch_size=2.5"),
-    ("train", ["algo.expl_noise=nan", *SMOKE], "algo.expl_noise"),
-    ("train", ["algo=multi_td3", "algo.n_heads=0", *SMOKE], "algo.n_heads=0"),
-    ("train", ["algo=multi_td3", "algo.mask_prob=0", *SMOKE], "algo.mask_prob=0"),
-    ("train", ["algo=multi_td3", "algo.beta=-1", *SMOKE], "algo.beta=-1"),
-    ("train", ["algo=dbddpg", "algo.confidence_rule=weird", *SMOKE], "algo.confidence_rule='weird'"),
-    ("train", ["algo=sb3_td3", "algo.train_freq=2", *SMOKE], "algo.train_freq=2"),
-    ("train", ["algo.nosuchkey=1", *SMOKE], "algo.nosuchkey: unknown key"),
-    ("train", ["nosuchkey=1", *SMOKE], "nosuchkey: unknown key"),
-    ("train", ["budget=huge", *SMOKE], "budget='huge'"),
-    ("train", ["notakeyvalue", *SMOKE], "expected key=value"),
-    ("train", ["budget=smoke", "progress=false", f"run_dir={T}/a_file"], "is a file, not a folder"),
-    ("train", ["budget=smoke", "progress=false", "run_dir=/proc/harness-bad-input/run"], "cannot write there"),
+    ("train", ["algo=td4", *SMOKE], "algo='td4': unknown algo; known are dbddpg, ddpg, multi_td3, sb3_td3, td3"),
+    ("train", ["env=CartPole-v1", *SMOKE], "env='CartPole-v1': its action space is Discrete(2); allowed are envs with a flat Box action space"),
+    ("train", ["env=NoSuchEnv-v0", *SMOKE], "env='NoSuchEnv-v0': not a registered Gymnasium id; use an alias (halfcheetah"),
+    ("train", ["device=cuda:99", *SMOKE], CUDA_99),
+    ("train", ["device=tpu", *SMOKE], "device='tpu': allowed is cpu, cuda, cuda:<index> or auto"),
+    ("train", ["seed=-1", *SMOKE], "seed=-1: allowed is a whole number in [0, 2^32)"),
+    ("train", ["seed=1e30", *SMOKE], "seed=1e+30: allowed is a whole number in [0, 2^32)"),
+    ("train", ["seed=abc", *SMOKE], "seed='abc': expected a whole number"),
+    ("train", ["total_steps=0", *SMOKE], "total_steps=0: allowed is a whole number >= 1"),
+    ("train", ["eval_every=0", *SMOKE], "eval_every=0: allowed is a whole number >= 1"),
+    ("train", ["eval_episodes=-3", *SMOKE], "eval_episodes=-3: allowed is a whole number >= 1"),
+    ("train", ["precision=fp16", *SMOKE], "precision='fp16': allowed is fp32 or bf16"),
+    ("train", ["threads=0", *SMOKE], "threads=0: allowed is a whole number >= 1"),
+    ("train", ["algo.gamma=1.5", *SMOKE], "algo.gamma=1.5: allowed is a number in [0, 1]"),
+    ("train", ["algo.tau=0", *SMOKE], "algo.tau=0: allowed is a number in (0, 1]"),
+    ("train", ["algo.hidden=[0,256]", *SMOKE], "algo.hidden=[0, 256]: allowed is a list of widths >= 1"),
+    ("train", ["algo.hidden=256", *SMOKE], "algo.hidden=256: expected a list, e.g. [256, 256]"),
+    ("train", ["algo.critic_lr=-1", *SMOKE], "algo.critic_lr=-1: allowed is a number > 0"),
+    ("train", ["algo.batch_size=2.5", *SMOKE], "algo.batch_size=2.5: expected a whole number"),
+    ("train", ["algo.expl_noise=nan", *SMOKE], "algo.expl_noise=nan: expected a finite number"),
+    ("train", ["algo=multi_td3", "algo.n_heads=0", *SMOKE], "algo.n_heads=0: allowed is a whole number >= 1"),
+    ("train", ["algo=multi_td3", "algo.mask_prob=0", *SMOKE], "algo.mask_prob=0: allowed is a number in (0, 1]"),
+    ("train", ["algo=multi_td3", "algo.beta=-1", *SMOKE], "algo.beta=-1: allowed is a number >= 0"),
+    ("train", ["algo=dbddpg", "algo.confidence_rule=weird", *SMOKE], "algo.confidence_rule='weird': allowed is relative or absolute"),
+    ("train", ["algo=sb3_td3", "algo.train_freq=2", *SMOKE], "algo.train_freq=2: allowed is 1 (one env step per rollout"),
+    ("train", ["algo.nosuchkey=1", *SMOKE], "algo.nosuchkey: unknown key; allowed here are actor_lr, batch_size, buffer_size,"),
+    ("train", ["nosuchkey=1", *SMOKE], "nosuchkey: unknown key; allowed here are algo, budget, checkpoint_every,"),
+    ("train", ["budget=huge", *SMOKE], f"budget='huge': unknown budget; known are {BUDGETS}"),
+    ("train", ["notakeyvalue", *SMOKE], "'notakeyvalue': expected key=value (e.g. algo=multi_td3, algo.beta=1e-6)"),
+    ("train", ["budget=smoke", "progress=false", f"run_dir={T}/a_file"], f"run_dir='{T}/a_file': is a file, not a folder; choose another run_dir"),
+    ("train", ["budget=smoke", "progress=false", "run_dir=/proc/harness-bad-input/run"],
+     "run_dir='/proc/harness-bad-input/run': cannot write there (No such file or directory); choose another run_dir"),
     # reproduce
-    ("reproduce", ["fig9"], "invalid choice: 'fig9'"),
-    ("reproduce", ["fig2", "--jobs", "abc", "--out", f"{T}/out"], "invalid int value: 'abc'"),
-    ("reproduce", ["fig2", "--jobs", "0", "--out", f"{T}/out"], "--jobs=0"),
-    ("reproduce", ["fig2", "--seeds", "0", "--out", f"{T}/out"], "--seeds=0"),
-    ("reproduce", ["fig2", "--budget", "huge", "--out", f"{T}/out"], "--budget='huge'"),
-    ("reproduce", ["fig2", "--budget", "smoke", "--out", f"{T}/a_file"], "is a file, not a folder"),
-    ("reproduce", ["fig2", "--budget", "smoke", "--out", f"{T}/stamped_reduced"], "holds results of budget 'reduced'"),
-    ("reproduce", ["fig2", "--budget", "smoke", "--backend", "spark", "--out", f"{T}/out"], "invalid choice: 'spark'"),
-    ("reproduce", ["fig2", "--budget", "smoke", "--out", f"{T}/out", "device=cuda:3"], "device="),
-    ("reproduce", ["fig2", "--budget", "smoke", "--out", f"{T}/out", "algo.nosuch=1"], "algo.nosuch: unknown key"),
-    ("reproduce", ["fig2", "--budget", "smoke", "--out", "/proc/harness-bad-input/out"], "cannot write there"),
-    ("reproduce", ["fig2", "--budget", "smoke", "--out", f"{T}/out", "--frobnicate"], "unrecognized arguments"),
+    ("reproduce", ["fig9"], "argument target: invalid choice: 'fig9' (choose from 'fig2', 'fig3', 'table1', 'all'"),
+    ("reproduce", ["fig2", "--jobs", "abc", "--out", f"{T}/out"], "argument --jobs: invalid int value: 'abc'"),
+    ("reproduce", ["fig2", "--jobs", "0", "--out", f"{T}/out"], "--jobs=0: allowed is a whole number from 1 to 1024"),
+    ("reproduce", ["fig2", "--seeds", "0", "--out", f"{T}/out"], "--seeds=0: allowed is a whole number from 1 to 1000"),
+    ("reproduce", ["fig2", "--budget", "huge", "--out", f"{T}/out"], f"--budget='huge': unknown budget; known are {BUDGETS}"),
+    ("reproduce", ["fig2", "--budget", "smoke", "--out", f"{T}/a_file"], f"--out='{T}/a_file': is a file, not a folder; choose a folder"),
+    ("reproduce", ["fig2", "--budget", "smoke", "--out", f"{T}/stamped_reduced"],
+     f"--out='{T}/stamped_reduced': holds results of budget 'reduced', not 'smoke'; each budget has its own folder"),
+    ("reproduce", ["fig2", "--budget", "smoke", "--backend", "spark", "--out", f"{T}/out"], "argument --backend: invalid choice: 'spark' (choose from 'loky', 'dask')"),
+    ("reproduce", ["fig2", "--budget", "smoke", "--out", f"{T}/out", "device=cuda:99"], CUDA_99),
+    ("reproduce", ["fig2", "--budget", "smoke", "--out", f"{T}/out", "algo.nosuch=1"], "algo.nosuch: unknown key; allowed here are actor_lr,"),
+    ("reproduce", ["fig2", "--budget", "smoke", "--out", "/proc/harness-bad-input/out"],
+     "--out='/proc/harness-bad-input/out': cannot write there (No such file or directory); choose another folder"),
+    ("reproduce", ["fig2", "--budget", "smoke", "--out", f"{T}/out", "--frobnicate"], "unrecognized arguments: --frobnicate"),
     # evaluate
-    ("evaluate", [f"{T}/no_such_run"], "no_such_run"),
-    ("evaluate", [f"{T}/empty_run"], "empty_run"),
-    ("evaluate", [f"{T}/garbage_agent"], "agent"),
-    ("evaluate", [f"{T}/garbage_agent", "--episodes", "0"], "--episodes"),
-    ("evaluate", [f"{T}/garbage_agent", "--video", f"{T}/x.avi"], ".avi"),
-    ("evaluate", [], "RUN_DIR"),
+    ("evaluate", [f"{T}/no_such_run"], f"{T}/no_such_run: no such run directory"),
+    ("evaluate", [f"{T}/empty_run"], f"{T}/empty_run: neither agent.pt (a finished run) nor checkpoint.pt"),
+    ("evaluate", [f"{T}/garbage_agent"], f"{T}/garbage_agent/agent.pt: not a readable agent file"),
+    ("evaluate", [f"{T}/garbage_agent", "--episodes", "0"], "--episodes 0: must be a whole number >= 1"),
+    ("evaluate", [f"{T}/garbage_agent", "--video", f"{T}/x.avi"], f"--video {T}/x.avi: cannot write .avi; use FILE.gif (Pillow) or FILE.mp4"),
+    ("evaluate", [], "the following arguments are required: RUN_DIR"),
     # profile, bench
-    ("profile", ["--iterations", "0", "budget=smoke"], "--iterations=0"),
-    ("profile", ["algo=td4"], "unknown algo"),
-    ("bench", ["--n", "0,2", "--out", f"{T}/bench"], "--n"),
-    ("bench", ["--precision", "fp16", "--out", f"{T}/bench"], "fp16"),
-    ("bench", ["--out", f"{T}/a_file"], "is a file, not a folder"),
-    ("unknown-command", [], "unknown command"),
+    ("profile", ["--iterations", "0", "budget=smoke"], "--iterations=0: allowed is a whole number from 1 to 10000000"),
+    ("profile", ["algo=td4"], "algo='td4': unknown algo; known are dbddpg, ddpg, multi_td3, sb3_td3, td3"),
+    ("bench", ["--n", "0,2", "--out", f"{T}/bench"], "--n='0,2': allowed is a comma-separated list of whole numbers >= 1"),
+    ("bench", ["--precision", "fp16", "--out", f"{T}/bench"], "--precision='fp16': allowed are fp32, bf16 or fp32,bf16"),
+    ("bench", ["--device", "cuda:99", "--out", f"{T}/bench"], CUDA_99),
+    ("bench", ["--out", f"{T}/a_file"], f"--out='{T}/a_file': is a file, not a folder; choose a folder (default: results/bench)"),
+    ("unknown-command", [], "unknown command 'unknown-command'; known are train, reproduce, evaluate, profile, bench"),
     # sweeps
-    ("sweeps", ["gamma", "--budget", "smoke", "--out", f"{T}/sw"], "sweep='gamma'"),
-    ("sweeps", ["beta", "--budget", "smoke", "--out", f"{T}/sw", "--sampler-seed", "-1"], "--sampler-seed=-1"),
-    ("sweeps", ["beta", "--budget", "smoke", "--out", f"{T}/sw", "--beta-range", "1e-9", "inf"], "--beta-range"),
-    ("sweeps", ["beta", "--budget", "smoke", "--out", f"{T}/sw", "--beta-range", "1e-2", "1e-9"], "--beta-range"),
-    ("sweeps", ["beta", "--budget", "smoke", "--out", f"{T}/sw", "--beta-range", "x", "1"], "invalid float value"),
-    ("sweeps", ["n", "--budget", "smoke", "--out", f"{T}/sw", "--trials", "99"], "--trials=99"),
-    ("sweeps", ["beta", "--budget", "smoke", "--out", f"{T}/sw", "--pruner", "hyperband"], "--pruner='hyperband'"),
-    ("sweeps", ["beta", "--budget", "huge", "--out", f"{T}/sw"], "--budget='huge'"),
-    ("sweeps", ["beta", "--budget", "smoke", "--out", f"{T}/sw", "--workers", "0"], "--workers=0"),
-    ("sweeps", ["n", "--budget", "smoke", "--out", f"{T}/sw", "--beta-range", "1e-9", "1e-2"], "only the beta sweep"),
-    ("sweeps", ["beta", "--budget", "smoke", "--out", f"{T}/a_file"], "is a file, not a folder"),
-    ("sweeps", ["beta", "--budget", "smoke", "--out", f"{T}/stamped_reduced"], "holds results of budget 'reduced'"),
-    ("sweeps", ["beta", "--budget", "smoke", "--out", f"{T}/sw", "--env", "CartPole-v1"], "CartPole-v1"),
-    ("sweeps", ["beta", "--budget", "smoke", "--out", f"{T}/sw", "--storage", "nosuchdb://x"], "--storage"),
+    ("sweeps", ["gamma", "--budget", "smoke", "--out", f"{T}/sw"], "sweep='gamma': unknown sweep; known are beta, n"),
+    ("sweeps", ["beta", "--budget", "smoke", "--out", f"{T}/sw", "--sampler-seed", "-1"], "--sampler-seed=-1: allowed is a whole number in [0, 2^32)"),
+    ("sweeps", ["beta", "--budget", "smoke", "--out", f"{T}/sw", "--beta-range", "1e-9", "inf"], "--beta-range=1e-09 inf: allowed is 0 < low < high < inf"),
+    ("sweeps", ["beta", "--budget", "smoke", "--out", f"{T}/sw", "--beta-range", "1e-2", "1e-9"], "--beta-range=0.01 1e-09: allowed is 0 < low < high < inf"),
+    ("sweeps", ["beta", "--budget", "smoke", "--out", f"{T}/sw", "--beta-range", "x", "1"], "argument --beta-range: invalid float value: 'x'"),
+    ("sweeps", ["n", "--budget", "smoke", "--out", f"{T}/sw", "--trials", "99"], "--trials=99: the n sweep is a grid of 5 points; allowed is 1..5"),
+    ("sweeps", ["beta", "--budget", "smoke", "--out", f"{T}/sw", "--pruner", "hyperband"], "--pruner='hyperband': allowed are median, none"),
+    ("sweeps", ["beta", "--budget", "huge", "--out", f"{T}/sw"], f"--budget='huge': unknown budget; known are {BUDGETS}"),
+    ("sweeps", ["beta", "--budget", "smoke", "--out", f"{T}/sw", "--workers", "0"], "--workers=0: allowed is a whole number from 1 to 1024"),
+    ("sweeps", ["n", "--budget", "smoke", "--out", f"{T}/sw", "--beta-range", "1e-9", "1e-2"], "--beta-range: only the beta sweep has a beta range"),
+    ("sweeps", ["beta", "--budget", "smoke", "--out", f"{T}/a_file"], f"--out='{T}/a_file': is a file, not a folder; choose a folder"),
+    ("sweeps", ["beta", "--budget", "smoke", "--out", f"{T}/stamped_reduced"],
+     f"--out='{T}/stamped_reduced': holds results of budget 'reduced', not 'smoke'; each budget has its own folder"),
+    ("sweeps", ["beta", "--budget", "smoke", "--out", f"{T}/sw", "--env", "CartPole-v1"],
+     "env='CartPole-v1': its action space is Discrete(2); allowed are envs with a flat Box action space"),
+    ("sweeps", ["beta", "--budget", "smoke", "--out", f"{T}/sw", "--storage", "nosuchdb://x"], "--storage='nosuchdb://x': cannot connect (NoSuchModuleError"),
 ]
 
 
@@ -109,6 +123,7 @@ def test_refused_in_one_line_before_anything_is_written(tmp_path, capsys, monkey
     (tmp_path / "garbage_agent" / "agent.pt").write_bytes(os.urandom(256))
     before = _snapshot(tmp_path)
     argv = [a.replace(T, str(tmp_path)) for a in argv]
+    message = message.replace(T, str(tmp_path))
     code = sweeps_main(argv) if command == "sweeps" else harness_main([command, *argv])
     err = capsys.readouterr().err.strip()
     assert code == 2, err
