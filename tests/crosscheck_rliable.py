@@ -20,10 +20,18 @@ What is compared, ours (stats.py) against rliable on the same score matrices:
   atoms, more than 2% apart; the Monte-Carlo s.d. of an empirical 2.5% level at 20000 samples is about 0.0011, so 0.01 is
   about 6 s.d. of the difference of two such runs.
 
+- exact rank tests (stats.py's `rank_test_tasks`: Mann-Whitney U on one task, the sum of per-task U relabelled within each
+  task on several, two-sided) of each consecutive pair. rliable has no counterpart: it gives P(X > Y) and its bootstrap CI
+  and no test. So the statistic is checked against rliable's P(X > Y) x m n tasks (point tolerance above), and the p-value
+  against scipy's exact Mann-Whitney (one task without ties: equal within the point tolerance) or else against PERM_SAMPLES
+  random relabellings within each task, drawn here (pass: within PERM_SE binomial standard errors of ours).
+
 --perturb NAME swaps in a deliberately wrong definition in our module (the check must then exit non-zero):
   iqm: mean of the scores between the 25th and 75th percentiles (not trim_mean); median: median of all scores, not of task
   means; optimality_gap: no clipping at gamma; poi_ties: ties count 0, not 1/2; profile: score >= tau, not > tau;
-  unstratified: bootstrap samples draw runs from all tasks pooled (point estimates unchanged, so only the CIs can catch it).
+  unstratified: bootstrap samples draw runs from all tasks pooled (point estimates unchanged, so only the CIs can catch it);
+  exact_pooled: the rank test relabels runs across tasks (one pooled Mann-Whitney); exact_ties: the rank test's null
+  distribution ignores ties (as scipy's method="exact" does).
 
 Exit status: 0 when everything agrees, 1 when anything differs beyond its tolerance, 2 for bad input.
 """
@@ -42,7 +50,8 @@ STATS_PATH = Path(__file__).resolve().parents[1] / "harness" / "report" / "stats
 REL_TOL, ABS_FLOOR = 1e-9, 1e-12
 CI_RANGE_FRAC, CI_LEVEL_TOL = 0.02, 0.01
 LEVEL = 0.95
-PERTURBATIONS = ("iqm", "median", "optimality_gap", "poi_ties", "profile", "unstratified")
+PERTURBATIONS = ("iqm", "median", "optimality_gap", "poi_ties", "profile", "unstratified", "exact_pooled", "exact_ties")
+PERM_SAMPLES, PERM_SE = 20000, 4.0
 
 
 def load_stats():
@@ -76,6 +85,11 @@ def perturb(st, name: str) -> None:
             flat = x.reshape(-1)
             return flat[rng.integers(0, flat.size, size=(int(reps), *x.shape))]
         st.stratified_bootstrap = pooled
+    elif name == "exact_pooled":
+        within = st.stratified_rank_test
+        st.stratified_rank_test = lambda groups: within([(np.concatenate([g[0] for g in groups]), np.concatenate([g[1] for g in groups]))])
+    elif name == "exact_ties":
+        st._stratum_null = lambda x, y: st._null_twice_u(x.size, (1,) * (x.size + y.size))
     else:
         raise ValueError(name)
 
@@ -141,12 +155,12 @@ class Report:
         self.failures = 0
         self.lines: list[str] = []
 
-    def point(self, what: str, ours: float, ref: float, quiet_if_ok: bool = False) -> None:
+    def point(self, what: str, ours: float, ref: float, quiet_if_ok: bool = False, ref_name: str = "rliable") -> None:
         diff = abs(ours - ref)
         ok = diff <= REL_TOL * max(abs(ours), abs(ref)) or diff <= ABS_FLOOR
         self.failures += not ok
         if not (ok and quiet_if_ok):
-            self.lines.append(f"  {what:<34} ours {ours:>+.12f}  rliable {ref:>+.12f}  |diff| {diff:.1e}  {'ok' if ok else 'FAIL'}")
+            self.lines.append(f"  {what:<34} ours {ours:>+.12f}  {ref_name} {ref:>+.12f}  |diff| {diff:.1e}  {'ok' if ok else 'FAIL'}")
 
     def interval(self, what: str, ours: tuple[float, float], ref: tuple[float, float], boot: np.ndarray, scale: float,
                  quiet_if_ok: bool = False) -> tuple[bool, list[str]]:
@@ -189,6 +203,10 @@ def check_dataset(name: str, data: dict[str, np.ndarray], st, reps: int, seed: i
             if a != b:
                 rep.point(f"P({a} > {b})", st.probability_of_improvement(data[a], data[b]),
                           float(rlm.probability_of_improvement(data[a], data[b])))
+    rep.lines.append(" exact rank tests, two-sided (rliable has no counterpart; U against rliable's P(X > Y) x m n tasks, p against "
+                     f"scipy's exact Mann-Whitney or {PERM_SAMPLES} relabellings within each task, pass within {PERM_SE:g} s.e.)")
+    for a, b in zip(keys, keys[1:]):
+        check_exact(rep, a, b, data[a], data[b], st, seed, rlm)
     allv = np.concatenate([v.reshape(-1) for v in data.values()])
     taus = np.unique(np.concatenate([np.linspace(allv.min() - 0.1, allv.max() + 0.1, 101), allv]))
     worst = {"run": 0.0, "avg": 0.0}
@@ -249,6 +267,36 @@ def check_dataset(name: str, data: dict[str, np.ndarray], st, reps: int, seed: i
             n_fail += not ok
         rep.lines.append(f"  {'profile band(' + algo + ')':<34} {grid.size} taus, values equal, max endpoint dev {worst_dev:.4f}, "
                          f"rules used {'/'.join(sorted(rules))}, {n_fail} failing  {'ok' if not n_fail else 'FAIL'}")
+
+
+def check_exact(rep: Report, a: str, b: str, x: np.ndarray, y: np.ndarray, st, seed: int, rlm) -> None:
+    """Our exact rank test of a against b: U (or the sum of per-task U) is rliable's P(a > b) times m n tasks; the p-value is
+    scipy's exact Mann-Whitney on one task without ties, else the share of random within-task relabellings at least as far
+    from m n tasks / 2 as the observed statistic (a Monte-Carlo estimate of the same exact p)."""
+    import scipy.stats
+
+    u, p = st.rank_test_tasks(x, y)
+    m, n, tasks = x.shape[0], y.shape[0], x.shape[1]
+    rep.point(f"U({a} v {b}) [P(X > Y) m n tasks]", u, float(rlm.probability_of_improvement(x, y)) * m * n * tasks)
+    ties = any(np.unique(np.concatenate([x[:, t], y[:, t]])).size < m + n for t in range(tasks))
+    if tasks == 1 and not ties:
+        rep.point(f"exact p({a} v {b})", p, float(scipy.stats.mannwhitneyu(x[:, 0], y[:, 0], alternative="two-sided", method="exact").pvalue),
+                  ref_name="scipy exact Mann-Whitney")
+        return
+    rng = np.random.default_rng([seed, 20])
+    total = np.zeros(PERM_SAMPLES)
+    for t in range(tasks):  # relabel within task t only
+        z = rng.permuted(np.tile(np.concatenate([x[:, t], y[:, t]]), (PERM_SAMPLES, 1)), axis=1)
+        xa, ya = z[:, :m, None], z[:, None, m:]
+        total += (xa > ya).sum(axis=(1, 2)) + 0.5 * (xa == ya).sum(axis=(1, 2))
+    centre = m * n * tasks / 2
+    p_mc = float(np.mean(np.abs(total - centre) >= abs(u - centre) - 1e-9))
+    se = float(np.sqrt(max(p, 1 / PERM_SAMPLES) * (1 - p) / PERM_SAMPLES))
+    ok = abs(p - p_mc) <= PERM_SE * se
+    rep.failures += not ok
+    kind = ", ".join(k for k, on in (("stratified", tasks > 1), ("ties", ties)) if on)
+    rep.lines.append(f"  {'exact p(' + a + ' v ' + b + ')':<34} ours {p:.6f} ({kind})  {PERM_SAMPLES} relabellings {p_mc:.6f}  "
+                     f"|diff| {abs(p - p_mc) / se:.1f} s.e.  {'ok' if ok else 'FAIL'}")
 
 
 def check_our_interval(rep: Report, what: str, iv, boot: np.ndarray) -> None:
