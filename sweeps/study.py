@@ -16,6 +16,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import time
@@ -108,9 +109,18 @@ def check_storage_reachable(url: str, must_exist: bool = False) -> None:
         if must_exist:
             raise ConfigError(f"--storage={url!r}: no study database at {str(path)!r}; run the sweep first (without --report-only), "
                               "or name its --storage or --studies")
-        parent = next((p for p in path.parents if p.exists()), Path("."))
-        if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
-            raise ConfigError(f"--storage={url!r}: cannot create its folder {str(path.parent)!r} ({str(parent)!r} is not a writable folder)")
+        missing = [p for p in (path.parent, *path.parent.parents) if not p.exists()]
+        try:  # create the missing folders to learn whether they can be, then remove them again: nothing is left
+            for folder in reversed(missing):
+                folder.mkdir()
+        except OSError as e:
+            raise ConfigError(f"--storage={url!r}: cannot create its folder {str(path.parent)!r} ({e.strerror})") from None
+        finally:
+            for folder in missing:
+                with contextlib.suppress(OSError):
+                    folder.rmdir()
+        if not os.access(path.parent if path.parent.exists() else next(p for p in path.parents if p.exists()), os.W_OK):
+            raise ConfigError(f"--storage={url!r}: no write access to {str(path.parent)!r}")
         return
     try:
         import sqlalchemy

@@ -12,6 +12,7 @@ import yaml
 
 from harness.__main__ import main
 
+CONF = Path(__file__).resolve().parent.parent / "harness" / "conf"
 TINY = ["env=pendulum", "budget=smoke", "total_steps=300", "start_steps=100", "eval_every=100", "eval_episodes=1",
         "checkpoint_every=0", "progress=false", "algo.hidden=[32,32]", "algo.buffer_size=1000"]
 
@@ -73,7 +74,7 @@ BAD = [
     (["total_steps=ten"], "total_steps='ten': expected a whole number"),
     (["algo=td4"], "algo='td4': unknown algo; known are dbddpg, ddpg, multi_td3, sb3_td3, td3"),
     (["env=NoSuchEnv-v9"], "env='NoSuchEnv-v9': not a registered Gymnasium id"),
-    (["budget=huge"], "budget='huge': unknown budget; known are ci, evidence, paper, reduced, smoke"),
+    (["budget=huge"], "budget='huge': unknown budget; known are " + ", ".join(p.stem for p in sorted((CONF / "budget").glob("*.yaml")))),
     (["device=gpu"], "device='gpu': allowed is cpu, cuda, cuda:<index> or auto"),
 ]
 
