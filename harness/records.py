@@ -183,7 +183,8 @@ def _read_evaluations(path: Path, config: Mapping | None, finished: bool, proble
     bad = ~np.isfinite(values)
     if bad.any():
         row, col = map(int, np.argwhere(bad)[0])
-        problems.append(f"{EVALUATIONS}: {ev.columns[col]} is {ev.iloc[row, col]!r} on line {row + 2} "
+        raw = list(csv.reader(io.StringIO(text)))[row + 1][col]  # as written in the file
+        problems.append(f"{EVALUATIONS}: {ev.columns[col]} is {raw or 'empty'} on line {row + 2} "
                         f"({int(bad.any(axis=1).sum())} row(s) not finite)")
         return None
     steps = values[:, 0]

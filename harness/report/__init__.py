@@ -50,7 +50,9 @@ def load_trials(specs: list[TrialSpec]) -> tuple[pd.DataFrame, pd.DataFrame]:
             curves.append(ev.assign(env=s.env, variant=s.variant, seed=s.seed))
         trials.append(row)
     curve_df = pd.concat(curves, ignore_index=True) if curves else pd.DataFrame(columns=["step", "mean_return", "std_return", "env", "variant", "seed"])
-    return curve_df, pd.DataFrame(trials)
+    columns = ["experiment", "env", "variant", "seed", "status", "error", "wall_time_s", "commit", "diverged", "copied_from", "final_return",
+               "last5_return", "run_dir", "algo", "n_heads", "beta", "record"]
+    return curve_df, pd.DataFrame(trials, columns=columns)  # no trials: still every column, so a report over none renders
 
 
 def summarise(trials: pd.DataFrame, value: str = "final_return") -> pd.DataFrame:
