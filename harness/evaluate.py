@@ -27,7 +27,8 @@ from algorithms.config import ConfigError
 from .agent_file import CHECKPOINT_FORMAT, load_agent, load_weights_only
 from .envs import make_env
 from .render import one_line
-from .train import _comparable, episode_seed, read_meta
+from .rundir import AGENT, CHECKPOINT, CONFIG, comparable_config, effective_status, read_config, read_meta
+from .train import episode_seed
 
 try:  # usage errors as one ConfigError line, as the other commands have them
     from algorithms.config import OneLineParser as _Parser
@@ -132,8 +133,9 @@ def load_run(run_dir: Path | str) -> LoadedRun:
     if not run_dir.is_dir():
         raise ConfigError(f"{run_dir}: not a folder; give a run directory (the run_dir= of python -m harness train)")
     meta = _read_meta(run_dir)
-    status = (meta or {}).get("status", "unknown")
-    agent_path, ckpt_path = run_dir / "agent.pt", run_dir / "checkpoint.pt"
+    status = effective_status(meta) if meta is not None else "unknown"  # running with a dead pid: interrupted
+    _refuse_outside_run(run_dir)
+    agent_path, ckpt_path = run_dir / AGENT, run_dir / CHECKPOINT
     for _ in range(2):  # a run may finish (agent.pt written, then checkpoint.pt removed) between the looks
         if agent_path.exists():
             agent, cfg = _load_agent_file(agent_path)
@@ -149,6 +151,20 @@ def load_run(run_dir: Path | str) -> LoadedRun:
         break
     raise ConfigError(f"{run_dir}: neither agent.pt (a finished run) nor checkpoint.pt (a run in progress) here; "
                       f"is it a run directory? (python -m harness train ... run_dir={run_dir})")
+
+
+def _refuse_outside_run(run_dir: Path) -> None:
+    """An outside library's run (algo=sb3_td3) keeps its model in that library's format, which this command does not replay."""
+    from .outside import MODEL_FILE, OUTSIDE_ALGOS
+
+    try:
+        name = ((read_config(run_dir) or {}).get("algo") or {}).get("name")
+    except (ConfigError, AttributeError):
+        name = None
+    if name in OUTSIDE_ALGOS or (run_dir / MODEL_FILE).exists():
+        raise ConfigError(f"{run_dir}: a run of algo={name or 'sb3_td3'}, an outside library's agent (the outside reference): evaluate "
+                          f"replays this harness's agents (agent.pt) only; its model is {run_dir / MODEL_FILE}, for Stable-Baselines3's "
+                          "TD3.load, and its own evaluations are in evaluations.csv")
 
 
 def _read_meta(run_dir: Path) -> dict | None:
@@ -170,7 +186,7 @@ def _load_agent_file(path: Path) -> tuple[algorithms.Agent, dict]:
 
 def _load_checkpoint(run_dir: Path, path: Path, status: str) -> LoadedRun:
     way_out = "a run in progress rewrites it at its next checkpoint; wait, or train the run to the end"
-    cfg_path = run_dir / "config.yaml"
+    cfg_path = run_dir / CONFIG
     try:
         cfg = yaml.safe_load(cfg_path.read_text())
     except FileNotFoundError:
@@ -182,7 +198,7 @@ def _load_checkpoint(run_dir: Path, path: Path, status: str) -> LoadedRun:
     state = load_weights_only(path, "checkpoint", way_out)
     if state.get("format") != CHECKPOINT_FORMAT:
         raise ConfigError(f"{path}: checkpoint format {state.get('format')!r}; this harness reads format {CHECKPOINT_FORMAT}")
-    mine, theirs = _comparable(cfg), state.get("identity") or {}
+    mine, theirs = comparable_config(cfg), state.get("identity") or {}
     if theirs != mine:
         diff = sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
         raise ConfigError(f"{path}: a checkpoint of another config than {cfg_path.name} (differs in {', '.join(diff)})")
@@ -332,6 +348,9 @@ def cli(argv: list[str]) -> int:
     if args.video is not None:
         from .render import check_output
 
+        folder = Path(args.video).parent
+        if not folder.is_dir():  # never create folders for a video (a typo would make them anywhere, even at /)
+            raise ConfigError(f"--video {args.video}: the folder {folder} does not exist; create it first, or name a file in an existing folder")
         kind = check_output(Path(args.video))  # before loading anything: a bad suffix or missing writer is caught first
 
     run = load_run(args.run_dir)

@@ -3,10 +3,12 @@ loop over `actor.act_one(obs)[i]` gives, videos render offscreen (PyBullet and M
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
 import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -66,13 +68,12 @@ def mujoco_gl():
 
 
 def cli(argv, capsys) -> tuple[int, str, str]:
-    """`harness.evaluate.cli` as `python -m harness` runs it: a ConfigError is `error: <msg>` and exit 2."""
+    """The real entry point, `python -m harness evaluate ...` in this process (`harness.__main__.main`, which turns a
+    ConfigError into `error: <msg>` and exit 2): (exit code, stdout, stderr)."""
+    from harness.__main__ import main
+
     capsys.readouterr()
-    try:
-        rc = ev.cli([str(a) for a in argv])
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        rc = 2
+    rc = main(["evaluate", *(str(a) for a in argv)])
     out, err = capsys.readouterr()
     return rc, out, err
 
@@ -175,6 +176,14 @@ def test_run_in_progress_evaluates_its_checkpoint(in_progress, capsys):
     finally:
         meta.write_text(saved)
     assert rc == 0 and f"run in progress: evaluating its checkpoint at step {trial.step} of 300" in out
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True, check=True).stdout
+    try:  # running, but its process is gone (killed without a word): interrupted, not in progress
+        meta.write_text(json.dumps({**json.loads(saved), "status": "running", "pid": int(dead)}))
+        rc, out, _ = cli([in_progress, "--episodes", 2], capsys)
+    finally:
+        meta.write_text(saved)
+    assert rc == 0 and f"run interrupted before finishing: evaluating its checkpoint at step {trial.step} of 300" in out, out
 
 
 def test_heads_of_every_algorithm():
@@ -332,6 +341,21 @@ def test_bad_run_dirs(bad, tmp_path, hopper):
     bad([wrong], r"wrong/agent.pt: not a usable agent file")
 
 
+def test_an_sb3_run_is_named_as_one(bad, tmp_path, in_progress):
+    """The outside reference's runs (algo=sb3_td3) hold SB3's own model file, finished or not: one line that says so and where
+    the model is, not 'is it a run directory?'."""
+    finished = tmp_path / "sb3_done"
+    finished.mkdir()
+    cfg = yaml.safe_load((in_progress / "config.yaml").read_text())
+    (finished / "config.yaml").write_text(yaml.safe_dump({**cfg, "algo": {"name": "sb3_td3"}}))
+    (finished / "sb3_model.zip").write_bytes(b"PK")
+    bad([finished], r"sb3_done: a run of algo=sb3_td3, an outside library's agent .* its model is .*sb3_done/sb3_model.zip")
+    running = tmp_path / "sb3_running"
+    shutil.copytree(in_progress, running)
+    (running / "config.yaml").write_text(yaml.safe_dump({**cfg, "algo": {"name": "sb3_td3"}}))
+    bad([running], r"sb3_running: a run of algo=sb3_td3, an outside library's agent")
+
+
 def test_bad_heads_and_numbers(bad):
     bad(["hopper", "--head", 3], r"--head 3: out of range; allowed are 0\.\.2, greedy or all")
     bad(["hopper", "--head", -1], r"allowed are 0\.\.2")
@@ -349,6 +373,10 @@ def test_bad_videos(bad, tmp_path, monkeypatch):
     bad(["hopper", "--video", tmp_path / "noext"], r"cannot write a name without a suffix")
     bad(["hopper", "--video", tmp_path / "a.gif", "--size", "321x240"], r"--size 321x240: width and height must be even")
     bad(["hopper", "--video", tmp_path / "a.gif", "--head", 7], r"--head 7: out of range")
+    bad(["hopper", "--video", "/nonexistent_h4b/dir/x.gif"], r"^error: --video /nonexistent_h4b/dir/x.gif: the folder /nonexistent_h4b/dir "
+        r"does not exist; create it first")
+    assert not Path("/nonexistent_h4b").exists()  # no folder made, not even at /
+    bad(["hopper", "--video", tmp_path / "new" / "x.gif"], r"the folder .*/new does not exist")
     monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # as if the video extra were not installed
     bad(["hopper", "--video", tmp_path / "a.mp4"], r"MP4 needs imageio and imageio-ffmpeg .*pip install -e '\.\[video\]'")
 
