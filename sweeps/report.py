@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -38,14 +37,34 @@ def trials_frame(study, settings: SweepSettings) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["number", param, "state", "value", "last_intermediate", "seed_values", "duration_s", "run_dirs", "note"])
 
 
-def _runs_frame(trials: pd.DataFrame) -> pd.DataFrame:
-    rows = []
-    for dirs in trials.run_dirs:
-        for d in dirs:
-            meta_path = Path(d) / "meta.json"
-            meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
-            rows.append({"status": meta.get("status", "missing"), "commit": meta.get("commit"), "wall_time_s": meta.get("wall_time_s", np.nan)})
-    return pd.DataFrame(rows, columns=["status", "commit", "wall_time_s"])
+NOT_COUNTED = "NOT_COUNTED"  # a trial whose runs fail a check of harness.records, or were trained with another swept value
+
+
+def check_runs(trials: pd.DataFrame, param: str) -> tuple[pd.DataFrame, list[str]]:
+    """Each trial's run dirs, read once (`harness.records.load_record`): (one row per run for the provenance block, one line
+    per run not counted). A run not counted (a problem in its files, or its config.yaml's swept value, `algo.<param>`, is not
+    the trial's) makes its trial NOT_COUNTED in `trials` (changed in place): its objective is left out of the best and the figure."""
+    from harness.records import load_record
+
+    rows, lines = [], []
+    for i, r in trials.iterrows():
+        problems = []
+        for d in r.run_dirs:
+            rec = load_record(d)
+            meta = rec.meta or {}
+            value = getattr(rec, param)
+            mine = list(rec.problems)
+            if rec.config is not None and not pd.isna(r[param]) and (value is None or not np.isclose(value, float(r[param]), rtol=1e-12, atol=0)):
+                mine.append(f"config.yaml: algo.{param}={'none' if value is None else f'{value:g}'}, but the study's trial #{r.number} "
+                            f"is {param}={float(r[param]):g}")
+            rows.append({"status": "not counted" if mine and rec.status == "finished" else rec.status, "commit": meta.get("commit"),
+                         "wall_time_s": meta.get("wall_time_s", np.nan)})
+            lines += [f"- `{d}` (trial #{r.number}): {'; '.join(mine)}"] if mine else []
+            problems += mine
+        if problems and r.state in ("COMPLETE", "PRUNED"):
+            trials.loc[i, ["state", "value"]] = [NOT_COUNTED, np.nan]
+            trials.loc[i, "note"] = (str(r.note) + "; " if r.note else "") + "not counted: " + problems[0]
+    return pd.DataFrame(rows, columns=["status", "commit", "wall_time_s"]), lines
 
 
 def figure(trials: pd.DataFrame, settings: SweepSettings, path: Path) -> Path:
@@ -85,6 +104,7 @@ def figure(trials: pd.DataFrame, settings: SweepSettings, path: Path) -> Path:
 def write_report(study, settings: SweepSettings, out: Path, run_info: dict) -> Path:
     param = settings.space.param
     trials = trials_frame(study, settings)
+    runs, not_counted = check_runs(trials, param)
     out = Path(out)
     csv_path = out / "sweeps" / f"{settings.study_name}.csv"
     atomic_write_text(csv_path, trials.to_csv(index=False))
@@ -92,7 +112,7 @@ def write_report(study, settings: SweepSettings, out: Path, run_info: dict) -> P
     done = trials[trials.state == "COMPLETE"]
     counts = trials.state.value_counts().to_dict()
     url = settings.storage
-    lines = [provenance_block(f"Sweep: {settings.space.title}", settings.budget, _runs_frame(trials), run_info, [
+    lines = [provenance_block(f"Sweep: {settings.space.title}", settings.budget, runs, run_info, [
         f"- study `{settings.study_name}` in `{url}`; env `{settings.env}`; {settings.trials} trials requested, "
         f"{settings.seeds} seed(s) per trial (the same seeds 0..{settings.seeds - 1} for every trial, a paired comparison)",
         f"- trial states: {', '.join(f'{k.lower()} {v}' for k, v in sorted(counts.items()))}",
@@ -111,6 +131,8 @@ def write_report(study, settings: SweepSettings, out: Path, run_info: dict) -> P
         lines += ["## What this budget supports", "",
                   note + f"At the `{settings.budget}` budget the ranking says which {param} learns fastest early in training, "
                   "not which is best at the paper's 1M steps.", ""]
+    if not_counted:
+        lines += ["## Runs not counted", "", "Their trials' objectives are left out of the best and the figure:", "", *not_counted, ""]
     lines += [f"![objective against {param}](figures/{fig_path.name})", "",
               "## All trials", "", f"| # | {param} | objective | per seed | state | duration (s) | note |", "|---|---|---|---|---|---|---|"]
     for r in trials.itertuples():

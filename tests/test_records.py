@@ -268,3 +268,34 @@ def test_rendering_a_report_imports_neither_torch_nor_gymnasium(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "## Final return" in (out / "fig2.md").read_text()
     assert proc.stdout.strip().splitlines()[-1] == "heavy: none"
+
+
+def test_a_sweep_report_reads_n_from_the_runs_and_lists_a_run_trained_with_another(tmp_path):
+    """A study whose trial says N = 2 while its run's config.yaml says N = 3 (an override of the swept key): that trial is
+    not counted and its run is listed; the trial whose run agrees is the best."""
+    import optuna
+
+    from sweeps.report import write_report
+    from sweeps.study import SweepSettings
+
+    specs = _synthetic_fig2(tmp_path / "runs", seeds=1)
+    multi = next(s for s in specs if s.config["algo"]["name"] == "multi_td3")
+    dirs = {}
+    for n, stored in ((1, 1), (2, 3)):
+        d = tmp_path / f"n{n}"
+        shutil.copytree(multi.run_dir, d)
+        cfg = yaml.safe_load((d / "config.yaml").read_text())
+        cfg["algo"]["n_heads"] = stored
+        (d / "config.yaml").write_text(yaml.safe_dump(cfg))
+        dirs[n] = str(d)
+    study = optuna.create_study(direction="maximize")
+    dist = optuna.distributions.CategoricalDistribution([1, 2, 5, 10, 20])
+    for n, value in ((1, 10.0), (2, 99.0)):
+        study.add_trial(optuna.trial.create_trial(params={"n_heads": n}, distributions={"n_heads": dist}, value=value,
+                                                  user_attrs={"n_heads": n, "seed_values": [value], "run_dirs": [dirs[n]]}))
+    settings = SweepSettings(sweep="n", budget="smoke", env="hopper", trials=2, seeds=1, storage="sqlite:///x.db", study_name="t",
+                             studies_dir=str(tmp_path))
+    text = write_report(study, settings, tmp_path, {"command": "test"}).read_text()
+    assert "Best n_heads = **1** with objective **10.0**" in text  # not trial #1's 99.0: its run has N = 3
+    assert f"- `{dirs[2]}` (trial #1): config.yaml: algo.n_heads=3, but the study's trial #1 is n_heads=2" in text
+    assert "| 1 | 2 | n/a | 99.0 | not_counted |" in text
