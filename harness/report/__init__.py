@@ -130,7 +130,7 @@ BUDGET_NOTE = {
     "evidence": "The evidence budget: 25,000 steps (2.5% of the paper's 1M; 10% warm-up), 5 seeds per algorithm, 5 evaluation "
                 "episodes, fewer envs than the paper (each report names its own). Verdicts here are about early learning (the first 25k steps), NOT about "
                 "the paper's 1M-step results; an undecided verdict means these runs cannot tell, not that there is no effect.",
-    "long": "The long budget: HalfCheetah only, 100,000 steps (10% of the paper's 1M; the paper's 10,000 warm-up steps), 5 seeds "
+    "long": "The long budget: HalfCheetah only, 100,000 steps (10% of the paper's 1M; 10,000 random warm-up steps), 5 seeds "
             "per variant, an evaluation every 5,000 steps over 5 episodes. Verdicts here are about the first 100k steps, NOT about "
             "the paper's 1M-step results; an undecided verdict means these runs cannot tell, not that there is no effect.",
     "paper": "The paper's scale (1M steps, 4 trials, evaluation every 5,000 steps over 10 episodes).",
