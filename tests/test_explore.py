@@ -152,7 +152,8 @@ def test_head_spread_is_the_mean_pairwise_distance_of_the_heads_actions():
         assert not metrics["head_spread"].requires_grad
     one = make_agent("multi_td3", n_heads=1)
     fill(one)
-    assert "head_spread" not in one.actor_loss(one.buffer.sample(8, torch.Generator().manual_seed(0)))[1]
+    # one head has no pair to be apart: logged as 0, so metrics.csv has the same columns for every N
+    assert float(one.actor_loss(one.buffer.sample(8, torch.Generator().manual_seed(0)))[1]["head_spread"]) == 0.0
 
 
 # --- the report's statistics --------------------------------------------------------------------------
