@@ -1,32 +1,61 @@
 """DDPG, TD3, DBDDPG and Multi-TD3 behind one interface. Knows nothing of the harness.
 
     agent = algorithms.make("multi_td3", env.observation_space, env.action_space, config, seed)
+
+`import algorithms` alone does not import torch: the algorithm classes, `Agent` and `REGISTRY` are loaded on first
+use (a module `__getattr__`, PEP 562), so code that only reads configs, errors or notes (a report) stays torch-free.
 """
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .base import Agent
 from .config import ConfigError, from_mapping
-from .dbddpg import DBDDPG, RECONSTRUCTION_NOTE
-from .ddpg import DDPG
-from .multi_td3 import MultiTD3
-from .td3 import TD3
+from .notes import RECONSTRUCTION_NOTE
 
-REGISTRY: dict[str, type[Agent]] = {cls.name: cls for cls in (DDPG, TD3, DBDDPG, MultiTD3)}
+if TYPE_CHECKING:
+    from .base import Agent
 
 __all__ = ["REGISTRY", "RECONSTRUCTION_NOTE", "Agent", "ConfigError", "make", "make_config", "get"]
+
+# The names that need torch, and the submodule each lives in; imported when first asked for.
+_LAZY = {"Agent": ".base", "DDPG": ".ddpg", "TD3": ".td3", "DBDDPG": ".dbddpg", "MultiTD3": ".multi_td3"}
+_ALGORITHMS = ("DDPG", "TD3", "DBDDPG", "MultiTD3")
+
+
+def _registry() -> dict[str, type[Agent]]:
+    """Every algorithm class by its `name`; built (and torch imported) on the first call."""
+    registry = globals().get("REGISTRY")
+    if registry is None:
+        registry = {cls.name: cls for cls in (__getattr__(n) for n in _ALGORITHMS)}
+        globals()["REGISTRY"] = registry
+    return registry
+
+
+def __getattr__(name: str):
+    if name == "REGISTRY":
+        return _registry()
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name], __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY) | {"REGISTRY"})
 
 
 def get(name: str) -> type[Agent]:
     """The algorithm class registered under `name`; an unknown name lists the known ones."""
-    if name not in REGISTRY:
-        raise ConfigError(f"algo={name!r}: unknown algorithm; known are {', '.join(sorted(REGISTRY))}")
-    return REGISTRY[name]
+    registry = _registry()
+    if name not in registry:
+        raise ConfigError(f"algo={name!r}: unknown algorithm; known are {', '.join(sorted(registry))}")
+    return registry[name]
 
 
 def make_config(name: str, config: Mapping[str, Any] | Any):
