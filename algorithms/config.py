@@ -77,9 +77,3 @@ def from_mapping(cls: type, mapping: Mapping[str, Any], prefix: str = "algo", ex
         values[name] = value
     return cls(**values)
 
-
-class OneLineParser(__import__("argparse").ArgumentParser):
-    """argparse whose usage errors are one `ConfigError` line (key, value, what is allowed), not a usage block."""
-
-    def error(self, message: str):
-        raise ConfigError(f"{self.prog}: {message}; see {self.prog} --help")

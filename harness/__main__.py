@@ -6,7 +6,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from algorithms.config import ConfigError, OneLineParser
+from algorithms.config import ConfigError
+
+from .cli import OneLineParser
 
 TRAIN_HELP = """\
 Train one trial. Arguments are Hydra overrides (key=value):

@@ -25,18 +25,11 @@ import algorithms
 from algorithms.config import ConfigError
 
 from .agent_file import CHECKPOINT_FORMAT, load_agent, load_weights_only
+from .cli import OneLineParser as _Parser
 from .envs import make_env
 from .render import one_line
 from .rundir import AGENT, CHECKPOINT, CONFIG, comparable_config, effective_status, read_config, read_meta
 from .train import episode_seed
-
-try:  # usage errors as one ConfigError line, as the other commands have them
-    from algorithms.config import OneLineParser as _Parser
-except ImportError:  # pragma: no cover
-
-    class _Parser(argparse.ArgumentParser):
-        def error(self, message: str):
-            raise ConfigError(f"{self.prog}: {message}; see {self.prog} --help")
 
 HELP = """\
 Evaluate a run's policy on seeded episodes: mean, std and a 95% confidence interval of the mean return

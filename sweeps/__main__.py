@@ -9,7 +9,8 @@ import sys
 import time
 from pathlib import Path
 
-from algorithms.config import ConfigError, OneLineParser
+from algorithms.config import ConfigError
+from harness.cli import OneLineParser
 
 HELP = """\
 Optuna sweeps of the paper's two new hyperparameters (objective: the Fig. 3 metric, the mean of the last

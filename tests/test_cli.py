@@ -89,6 +89,29 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, overrides, 
     assert not run_dir.exists()
 
 
+@pytest.mark.parametrize("argv,prog", [(["train", "--nope"], "python -m harness train"),
+                                       (["reproduce", "fig2", "--seeds"], "python -m harness reproduce"),
+                                       (["evaluate"], "python -m harness evaluate"),
+                                       (["bench", "--nope"], "python -m harness bench")])
+def test_every_command_reports_a_usage_error_as_one_line(capsys, argv, prog):
+    # each command's parser is harness.cli.OneLineParser (the CLI class lives in the harness, not in algorithms/)
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: {prog}: ") and err.endswith(f"; see {prog} --help"), err
+    assert len(err.splitlines()) == 1
+
+
+def test_one_line_parser_lives_in_the_harness():
+    import algorithms.config
+    from harness.cli import OneLineParser
+
+    assert not hasattr(algorithms.config, "OneLineParser")
+    with pytest.raises(algorithms.config.ConfigError, match=r"^x: argument --k: invalid int value: 'a'; see x --help$"):
+        p = OneLineParser(prog="x")
+        p.add_argument("--k", type=int)
+        p.parse_args(["--k", "a"])
+
+
 def test_bad_input_from_a_real_process_exits_2(tmp_path):
     run_dir = tmp_path / "run"
     proc = subprocess.run([sys.executable, "-m", "harness", "train", "algo=multi_td3", "algo.n_heads=-3", f"run_dir={run_dir}"],
