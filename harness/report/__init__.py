@@ -275,6 +275,34 @@ def _statistics_section(scores: pd.DataFrame, variants: list[str], out: Path) ->
     return parts
 
 
+EXACT_RULE = ("decided by an exact two-sided rank test at alpha = 0.05 (`harness/report/evidence.py`): on one env, Mann-Whitney U "
+              "of X's runs against Y's; over several envs, the sum of the per-env U with runs permuted within each env, its null "
+              "distribution counted exactly (no sampling). **Supported** when p <= 0.05 and P(X > Y) > 0.5, **contradicted** when "
+              "p <= 0.05 and P(X > Y) < 0.5, **undecided** otherwise. P(X > Y), the probability that a run of X scores higher than a "
+              "run of Y, with its 95% stratified bootstrap CI, is the effect size beside it (rliable's definition); it plays no part "
+              "in the verdict, so no bootstrap seed can move one.")
+
+
+def _exact_text(c, x: str, y: str) -> str:
+    """'p = 0.019 (U = 3.0, 5 v 5 runs), P(x > y) = 0.18 [0.00, 0.40]' for an `evidence.ExactClaim`."""
+    return f"p = {c.pvalue:.3g} (U = {c.statistic:g}, {c.runs[0]} v {c.runs[1]} runs), P({x} > {y}) = {_poi_text(c.poi)}"
+
+
+def holm_lines(decided: dict[str, float], what: str) -> list[str]:
+    """The Holm-Bonferroni adjustment over the claims a report decides by a p-value (`decided`: claim -> p), and which of
+    its verdicts survive it at alpha = 0.05."""
+    from . import stats
+
+    if not decided:
+        return []
+    adjusted = stats.holm(decided)
+    cells = "; ".join(f"{k}: p = {decided[k]:.3g}, Holm {adjusted[k]:.3g} ({'survives' if adjusted[k] <= stats.ALPHA else 'does not survive'})"
+                      for k in decided)
+    kept = [k for k in decided if adjusted[k] <= stats.ALPHA]
+    return [f"- **Holm over the {len(decided)} claims {what}** (family-wise error rate <= 0.05): {cells}. "
+            + (f"Significant after the correction: {', '.join(kept)}." if kept else "None is significant after the correction.")]
+
+
 def _claims_section(scores: pd.DataFrame, variants: list[str], envs: list[str], learned: dict, budget: str) -> list[str]:
     from . import evidence
 
@@ -282,14 +310,12 @@ def _claims_section(scores: pd.DataFrame, variants: list[str], envs: list[str], 
     mt, td3, ddpg, db = (_first(variants, p) for p in ("Multi-TD3", "TD3", "DDPG", "DBDDPG"))
     sb3 = _first(variants, "SB3")
     lines = ["## Claims check", "",
-             "One line per claim of the paper: **supported**, **contradicted** or **undecided** at this budget, by the rule in "
-             "`harness/report/evidence.py`: P(X > Y), the probability that a run of X scores higher than a run of Y, with its 95% "
-             "stratified bootstrap CI over the envs both ran on; supported if the CI lies above 0.5, contradicted if below, "
-             "undecided otherwise.", ""]
+             f"One line per claim of the paper, on the normalised scores, over the envs both variants ran on, {EXACT_RULE}", ""]
     if td3:
         not_learned = [e for e in envs if not learned.get((e, td3), False)]
         lines.append(f"- Precondition, TD3 has learned on every env: {'yes' if not not_learned else 'NO on ' + ', '.join(not_learned)} "
                      "(the gain's 95% CI above 0, table above). " + ("" if not not_learned else "Verdicts on those envs say little."))
+    decided: dict[str, float] = {}
 
     def claim(title: str, x: str | None, y: str | None) -> None:
         if not (x and y):
@@ -299,38 +325,41 @@ def _claims_section(scores: pd.DataFrame, variants: list[str], envs: list[str], 
         if not on:
             lines.append(f"- {title}: undecided (no finished runs of both yet)")
             return
-        iv = evidence.poi(norm, x, y, on)
-        per_env = "; ".join(f"{e}: {_poi_text(evidence.poi(norm, x, y, [e]))}" for e in on)
-        n = [len(norm[(norm.variant == v) & (norm.env == e)]) for v in (x, y) for e in on]
+        c = evidence.claim_exact(norm, x, y, on)
+        decided[title.split(" ")[0]] = c.pvalue
+        per_env = "; ".join(f"{e}: {_exact_text(evidence.claim_exact(norm, x, y, [e]), x, y)}" for e in on) if len(on) > 1 else ""
         missing = [e for e in envs if e not in on]
         scope = f"; on {', '.join(on)} only, {', '.join(missing)} not run (or not finished) for both" if missing else ""
-        lines.append(f"- {title}: **{evidence.verdict_poi(iv)}**{scope}. P({x} > {y}) = {_poi_text(iv)} over {', '.join(on)} "
-                     f"({min(n) if n else 0}-{max(n) if n else 0} runs per algorithm and env); per env: {per_env}")
+        pooled = "Pooled over " + ", ".join(on) + " (within-env permutations)" if len(on) > 1 else "On " + on[0]
+        lines.append(f"- {title}: **{c.verdict}**{scope}. {pooled}: {_exact_text(c, x, y)}" + (f"; per env: {per_env}" if per_env else ""))
 
     claim("(1) Multi-TD3 beats TD3", mt, td3)
     claim("(2) TD3 beats DDPG", td3, ddpg)
     claim("(3a) Multi-TD3 beats DBDDPG", mt, db)
     if mt and td3 and db and ddpg:
         on = evidence.envs_of(norm, mt, td3, db, ddpg)
-        g = evidence.gain_difference(norm, mt, td3, db, ddpg, on) if on else None
+        g = evidence.gain_difference(norm, mt, td3, db, ddpg, on, reps=evidence.GAIN_REPS) if on else None
         if g is None:
             lines.append(f"- (3b) Multi-TD3 gains more over TD3 than DBDDPG over DDPG: undecided (fewer than {evidence.MIN_RUNS} runs per algorithm)")
         else:
-            lines.append(f"- (3b) Multi-TD3 gains more over TD3 than DBDDPG over DDPG: **{evidence.verdict_interval(g[1], g[2])}**. "
+            lines.append(f"- (3b) Multi-TD3 gains more over TD3 than DBDDPG over DDPG: **{evidence.verdict_interval(g[1], g[2])}** "
+                         f"(a difference of gains has no rank test: decided by its 95% stratified bootstrap CI, {evidence.GAIN_REPS:,} "
+                         f"samples, supported above 0, contradicted below; not in the Holm family). "
                          f"(IQM(Multi-TD3) - IQM(TD3)) - (IQM(DBDDPG) - IQM(DDPG)) = {g[0]:+.3f} [95% CI {g[1]:+.3f}, {g[2]:+.3f}] in "
                          f"normalised score, over {', '.join(on)}")
     else:
         lines.append("- (3b) Multi-TD3 gains more over TD3 than DBDDPG over DDPG: undecided (not run at this budget)")
     lines.append("- (4) return grows with N, (5) beta has an interior optimum: fig3.md; (6) the runtime order of Table 1: table1.md")
+    lines += holm_lines(decided, "this report tests exactly")
     if sb3 and td3 and not evidence.envs_of(norm, td3, sb3):
         lines.append("- Outside reference (our TD3 against SB3's TD3): not run yet")
     elif sb3 and td3:
         on = evidence.envs_of(norm, td3, sb3)
-        iv = evidence.poi(norm, td3, sb3, on)
-        verdict = evidence.verdict_poi(iv)
+        c = evidence.claim_exact(norm, td3, sb3, on)
         meaning = {"supported": "our TD3 scores higher", "contradicted": "SB3's TD3 scores higher",
-                   "undecided": "no difference detected at this budget (the CI contains 0.5)"}.get(verdict, verdict)
-        lines.append(f"- Outside reference, our TD3 against SB3's TD3: P(ours > SB3) = {_poi_text(iv)} on {', '.join(on)}: {meaning}")
+                   "undecided": "no difference detected at this budget"}[c.verdict]
+        lines.append(f"- Outside reference, our TD3 against SB3's TD3 (not a claim of the paper; outside the Holm family) on "
+                     f"{', '.join(on)}: {meaning}; {_exact_text(c, 'ours', 'SB3')}")
     scope = BUDGET_NOTE.get(budget, "")
     lines += ["", f"Budget `{budget}`: {scope}" if scope else "", ""]
     return lines
@@ -420,22 +449,28 @@ def _by_variant(trials: pd.DataFrame, key: str) -> dict[str, float]:
 
 
 def _fig3_claims(n_frames: tuple[pd.DataFrame, pd.DataFrame], beta_frames: tuple[pd.DataFrame, pd.DataFrame] | None, budget: str) -> list[str]:
-    """Claims (4) and (5), by the rule of harness/report/evidence.py (P(X > Y) on the Fig. 3 metric, one env), from
+    """Claims (4) and (5), by the exact rank tests of harness/report/evidence.py on the Fig. 3 metric (one env), from
     `load_trials`' (curves, trials) of each panel; N and beta as the runs' configs give them."""
     from . import evidence
 
-    lines = ["## Claims check", "", "By the rule of `harness/report/evidence.py`: P(X > Y) on the Fig. 3 metric with its 95% "
-             "bootstrap CI; supported above 0.5, contradicted below, undecided otherwise.", ""]
+    lines = ["## Claims check", "", f"On the Fig. 3 metric (one env), {EXACT_RULE} Claim (5) needs the best beta to beat both "
+             "ends of the grid: its p is the larger of the two (an intersection-union test).", ""]
+    decided: dict[str, float] = {}
     trials_n = n_frames[1]
     multi = trials_n[trials_n.algo == "multi_td3"] if len(trials_n) else trials_n
     ns = {int(n): v for v, n in _by_variant(multi, "n_heads").items()}
     if len(ns) >= 2:
         sc = _raw_scores(*n_frames)
         lo_n, hi_n = min(ns), max(ns)
-        iv = evidence.poi(sc, ns[hi_n], ns[lo_n], evidence.envs_of(sc, ns[hi_n], ns[lo_n])) if len(sc) else None
+        on = evidence.envs_of(sc, ns[hi_n], ns[lo_n]) if len(sc) else []
+        c = evidence.claim_exact(sc, ns[hi_n], ns[lo_n], on) if on else None
         iqms = ", ".join(f"N={n}: {_fmt(iqm(sc[sc.variant == v].score))}" for n, v in sorted(ns.items())) if len(sc) else "n/a"
-        lines.append(f"- (4) return grows with N: **{evidence.verdict_poi(iv)}**. P(N={hi_n} > N={lo_n}) = {_poi_text(iv)}; "
-                     f"IQM of the metric by N: {iqms}")
+        if c is None:
+            lines.append(f"- (4) return grows with N: undecided (no finished runs of N={hi_n} and N={lo_n} yet); IQM of the metric by N: {iqms}")
+        else:
+            decided["(4)"] = c.pvalue
+            lines.append(f"- (4) return grows with N: **{c.verdict}**. N={hi_n} against N={lo_n}: {_exact_text(c, f'N={hi_n}', f'N={lo_n}')}; "
+                         f"IQM of the metric by N: {iqms}")
     else:
         lines.append("- (4) return grows with N: undecided (fewer than two N at this budget)")
     if beta_frames is not None:
@@ -447,19 +482,21 @@ def _fig3_claims(n_frames: tuple[pd.DataFrame, pd.DataFrame], beta_frames: tuple
             best = max(by_iqm, key=by_iqm.get)
             ends = [have[0], have[-1]]
             envs = list(dict.fromkeys(sc.env))
-            if best in ends:
-                others = [v for v in have if v != best]
-                ivs = [evidence.poi(sc, best, o, envs) for o in others]
-                verdict = "contradicted" if all(iv is not None and iv.low > 0.5 for iv in ivs) else "undecided"
-                detail = "; ".join(f"P({best} > {o}) = {_poi_text(iv)}" for o, iv in zip(others, ivs))
-                lines.append(f"- (5) beta has an interior optimum: **{verdict}**. The highest IQM is at the end of the grid, {best}; {detail}")
+            rivals = [v for v in have if v != best] if best in ends else ends
+            cs = [evidence.claim_exact(sc, best, o, envs) for o in rivals]
+            p = max(c.pvalue for c in cs)
+            beats_all = all(c.verdict == "supported" for c in cs)
+            detail = "; ".join(f"{best} against {o}: {_exact_text(c, best, o)}" for o, c in zip(rivals, cs))
+            if best in ends:  # the best is an end: the claim is contradicted only if that end beats every other point
+                verdict = "contradicted" if beats_all else "undecided"
+                lines.append(f"- (5) beta has an interior optimum: **{verdict}** (p = {p:.3g}). The highest IQM is at the end of the grid, {best}; {detail}")
             else:
-                ivs = [evidence.poi(sc, best, e, envs) for e in ends]
-                verdict = "supported" if all(iv is not None and iv.low > 0.5 for iv in ivs) else "undecided"
-                detail = "; ".join(f"P({best} > {e}) = {_poi_text(iv)}" for e, iv in zip(ends, ivs))
-                lines.append(f"- (5) beta has an interior optimum: **{verdict}**. The highest IQM is at {best}, inside the grid; {detail}")
+                verdict = "supported" if beats_all else "undecided"
+                lines.append(f"- (5) beta has an interior optimum: **{verdict}** (p = {p:.3g}). The highest IQM is at {best}, inside the grid; {detail}")
+            decided["(5)"] = p
         else:
             lines.append("- (5) beta has an interior optimum: undecided (fewer than three beta values with two finished runs)")
+    lines += holm_lines(decided, "this report tests exactly")
     lines += ["", BUDGET_NOTE.get(budget, ""), ""]
     return lines
 
