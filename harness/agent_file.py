@@ -19,6 +19,8 @@ import torch
 import algorithms
 from algorithms.config import ConfigError
 
+from .rundir import AGENT
+
 AGENT_FORMAT = 1
 CHECKPOINT_FORMAT = 2  # 1: before checkpoints carried their identity and loaded weights-only
 
@@ -80,7 +82,7 @@ def load_agent(path: Path, device: str = "cpu") -> tuple[algorithms.Agent, dict]
     path = Path(path)
     state = load_weights_only(path, "agent file", "it is written when a run finishes (python -m harness train ...)", device)
     if state.get("kind") != "agent":
-        raise ConfigError(f"{path}: not an agent file (kind={state.get('kind')!r}); agent.pt is written when a run finishes")
+        raise ConfigError(f"{path}: not an agent file (kind={state.get('kind')!r}); {AGENT} is written when a run finishes")
     if state.get("format") != AGENT_FORMAT:
         raise ConfigError(f"{path}: agent format {state.get('format')!r}; this harness reads format {AGENT_FORMAT} (a newer harness wrote it?)")
     name = state.get("algorithm")

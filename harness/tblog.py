@@ -33,6 +33,8 @@ from pathlib import Path
 
 from algorithms.config import ConfigError
 
+from .rundir import TB
+
 INSTALL_HINT = "pip install -e '.[tensorboard]'"
 EP_REW_WINDOW = 100  # SB3's stats_window_size
 METRIC_TAGS = {"episode_return": "rollout/episode_return", "reward_abs_max": "rollout/reward_abs_max",
@@ -59,7 +61,7 @@ class TensorBoardLog:
             from torch.utils.tensorboard import SummaryWriter
         except ImportError as e:
             raise ConfigError(f"logger=tensorboard: needs the tensorboard package ({e}); {INSTALL_HINT}, or logger=none") from None
-        self.dir = Path(run_dir) / "tb"
+        self.dir = Path(run_dir) / TB
         self.writer = SummaryWriter(str(self.dir), purge_step=int(purge_step), flush_secs=30)
 
     def _scalar(self, tag: str, value, step: int) -> None:

@@ -60,7 +60,8 @@ def test_trial_flushes_denormals_to_zero():
     """Denormals make x86 updates up to 10x slower late in training; every trial process flushes them."""
     torch.set_flush_denormal(False)
     assert (torch.tensor([1e-39]) * 1.0).item() != 0.0
-    cfg = harness_config.to_container(harness_config.load(["env=pendulum", "budget=smoke", "algo.hidden=[8,8]", "algo.buffer_size=100"]))
+    cfg = harness_config.to_container(harness_config.load(["env=pendulum", "budget=smoke", "algo.hidden=[8,8]", "algo.buffer_size=100",
+                                                                  "algo.batch_size=8"]))  # a batch fits the buffer
     try:
         Trial(cfg, Path("/tmp/unused-run-dir"), progress=False)
         assert (torch.tensor([1e-39]) * 1.0).item() == 0.0
