@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -11,8 +16,9 @@ import yaml
 
 from harness import config as harness_config
 from harness.__main__ import main
-from harness.report.explore import explore_report, fisher_verdict, kaplan_meier, km_median, load_explore, summarise_success, wilson_interval
-from harness.runner import expand
+from harness.report.explore import explore_report, load_explore, summarise_success
+from harness.report.stats import fisher_verdict, kaplan_meier, km_median, smallest_decisive_count, wilson_interval
+from harness.runner import expand, load_experiment
 from harness.train import EVAL_COLUMNS, Trial, episode_seed, evaluate_episodes, visit_histogram
 
 MC = "MountainCarContinuous-v0"
@@ -295,8 +301,6 @@ def test_claims_say_when_no_seed_reached_the_goal_and_what_these_seeds_could_det
     """0 of 5 against 0 of 5: undecided, and the line says the test had nothing to compare and that 4 of 5 against 0 of 5
     is the smallest split that would reach p < 0.05 (Fisher: p = 0.024 at 4 v 0, 0.083 at 3 v 0). A run whose meta.json
     lacks first_success_step is left out of the training counts instead of being counted as censored."""
-    from harness.report.explore import smallest_decisive_count
-
     assert smallest_decisive_count(5, 5) == 4 and smallest_decisive_count(10, 10) == 4 and smallest_decisive_count(1, 1) is None
     outcome = {v: [(0.0, None)] * 5 for v in ("Multi-TD3 (N=5, beta=1e-6)", "Multi-TD3 (N=5, beta=0)", "TD3", "DDPG", "DBDDPG (K=5)")}
     specs = _synthetic(tmp_path, outcome)
@@ -337,9 +341,69 @@ def test_exploration_numbers_read_coverage_farthest_position_and_head_spread_fro
         assert runs.loc[("Multi-TD3 (N=5, beta=1e-6)", seed), "farthest"] == pytest.approx(0.456, abs=1e-6)
         assert runs.loc[("Multi-TD3 (N=5, beta=1e-6)", seed), "coverage"] == pytest.approx(2 / 2500)
     assert runs.head_spread.unique().tolist() == [pytest.approx(0.2)]
-    from harness.runner import load_experiment
-
     lines = exploration_numbers(trials, list(outcome), load_experiment("explore", "smoke").claims, 0.45)
     assert "| TD3 | 5 | 0.0 [0.0, 0.0]% | -0.732 [" in "\n".join(lines)  # mean of bins 11..15's upper edges: -1.2 + 13 x 0.036
     assert "- farthest position: P(Multi-TD3 (N=5, beta=1e-6) > TD3) = 1.00 [1.00, 1.00]: supported" in lines
     assert "- head spread: P(Multi-TD3 (N=5, beta=1e-6) > Multi-TD3 (N=5, beta=0)) = 0.50 [" in "\n".join(lines)  # all tied
+
+
+def test_the_reports_statistics_are_stats_own():
+    """explore.py keeps no copy of a statistic: its Wilson, Fisher, Kaplan-Meier and decisive-count functions are stats.py's
+    (checked against rliable and scipy there), and its verdicts use stats' alpha."""
+    from harness.report import explore, stats
+
+    for name in ("wilson_interval", "fisher_verdict", "kaplan_meier", "km_median", "smallest_decisive_count"):
+        assert getattr(explore, name) is getattr(stats, name), name
+    assert explore.ALPHA == stats.ALPHA
+
+
+def test_env_facts_the_report_quotes_are_gymnasiums():
+    """explore.yaml's env_facts (read when rendering, so that no gymnasium is imported) hold gymnasium's own time limit,
+    solved threshold and goal position for each env listed, and list every budget's explore env."""
+    import gymnasium as gym
+
+    from harness.report.explore import env_facts
+
+    conf = Path(harness_config.CONF_DIR)
+    table = yaml.safe_load((conf / "experiment" / "explore.yaml").read_text())["env_facts"]
+    assert table
+    for env_id, facts in table.items():
+        spec = gym.spec(env_id)
+        assert facts["max_episode_steps"] == spec.max_episode_steps, env_id
+        assert facts["reward_threshold"] == spec.reward_threshold, env_id
+        env = gym.make(env_id)
+        assert facts.get("goal_position") == getattr(env.unwrapped, "goal_position", None), env_id
+        env.close()
+    for budget in sorted(p.stem for p in (conf / "budget").glob("*.yaml")):
+        exp = load_experiment("explore", budget)
+        for env in exp.envs:
+            env_id = yaml.safe_load((conf / "env" / f"{env}.yaml").read_text())["env"]["id"]
+            assert env_facts(exp, env_id) == table[env_id], (budget, env_id)
+
+
+RENDER_EXPLORE = textwrap.dedent("""
+    import json, sys
+    from pathlib import Path
+    from harness.report.explore import explore_report
+    from harness.runner import TrialSpec
+    out = Path(sys.argv[1])
+    specs = [TrialSpec(**d) for d in json.loads((out / "specs.json").read_text())]
+    explore_report(specs, "smoke", out, {"jobs": 1, "wall_time_s": 1.0})
+    print("heavy:", ",".join(sorted(m for m in ("torch", "gymnasium") if m in sys.modules)) or "none")
+""")
+
+
+def test_rendering_the_explore_report_imports_neither_torch_nor_gymnasium(tmp_path):
+    """A fresh process renders explore.md from run directories alone: the goal, time limit and solved threshold come from
+    env_facts, the statistics from stats.py, the DBDDPG note from algorithms.notes."""
+    outcome = {v: [(0.0, None)] * 4 + [(1.0, 150)] for v in ("Multi-TD3 (N=5, beta=1e-6)", "Multi-TD3 (N=5, beta=0)", "TD3", "DDPG", "DBDDPG (K=5)")}
+    specs = _synthetic(tmp_path, outcome)
+    (tmp_path / "specs.json").write_text(json.dumps([dataclasses.asdict(s) for s in specs]))
+    proc = subprocess.run([sys.executable, "-c", RENDER_EXPLORE, str(tmp_path)], cwd=Path(__file__).resolve().parents[1],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    text = (tmp_path / "explore.md").read_text()
+    assert "999 steps per episode" in text and "solved at a return of 90 (`reward_threshold`)" in text
+    assert "the goal is at 0.45" in text
+    assert (tmp_path / "figures" / "explore_visits.png").stat().st_size > 0
+    assert proc.stdout.strip().splitlines()[-1] == "heavy: none"

@@ -11,7 +11,7 @@ What each trial's run directory gives (harness/train.py):
 Definitions used below:
   - a seed *reaches the goal* (final policy) when at least SOLVED_FRACTION of its last evaluation's episodes do;
   - a seed *reaches the goal in training* when first_success_step is not null;
-  - the Wilson score interval (`wilson_interval`) for a proportion k/n;
+  - the Wilson score interval (`stats.wilson_interval`) for a proportion k/n;
   - a claim "A reaches the goal in more seeds than B" is *supported* when the one-sided Fisher exact test of A's
     against B's seed counts gives p < ALPHA, *contradicted* when the reverse one-sided test does, else *undecided*;
   - a seed whose meta.json has no first_success_step key (a run from before the field) is left out of the training
@@ -26,68 +26,19 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from algorithms import RECONSTRUCTION_NOTE
+from algorithms.notes import RECONSTRUCTION_NOTE
 
 from ..io import atomic_write, atomic_write_text
 from ..runner import TrialSpec, load_experiment
 from . import failures_section, load_trials, provenance_block
-from .stats import bootstrap_ci
+from .stats import ALPHA, bootstrap_ci, fisher_verdict, kaplan_meier, km_median, smallest_decisive_count, wilson_interval
 
-Z95 = 1.959963984540054  # the standard normal's 97.5% quantile
-ALPHA = 0.05
 SOLVED_FRACTION = 0.5
 VARIABLE_NAMES = {"MountainCarContinuous": ("position", "velocity")}
 # The outside reference: RL Zoo's (rl-baselines3-zoo, benchmark.md) published returns on MountainCarContinuous-v0, one
 # run each, after 300k steps with hyperparameters tuned for this task (Ornstein-Uhlenbeck action noise, sigma 0.5).
 RL_ZOO_REFERENCE = {"env_id": "MountainCarContinuous-v0", "steps": 300_000, "noise": "Ornstein-Uhlenbeck action noise, sigma 0.5",
                     "returns": {"TD3": 93.483, "DDPG": 93.512}}
-
-
-# --- statistics ---------------------------------------------------------------------------------------
-def wilson_interval(k: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """Wilson score interval of a proportion k/n: (p + z²/2n ± z sqrt(p(1-p)/n + z²/4n²)) / (1 + z²/n); (nan, nan) for n = 0."""
-    if n <= 0:
-        return float("nan"), float("nan")
-    if not 0 <= k <= n:
-        raise ValueError(f"k={k} successes of n={n}: need 0 <= k <= n")
-    p, z2 = k / n, z * z
-    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
-    half = z / (1 + z2 / n) * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
-    return (0.0 if k == 0 else max(0.0, centre - half)), (1.0 if k == n else min(1.0, centre + half))  # exact at the ends
-
-
-def fisher_verdict(k_a: int, n_a: int, k_b: int, n_b: int, alpha: float = ALPHA) -> tuple[str, float, float]:
-    """(verdict, p of "A more often than B", p of the reverse): one-sided Fisher exact tests on the 2x2 table of successes."""
-    from scipy.stats import fisher_exact
-
-    if n_a == 0 or n_b == 0:
-        return "undecided", float("nan"), float("nan")
-    table = [[k_a, n_a - k_a], [k_b, n_b - k_b]]
-    p_more = float(fisher_exact(table, alternative="greater")[1])
-    p_less = float(fisher_exact(table, alternative="less")[1])
-    verdict = "supported" if p_more < alpha else "contradicted" if p_less < alpha else "undecided"
-    return verdict, p_more, p_less
-
-
-def kaplan_meier(times: list[float], observed: list[bool]) -> tuple[np.ndarray, np.ndarray]:
-    """(event times, fraction of seeds that have reached the goal by each): 1 - the Kaplan-Meier survival estimate, with
-    `observed[i]` False for a seed censored at `times[i]` (it never reached the goal up to its last step)."""
-    times, observed = np.asarray(times, float), np.asarray(observed, bool)
-    steps, reached, survival = [], [], 1.0
-    for t in np.unique(times[observed]):
-        at_risk = int((times >= t).sum())
-        events = int(((times == t) & observed).sum())
-        survival *= 1.0 - events / at_risk
-        steps.append(float(t))
-        reached.append(1.0 - survival)
-    return np.array(steps), np.array(reached)
-
-
-def km_median(times: list[float], observed: list[bool]) -> float | None:
-    """The first step by which half the seeds (Kaplan-Meier) have reached the goal; None if that never happens."""
-    steps, reached = kaplan_meier(times, observed)
-    hit = np.nonzero(reached >= 0.5 - 1e-9)[0]  # e.g. (1 - 2/10)(1 - 2/8)(1 - 1/6) = 0.5 comes out as 0.4999...
-    return float(steps[hit[0]]) if len(hit) else None
 
 
 # --- reading the runs ---------------------------------------------------------------------------------
@@ -238,37 +189,33 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def _episode_steps(env_id: str) -> str:
-    """The env's time limit as registered in gymnasium ("?" for an env it does not know)."""
-    import gymnasium as gym
-
-    try:
-        return f"{gym.spec(env_id).max_episode_steps:,}"
-    except Exception:  # a report never fails on a line of description
-        return "?"
+def env_facts(exp, env_id: str) -> dict:
+    """What the report says of the env, from the experiment's `env_facts` table (harness/conf/experiment/explore.yaml):
+    its episodes' time limit (`max_episode_steps`), the return gymnasium calls solved (`reward_threshold`) and the goal
+    position drawn on the heatmaps (`goal_position`). A table, not gymnasium's registry, so that rendering a report imports
+    no gymnasium; tests/test_explore.py checks it against the registry. {} for an env the table does not list."""
+    return dict((exp.get("env_facts") or {}).get(env_id) or {})
 
 
-def _env_facts(env_id: str) -> tuple[tuple[str, str], float | None]:
-    """(names of observation dims 0 and 1, the goal position if the env has one)."""
-    names = next((v for k, v in VARIABLE_NAMES.items() if env_id.startswith(k)), ("obs[0]", "obs[1]"))
-    try:
-        from ..envs import make_env
-
-        env = make_env(env_id)
-        goal = getattr(env.unwrapped, "goal_position", None)
-        env.close()
-    except Exception:  # a report never fails on a figure's decoration
-        goal = None
-    return names, (float(goal) if goal is not None else None)
+def _episode_steps(facts: dict) -> str:
+    """The env's time limit from `env_facts` ("?" where the table does not give one)."""
+    steps = facts.get("max_episode_steps")
+    return "?" if steps is None else f"{int(steps):,}"
 
 
-def heatmaps(visits: dict[str, dict], variants: list[str], env_id: str, path: Path) -> Path:
+def _goal(facts: dict) -> float | None:
+    goal = facts.get("goal_position")
+    return None if goal is None else float(goal)
+
+
+def heatmaps(visits: dict[str, dict], variants: list[str], env_id: str, path: Path, goal: float | None = None) -> Path:
+    """One panel per variant of its summed visits; `goal`: a position to mark (dashed), if the env has one."""
     from matplotlib.colors import LogNorm
 
     plt = _plt()
     shown = [v for v in variants if v in visits]
     fig, axes = plt.subplots(1, max(1, len(shown)), figsize=(3.3 * max(1, len(shown)), 3.2), squeeze=False, sharey=True)
-    (xname, yname), goal = _env_facts(env_id)
+    xname, yname = next((v for k, v in VARIABLE_NAMES.items() if env_id.startswith(k)), ("obs[0]", "obs[1]"))
     vmax = max([int(visits[v]["counts"].max()) for v in shown] + [1])
     image = None
     for ax, variant in zip(axes[0], shown):
@@ -386,12 +333,6 @@ def claim_line(text: str, a: str, b: str, summary: pd.DataFrame, measure: str, b
     return f"- **{text}** ({what}): **{verdict} at this budget**. {nums}."
 
 
-def smallest_decisive_count(n_a: int, n_b: int, alpha: float = ALPHA) -> int | None:
-    """The fewest successes of n_a seeds that beat 0 of n_b at one-sided Fisher p < alpha (None if even n_a do not):
-    how large a difference a count of seeds this size can detect at all."""
-    return next((k for k in range(1, n_a + 1) if fisher_verdict(k, n_a, 0, n_b, alpha)[0] == "supported"), None)
-
-
 def return_statistics(scores: pd.DataFrame, trials: pd.DataFrame, variants: list[str], claims) -> list[str]:
     """The evidence reports' statistics on the return (one env: raw returns, no normalisation needed): per variant the
     IQM of the runs' scores (`evidence.run_scores`) with its 95% bootstrap CI, and P(A > B) with its CI for each claim's pair."""
@@ -432,14 +373,13 @@ def return_statistics(scores: pd.DataFrame, trials: pd.DataFrame, variants: list
     return lines
 
 
-def outside_reference(scores: pd.DataFrame, variants: list[str], specs: list[TrialSpec], env_id: str) -> list[str]:
-    """RL Zoo's tuned TD3 and DDPG on this task, gymnasium's solved threshold, and how many of our runs' scores
-    (`evidence.run_scores`) reach it."""
+def outside_reference(scores: pd.DataFrame, variants: list[str], specs: list[TrialSpec], env_id: str, threshold: float) -> list[str]:
+    """RL Zoo's tuned TD3 and DDPG on this task, gymnasium's solved threshold (`threshold`, from `env_facts`), and how many
+    of our runs' scores (`evidence.run_scores`) reach it."""
     if env_id != RL_ZOO_REFERENCE["env_id"]:
         return []
-    import gymnasium as gym
-
-    threshold = gym.spec(env_id).reward_threshold
+    if threshold is None:
+        raise ValueError(f"harness/conf/experiment/explore.yaml: env_facts.{env_id}.reward_threshold: missing; the outside reference needs it")
     ref = RL_ZOO_REFERENCE
     noise = {s.variant: s.config["algo"].get("expl_noise") for s in specs}  # every agent adds it (Multi-TD3 to its sampled head)
     ours = ", ".join(f"{v} sigma {n:g}" for v, n in noise.items() if n is not None)
@@ -467,6 +407,7 @@ def explore_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dic
     variants = list(dict.fromkeys(s.variant for s in specs))
     envs = list(dict.fromkeys(s.env for s in specs))
     env_id = specs[0].config["env"]["id"] if specs else "?"
+    facts = env_facts(exp, env_id)
     curves, trials = load_explore(specs)
     summary = summarise_success(trials, variants)
     steps = sorted({int(s.config["total_steps"]) for s in specs})
@@ -480,8 +421,8 @@ def explore_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dic
                "Early learning only: a verdict holds for this many steps, not for longer training; an undecided verdict means these "
                "runs cannot tell, not that the variants are equal."))
     parts = [provenance_block(exp.title, budget, trials, run_info, budget_note=note, targets=("explore",), extra=[
-        f"- env: `{env_id}`" + (f" (+100 on reaching the flag, minus 0.1 x action^2 each step, {_episode_steps(env_id)} steps per episode)"
-                                 if env_id.startswith("MountainCarContinuous") else f" ({_episode_steps(env_id)} steps per episode)") + "; "
+        f"- env: `{env_id}`" + (f" (+100 on reaching the flag, minus 0.1 x action^2 each step, {_episode_steps(facts)} steps per episode)"
+                                 if env_id.startswith("MountainCarContinuous") else f" ({_episode_steps(facts)} steps per episode)") + "; "
         + "; ".join(f"{t:,} steps, {w:,} random warm-up steps, an evaluation every {e:,} steps over {n} episode(s)" for t, w, e, n in run_keys),
         f"- DBDDPG: {RECONSTRUCTION_NOTE}"]),
         "Every variant has the paper's settings (harness/conf/algo). An evaluation episode *succeeds* when it terminates, "
@@ -523,17 +464,17 @@ def explore_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dic
 
     scores = evidence.run_scores(curves, trials)
     parts += return_statistics(scores, trials, variants, exp.get("claims") or [])
-    parts += outside_reference(scores, variants, specs, env_id)
+    parts += outside_reference(scores, variants, specs, env_id, facts.get("reward_threshold"))
 
     visits = load_visits(trials, variants)
     if visits:
-        fig_heat = heatmaps(visits, variants, env_id, fig_dir / "explore_visits.png")
+        fig_heat = heatmaps(visits, variants, env_id, fig_dir / "explore_visits.png", _goal(facts))
         parts += ["## Where the training data lies", "",
                   "Each panel: the replay buffer's observations at the end of training (warm-up included), summed over the "
                   "variant's seeds, on the same bins and the same logarithmic colour scale; blank bins were never visited.", "",
                   f"![visits]({fig_heat.relative_to(out)})", ""]
     spread = load_head_spread(trials)
-    parts += exploration_numbers(trials, variants, exp.get("claims") or [], _env_facts(env_id)[1], spread)
+    parts += exploration_numbers(trials, variants, exp.get("claims") or [], _goal(facts), spread)
     if len(spread):
         fig_spread = head_spread_plot(spread, variants, fig_dir / "explore_head_spread.png")
         parts += ["## Head spread (Multi-TD3)", "",

@@ -33,6 +33,12 @@ variants:                      # label: overrides of that variant's trials (then
                              *total_steps, *start_steps, *eval_every, *eval_episodes, *checkpoint_every, *log_every]
   DBDDPG (K=5): [algo=dbddpg, algo.n_heads=5, *total_steps, *start_steps, *eval_every, *eval_episodes, *checkpoint_every, *log_every]
 run_first: ["Multi-TD3 (N=5, beta=1e-6)", TD3, "Multi-TD3 (N=5, beta=0)"]   # a run cut short still answers both claims
+# What the report says of each env it may run on, so that rendering imports no gymnasium: the episodes' time limit,
+# the return gymnasium calls solved (the outside reference's threshold) and the goal position (dashed on the heatmaps).
+# Gymnasium's own values; tests/test_explore.py checks them against its registry and the env, and that every budget's
+# explore env is listed.
+env_facts:
+  MountainCarContinuous-v0: {max_episode_steps: 999, reward_threshold: 90.0, goal_position: 0.45}
 claims:                        # the report's verdicts: (a, b) = "a reaches the goal in more seeds than b"
   - {a: "Multi-TD3 (N=5, beta=1e-6)", b: TD3, text: Multi-TD3 reaches the goal in more seeds than TD3}
   - {a: "Multi-TD3 (N=5, beta=1e-6)", b: "Multi-TD3 (N=5, beta=0)", text: the penalty adds to Thompson sampling}
