@@ -47,3 +47,30 @@ def test_resumed_runs_report_the_training_of_an_earlier_undated_attempt():
     (line,) = sittings.lines(runs, history)
     assert "1 trials of the command finished 2026-01-01 10:10 UTC were resumed: 2.5 min" in line
     assert sittings.lines([run("r1", "10:00", "10:10")], history) == []
+
+
+def test_history_lines_say_how_a_command_ended_and_add_the_lost_sittings():
+    import subprocess
+    import sys
+
+    import pandas as pd
+
+    from harness.report import _history_lines
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    history = [{"command": "reproduce fig2 A", "target": "fig2", "finished": "2026-01-01T12:31:30Z", "wall_time_s": 32 * 60, "jobs": 2},
+               {"command": "reproduce fig2 B", "target": "fig2", "status": "running", "pid": dead.pid, "wall_time_s": 60, "jobs": 2},
+               {"command": "reproduce fig3 C", "target": "fig3", "finished": "2026-01-01T10:20:00Z", "wall_time_s": 1200}]
+
+    class Rec:
+        def __init__(self, meta):
+            self.meta = meta
+
+    trials = pd.DataFrame([{"status": "finished", "run_dir": r["trial_id"], "record": Rec(r)} for r in RUNS])
+    text = "\n".join(_history_lines({"history": history}, ("fig2",), trials))
+    assert "`reproduce fig2 A`: 32.0 min, 2 parallel, finished 2026-01-01 12:31:30 UTC" in text
+    assert "`reproduce fig2 B`: 1.0 min, 2 parallel, interrupted" in text  # 'running' with a dead pid is not running
+    assert "fig3 C" not in text
+    # fig3's command is not this report's: the 10:00 sitting is lost for fig2, and so is the 12:32 one
+    assert text.count("reconstructed from the runs' meta.json") == 2

@@ -76,19 +76,34 @@ def _wall_time_line(run_info: dict) -> str:
     return f"- wall time of the command: {wall / 60:.1f} min (`{command}`)"
 
 
-def _history_lines(run_info: dict, targets: tuple[str, ...]) -> list[str]:
-    """The training commands (from `<out>/reproduce.json`) that made this report's runs: each with its wall time."""
+def _history_lines(run_info: dict, targets: tuple[str, ...], trials: pd.DataFrame | None = None) -> list[str]:
+    """The training commands (from `<out>/reproduce.json`) that made this report's runs, each with its wall time and, when it
+    did not finish, how it ended; then the sittings that file lost, reconstructed from the runs' own meta.json
+    (`harness/report/sittings.py`), marked as such."""
+    from ..rundir import pid_alive
+    from . import sittings
+
     made_nothing = lambda h: h.get("trials_trained") == 0 and h.get("profiles_made") == 0  # both recorded, both zero
     rows = [h for h in run_info.get("history") or [] if h.get("target") in targets and not made_nothing(h)]
-    if not rows:
+    runs = []
+    if trials is not None and "record" in trials:
+        runs = [{**(r.record.meta or {}), "trial_id": r.run_dir} for r in trials.itertuples() if r.status == "finished" and r.record is not None]
+    lost = sittings.lines(runs, rows) if runs else []
+    if not rows and not lost:
         return []
     lines = ["- the commands that trained these runs (from `reproduce.json`; wall time on this machine):"]
     for h in rows:
+        status = h.get("status", "finished")
+        if status == "running" and not pid_alive(h.get("pid"), h.get("started")):
+            status = "interrupted"  # its process is gone: it ended without saying so (SIGKILL, a machine's end)
         when = f", finished {h['finished'].replace('T', ' ').rstrip('Z')} UTC" if h.get("finished") else ""
+        if status != "finished":
+            when = f", {status} (wall time as last recorded)"
         trained = f", {h['trials_trained']} trials trained" if h.get("trials_trained") else ""
         trained += f", {h['profiles_made']} profiles" if h.get("profiles_made") else ""
-        lines.append(f"  - `{h['command']}`: {h['wall_time_s'] / 60:.1f} min, {h.get('jobs') or '?'} parallel{trained}{when}")
-    return lines
+        wall = f"{h['wall_time_s'] / 60:.1f} min" if h.get("wall_time_s") is not None else "wall time unknown"
+        lines.append(f"  - `{h['command']}`: {wall}, {h.get('jobs') or '?'} parallel{trained}{when}")
+    return lines + lost
 
 
 def provenance_block(title: str, budget: str, trials: pd.DataFrame | None, run_info: dict, extra: list[str] = (), unit: str = "trials",
@@ -117,7 +132,7 @@ def provenance_block(title: str, budget: str, trials: pd.DataFrame | None, run_i
               f"- versions: {', '.join(f'{k} {v}' for k, v in provenance.versions().items() if v != 'not installed')}",
               f"- machine: {provenance.cpu_model()}, {provenance.machine('cpu')['cores']} cores; device `{run_info.get('device', 'cpu')}`,"
               f" {concurrency or str(run_info.get('jobs', '?')) + ' parallel trials'}, 1 torch thread each",
-              _wall_time_line(run_info), *_history_lines(run_info, targets),
+              _wall_time_line(run_info), *_history_lines(run_info, targets, trials),
               *extra, ""]
     return "\n".join(lines)
 
