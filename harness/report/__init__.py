@@ -239,6 +239,11 @@ def fig2_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dict) 
                   *learn_lines, ""]
         parts += _statistics_section(scores, variants, out)
         parts += _claims_section(scores, variants, envs, learned, budget)
+    if _separation_on(budget):
+        from . import separation
+
+        mt, td3, ddpg = (_first(variants, p) for p in ("Multi-TD3", "TD3", "DDPG"))
+        parts += separation.section(curves, [("(1) Multi-TD3 beats TD3", mt, td3), ("(2) TD3 beats DDPG", td3, ddpg)], envs, out, "fig2")
     parts.append(_diverged_section(trials))
     parts.append(failures_section(trials))
     return _write(out / "fig2.md", parts)
@@ -441,8 +446,27 @@ def fig3_report(specs_n: list[TrialSpec], specs_beta: list[TrialSpec], budget: s
             parts += ["", f"Highest mean here: beta = {best.beta:g} ({_fmt(best['mean'])}). " + BUDGET_NOTE.get(budget, "")]
         parts.append("")
     parts += _fig3_claims((curves_n, trials_n), (curves_b, trials_b) if specs_beta else None, budget)
+    if specs_n and _separation_on(budget):
+        from . import separation
+
+        multi = trials_n[trials_n.algo == "multi_td3"] if len(trials_n) else trials_n
+        ns = {int(n): v for v, n in _by_variant(multi, "n_heads").items()}
+        if len(ns) >= 2:
+            hi, lo = ns[max(ns)], ns[min(ns)]
+            parts += separation.section(curves_n, [(f"(4) N={max(ns)} beats N={min(ns)}", hi, lo)],
+                                        list(dict.fromkeys(s.env for s in specs_n)), out, "fig3")
     parts.append(failures_section(all_trials))
     return _write(out / "fig3.md", parts)
+
+
+def _separation_on(budget: str) -> bool:
+    """Whether this budget's reports add "when do the curves separate?" (`reproduce.separation` in its budget yaml): budgets
+    with enough evaluations along training for the question to have an answer (the long budget's 21)."""
+    from omegaconf import OmegaConf
+
+    from ..config import CONF_DIR
+
+    return bool(OmegaConf.load(CONF_DIR / "budget" / f"{budget}.yaml").get("reproduce", {}).get("separation", False))
 
 
 def _raw_scores(curves: pd.DataFrame, trials: pd.DataFrame) -> pd.DataFrame:

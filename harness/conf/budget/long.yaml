@@ -17,6 +17,7 @@ eval_episodes: 5           # 5 seeded greedy episodes per point (the `paper` bud
 checkpoint_every: 5000
 log_every: 1000
 reproduce:
+  separation: true           # the reports add "when do the curves separate?" per claimed pair (harness/report/separation.py)
   trials: 5                  # seeds per variant: the fewest at which an exact rank test can reach p < 0.05
   fig2_envs: [halfcheetah]
   fig2_variants_on:          # the claims' pairs only: TD3 v Multi-TD3 (1), DDPG for claim (2); no DBDDPG, no SB3
