@@ -165,6 +165,17 @@ def test_dask_backend_gives_the_same_results_as_loky(tmp_path):
     assert by_backend["loky"][0] != by_backend["loky"][1]
 
 
+def _finish_synthetic(spec: TrialSpec) -> None:
+    """A synthetic run's config.yaml (its trial's) and a finished meta.json with the manifest a finished run records."""
+    import yaml
+
+    from harness.rundir import manifest_of
+
+    (spec.run_dir / "config.yaml").write_text(yaml.safe_dump(spec.config, sort_keys=False))
+    meta = {"status": "finished", "wall_time_s": 1.0, "commit": "abc", "manifest": manifest_of(spec.run_dir)}
+    (spec.run_dir / "meta.json").write_text(json.dumps(meta))
+
+
 def test_report_numbers_equal_an_independent_computation(tmp_path):
     """Synthetic run directories with known returns -> the fig2 table shows exactly their statistics."""
     specs = expand(["fig2"], "smoke", tmp_path, seeds=4)
@@ -175,7 +186,7 @@ def test_report_numbers_equal_an_independent_computation(tmp_path):
         returns = rng.normal(-500, 200, 4)
         pd.DataFrame({"step": [0, 100, 200, 300], "mean_return": returns, "std_return": 0.0}).to_csv(s.run_dir / "evaluations.csv", index=False)
         (s.run_dir / "metrics.csv").write_text("step\n")  # a finished run's files are whole, or it does not count
-        (s.run_dir / "meta.json").write_text(json.dumps({"status": "finished", "wall_time_s": 1.0, "commit": "abc"}))
+        _finish_synthetic(s)
         finals.setdefault(s.variant, []).append(returns[-1])
     path = report.fig2_report(specs, "smoke", tmp_path, {"jobs": 2, "wall_time_s": 60.0})
     text = path.read_text()
@@ -226,7 +237,7 @@ def test_precision_report_judges_bf16_against_the_fp32_spread(tmp_path):
         pd.DataFrame({"step": range(0, 301, 50), "mean_return": [0.0, 0.0, v, v, v, v, v], "std_return": 0.0}).to_csv(
             s.run_dir / "evaluations.csv", index=False)  # up to the smoke budget's total_steps (300), as a finished run
         (s.run_dir / "metrics.csv").write_text("step\n")
-        (s.run_dir / "meta.json").write_text(json.dumps({"status": "finished", "wall_time_s": 1.0, "commit": "abc"}))
+        _finish_synthetic(s)
     text = report.precision_report(specs, "smoke", tmp_path, {"jobs": 1, "wall_time_s": 1.0}).read_text()
     td3 = next(line for line in text.splitlines() if line.startswith("| hopper: TD3 bf16 vs TD3 fp32"))
     mt = next(line for line in text.splitlines() if line.startswith("| hopper: Multi-TD3 (N=5) bf16"))
