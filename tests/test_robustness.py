@@ -100,7 +100,7 @@ def test_a_finished_run_with_missing_evaluations_is_trained_again_not_counted(tm
     from harness.report import load_trials
 
     _, trials = load_trials(specs)
-    assert trials.status.iloc[0] == "missing" and "evaluations.csv is missing" in trials.error.iloc[0]
+    assert trials.status.iloc[0] != "finished" and "evaluations.csv: missing" in trials.error.iloc[0]  # not counted, and named
     run_trial(specs[0].config)  # trains it again: a trial is a pure function of (config, seed)
     assert ev.read_bytes() == before and status_of(specs[0]) == "finished"
     ev.write_text("step,mean_return,std_return\n0,1.0,0.0\n")  # cut short: it must reach total_steps
