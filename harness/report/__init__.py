@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from algorithms import RECONSTRUCTION_NOTE
+from algorithms.notes import RECONSTRUCTION_NOTE
 
 from ..io import atomic_write_text
 from ..runner import TrialSpec, load_experiment
