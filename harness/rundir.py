@@ -40,7 +40,8 @@ import yaml
 from .io import atomic_write, atomic_write_json, atomic_write_text
 
 __all__ = [
-    "AGENT", "CHECKPOINT", "CONFIG", "EVALUATIONS", "EVAL_COLUMNS", "LOCK", "META", "METRICS", "PROFILE", "PROGRESS", "TB", "VISITS",
+    "AGENT", "CHECKPOINT", "CONFIG", "DIVERGENCE_FACTOR", "DIVERGENCE_RULE", "EVALUATIONS", "EVAL_COLUMNS", "LOCK", "META", "METRICS",
+    "PROFILE", "PROGRESS", "TB", "VISITS",
     "atomic_write", "atomic_write_json", "atomic_write_text", "backfill_manifest", "comparable_config", "copy_run", "effective_status",
     "file_sha256", "finished_files_problem", "host_name", "manifest_of", "pid_alive", "read_config", "read_meta", "verify_checkpoint",
     "verify_manifest",
@@ -59,6 +60,14 @@ PROFILE = "profile.json"
 TB = "tb"
 
 EVAL_COLUMNS = ("step", "mean_return", "std_return")  # evaluations.csv's first columns (a success env adds success_rate)
+
+# What meta.json's `diverged` flag means (harness.train raises it; the reports quote the rule beside the flagged runs).
+DIVERGENCE_FACTOR = 10.0
+DIVERGENCE_RULE = (
+    f"a run is flagged as diverged when |q_mean| (the critics' mean Q on a minibatch, logged every log_every steps) "
+    f"exceeds {DIVERGENCE_FACTOR:g} x R / (1 - gamma), R the largest |reward| seen in training so far: no true "
+    f"discounted return can exceed R / (1 - gamma), so a critic {DIVERGENCE_FACTOR:g} times past it has diverged "
+    f"even if every number is finite. The run still finishes; the flag is in the log, meta.json and the report.")
 
 NOT_IN_MANIFEST = frozenset({META, CHECKPOINT, PROGRESS, LOCK})  # meta.json holds the manifest; the rest is live state
 NOT_IN_MANIFEST_DIRS = frozenset({TB})

@@ -58,20 +58,12 @@ from .agent_file import CHECKPOINT_FORMAT, atomic_torch_save, load_weights_only,
 from .config import ConfigError, validate
 from .envs import make_env
 from .io import atomic_write, atomic_write_json, atomic_write_text, json_text
-from .rundir import AGENT, CHECKPOINT, CONFIG, EVAL_COLUMNS, EVALUATIONS, LOCK, META, METRICS, PROGRESS, VISITS, comparable_config
+from .rundir import AGENT, CHECKPOINT, CONFIG, DIVERGENCE_FACTOR, EVAL_COLUMNS, EVALUATIONS, LOCK, META, METRICS, PROGRESS, VISITS, comparable_config
 
 SUCCESS_COLUMN = "success_rate"  # evaluations.csv, only for envs whose config says env.success: terminated
 SUCCESS_RULES = ("terminated",)  # env.success: an episode succeeds if it terminates (reaches the goal) before truncation
 LOGGERS = ("none", "tensorboard")
 VISIT_BINS = 50  # per axis of visits.npz
-
-DIVERGENCE_FACTOR = 10.0
-DIVERGENCE_RULE = (
-    f"a run is flagged as diverged when |q_mean| (the critics' mean Q on a minibatch, logged every log_every steps) "
-    f"exceeds {DIVERGENCE_FACTOR:g} x R / (1 - gamma), R the largest |reward| seen in training so far: no true "
-    f"discounted return can exceed R / (1 - gamma), so a critic {DIVERGENCE_FACTOR:g} times past it has diverged "
-    f"even if every number is finite. The run still finishes; the flag is in the log, meta.json and the report.")
-
 
 FLUSH_DENORMAL_NOTE = (
     "Every trial flushes denormal floats to zero (torch.set_flush_denormal). Adam's second moments and small "
@@ -230,7 +222,7 @@ class Trial:
         self.episode_returns: list[float] = []
         self.last_checkpoint = 0
         self.reward_abs_max = 0.0
-        self.diverged: dict | None = None  # {step, q_mean, bound} the first time DIVERGENCE_RULE fires
+        self.diverged: dict | None = None  # {step, q_mean, bound} the first time rundir.DIVERGENCE_RULE fires
         self.success = success_rule(cfg) is not None  # env.success: terminated -> success_rate, first_success_step
         self.first_success_step: int | None = None  # step at which the first training episode terminated (success envs)
         self.train_successes = 0  # training episodes that terminated (success envs)

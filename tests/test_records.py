@@ -256,9 +256,6 @@ RENDER = textwrap.dedent("""
 """)
 
 
-@pytest.mark.xfail(strict=True, reason="harness.report imports algorithms (for RECONSTRUCTION_NOTE) and harness.runner (-> harness.config "
-                                       "-> algorithms), and algorithms/__init__ imports torch; fig2's diverged section imports DIVERGENCE_RULE "
-                                       "from harness.train (-> harness.envs -> gymnasium). Passes once they no longer do")
 def test_rendering_a_report_imports_neither_torch_nor_gymnasium(tmp_path):
     """The runs and their trial specs are made here; a fresh process renders fig2 and fig3 from them alone."""
     out = tmp_path / "out"

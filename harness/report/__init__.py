@@ -400,7 +400,7 @@ def _poi_text(iv) -> str:
 
 
 def _diverged_section(trials: pd.DataFrame) -> str:
-    from ..train import DIVERGENCE_RULE
+    from ..rundir import DIVERGENCE_RULE
 
     bad = [r for r in trials.itertuples() if isinstance(getattr(r, "diverged", None), dict)]
     if not bad:
