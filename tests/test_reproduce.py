@@ -147,7 +147,7 @@ def test_failing_trials_are_recorded_while_others_finish(tmp_path):
     # the report's exit code: reproduce returns non-zero when a trial failed
     out = tmp_path / "rep"
     proc = subprocess.run([sys.executable, "-m", "harness", "reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--jobs", "2",
-                           "env=tests.faulty_envs:Raises-v0", "algo.hidden=[16,16]"], cwd=REPO, capture_output=True, text=True, timeout=600)
+                           "algo.critic_lr=1e30", "algo.hidden=[16,16]"], cwd=REPO, capture_output=True, text=True, timeout=600)  # a critic that blows up
     assert proc.returncode == 1, proc.stderr
     assert "FAILED fig2/hopper" in proc.stderr
     assert "## Failed or missing trials" in (out / "fig2.md").read_text()
