@@ -23,7 +23,7 @@ from . import report
 from .config import ConfigError
 from .io import atomic_write_json
 from .outside import OUTSIDE_ALGOS
-from .runner import TARGETS, _dedupe, expand, load_experiment, refuse_stale, run_trials, slug, status_of
+from .runner import TARGETS, dedupe, expand, load_experiment, refuse_stale, run_trials, slug, status_of
 from .train import resolve_device
 
 
@@ -52,7 +52,7 @@ def run_table1(budget: str, out: Path, extra: list[str], report_only: bool, refu
     """Profile each variant in its own process, one after another (timings are not shared with other work).
     `report_only`: profile nothing; `refuse_stale=False`: read profiles of another config too (a re-rendered report)."""
     from .isolate import in_fresh_process
-    from .train import _comparable
+    from .rundir import PROFILE, comparable_config
 
     exp = load_experiment("table1", budget)
     specs = _table1_specs(budget, out, extra)
@@ -61,8 +61,8 @@ def run_table1(budget: str, out: Path, extra: list[str], report_only: bool, refu
     per_round: dict[str, list[dict]] = {v: [] for v in specs}
     for r in range(rounds):  # rounds outside, variants inside: a slow spell of the machine hits every variant alike
         for variant, cfg in specs.items():
-            path = Path(cfg["run_dir"]) / ("profile.json" if r == 0 else f"profile.round{r + 1}.json")
-            stale = path.exists() and _comparable(json.loads(path.read_text()).get("config") or {}) != _comparable(cfg)  # as trials compare
+            path = Path(cfg["run_dir"]) / (PROFILE if r == 0 else f"profile.round{r + 1}.json")
+            stale = path.exists() and comparable_config(json.loads(path.read_text()).get("config") or {}) != comparable_config(cfg)  # as trials compare
             if stale and refuse_stale:
                 raise ConfigError(f"run_dir={cfg['run_dir']!r}: holds a profile with a different config; choose another --out or delete it")
             if not path.exists() and not report_only:
@@ -368,7 +368,7 @@ def reproduce(args) -> int:
 def dry_run(specs, sources, budget: str, jobs: int, do_table1: bool) -> int:
     """List the trials, their status and a measured estimate of the wall time; run nothing, write nothing."""
     costs = estimate_seconds(specs)
-    _, twins = _dedupe([s for s in specs if status_of(s) != "finished"], [*sources, *specs])
+    _, twins = dedupe([s for s in specs if status_of(s) != "finished"], [*sources, *specs])
     total = 0.0
     print(f"{len(specs)} trials at budget {budget}, {jobs} parallel jobs:")
     for s in specs:

@@ -8,7 +8,8 @@ import numpy as np
 import pandas as pd
 
 from harness.io import atomic_write_text
-from harness.report import _fmt, provenance_block
+from harness.report import provenance_block
+from harness.report.text import fmt as _fmt
 
 from .spaces import GOOD_START_BETA
 from .study import SweepSettings
@@ -68,7 +69,7 @@ def check_runs(trials: pd.DataFrame, param: str) -> tuple[pd.DataFrame, list[str
 
 
 def figure(trials: pd.DataFrame, settings: SweepSettings, path: Path) -> Path:
-    from harness.report.figures import _save, plt
+    from harness.report.figures import plt, save
 
     param = settings.space.param
     done = trials[trials.state == "COMPLETE"]
@@ -98,7 +99,7 @@ def figure(trials: pd.DataFrame, settings: SweepSettings, path: Path) -> Path:
     ax.set_ylabel("objective: mean of last 5 evaluations")
     ax.set_title(f"{settings.space.title}, {settings.env}, budget {settings.budget}", fontsize=9)
     ax.legend(fontsize=7)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def write_report(study, settings: SweepSettings, out: Path, run_info: dict) -> Path:

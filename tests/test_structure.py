@@ -14,13 +14,7 @@ PACKAGES = ("harness", "sweeps", "algorithms")
 
 # Imports of private names still to remove, each in a module another change owns: (file, name). The list may only
 # shrink: a new private import fails the test, and so does a fixed one left here (remove it, so it cannot come back).
-PENDING = {
-    ("harness/report/bench.py", "_save"),   # figures.save is public
-    ("harness/reproduce.py", "_dedupe"),    # harness.runner's
-    ("harness/reproduce.py", "_comparable"),  # harness.rundir.comparable_config
-    ("sweeps/report.py", "_fmt"),           # harness.report's number format
-    ("sweeps/report.py", "_save"),          # figures.save is public
-}
+PENDING: set[tuple[str, str]] = set()  # private imports still to fix: none left
 
 
 def _module_name(path: Path) -> str:

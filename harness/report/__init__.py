@@ -16,6 +16,7 @@ from algorithms.notes import RECONSTRUCTION_NOTE
 from ..io import atomic_write_text
 from ..runner import TrialSpec, load_experiment
 from .stats import bootstrap_ci, iqm
+from .text import fmt, write
 
 LAST_K = 5  # Fig. 3 metric: mean of the last five evaluations
 
@@ -152,8 +153,7 @@ BUDGET_NOTE = {
 }
 
 
-def _fmt(x: float, digits: int = 1) -> str:
-    return "n/a" if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
+_fmt = fmt  # one number format for every report (harness/report/text.py)
 
 
 def summary_table(summary: pd.DataFrame, value_name: str) -> str:
@@ -641,6 +641,4 @@ def precision_report(specs: list[TrialSpec], budget: str, out: Path, run_info: d
     return _write(out / "precision.md", parts)
 
 
-def _write(path: Path, parts: list[str]) -> Path:
-    atomic_write_text(path, "\n".join(parts).rstrip() + "\n")
-    return path
+_write = write

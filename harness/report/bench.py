@@ -107,7 +107,7 @@ def floor_lines(result: dict) -> list[str]:
 
 
 def figure(result: dict, path: Path) -> Path:
-    from .figures import _save, plt
+    from .figures import plt, save
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     for ax, key, title in ((axes[0], "training_ms", "training: ms per iteration"), (axes[1], "inference_ms", "inference: ms per action")):
@@ -123,7 +123,7 @@ def figure(result: dict, path: Path) -> Path:
         ax.set_title(title, fontsize=9)
         ax.legend(fontsize=7)
     fig.suptitle(f"{result['env']}, {result['threads']} thread(s), {result['device']}: median of {result['repeats']} blocks", fontsize=9)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def bench_report(result: dict, out: Path) -> Path:

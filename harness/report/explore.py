@@ -28,10 +28,10 @@ import pandas as pd
 
 from algorithms.notes import RECONSTRUCTION_NOTE
 
-from ..io import atomic_write, atomic_write_text
 from ..runner import TrialSpec, load_experiment
 from . import failures_section, load_trials, provenance_block
 from .stats import ALPHA, bootstrap_ci, fisher_verdict, kaplan_meier, km_median, smallest_decisive_count, wilson_interval
+from .text import fmt, write
 
 SOLVED_FRACTION = 0.5
 VARIABLE_NAMES = {"MountainCarContinuous": ("position", "velocity")}
@@ -184,9 +184,9 @@ def _plt():
 
 
 def _save(fig, path: Path) -> Path:
-    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight"))
-    _plt().close(fig)
-    return path
+    from .figures import save  # imported when a figure is saved, so the module loads without matplotlib
+
+    return save(fig, path)
 
 
 def env_facts(exp, env_id: str) -> dict:
@@ -284,13 +284,7 @@ def head_spread_plot(spread: pd.DataFrame, variants: list[str], path: Path) -> P
 
 
 # --- the report ---------------------------------------------------------------------------------------
-def _fmt(x: float, digits: int = 1) -> str:
-    return "n/a" if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
-
-
-def _write(path: Path, parts: list[str]) -> Path:
-    atomic_write_text(path, "\n".join(parts).rstrip() + "\n")
-    return path
+_fmt, _write = fmt, write  # harness/report/text.py
 
 
 def _pct(x: float) -> str:
