@@ -170,9 +170,8 @@ def exploration_numbers(trials: pd.DataFrame, variants: list[str], claims, goal:
             sub = runs.dropna(subset=[key])
             if not (sub.variant == c.a).any() or not (sub.variant == c.b).any():
                 continue
-            iv = evidence.poi(sub.assign(norm=sub[key]), c.a, c.b, [sub.env.iloc[0]])
-            ci = f" [{iv.low:.2f}, {iv.high:.2f}]" if np.isfinite(iv.low) else ""
-            lines.append(f"- {what}: P({c.a} > {c.b}) = {iv.point:.2f}{ci}: {evidence.verdict_poi(iv)}")
+            x = evidence.claim_exact(sub.assign(norm=sub[key]), c.a, c.b, [sub.env.iloc[0]])
+            lines.append(f"- {what}: {_exact_cell(x, c.a, c.b)}")
     return [*lines, ""]
 
 
@@ -307,11 +306,16 @@ def _missing(x) -> bool:
 def claim_line(text: str, a: str, b: str, summary: pd.DataFrame, measure: str, budget: str) -> str:
     """One verdict line: "supported / contradicted / undecided at this budget", with the counts and p-values it rests on.
     `measure`: "solved" (final policy) or "reached" (training), counted over the variants' finished seeds."""
+    return claim_test(text, a, b, summary, measure)[0]
+
+
+def claim_test(text: str, a: str, b: str, summary: pd.DataFrame, measure: str) -> tuple[str, float | None]:
+    """(`claim_line`'s line, the one-sided Fisher p in the claimed direction, None when there is nothing to test)."""
     ra, rb = summary[summary.variant == a], summary[summary.variant == b]
     what = {"solved": f"final policy reaches the goal (>= {SOLVED_FRACTION:.0%} of the last evaluation's episodes)",
             "reached": "reached the goal at least once in training"}[measure]
     if ra.empty or rb.empty:
-        return f"- **{text}** ({what}): **undecided at this budget**: {a if ra.empty else b} has no trials here."
+        return f"- **{text}** ({what}): **undecided at this budget**: {a if ra.empty else b} has no trials here.", None
     ra, rb = ra.iloc[0], rb.iloc[0]
     n_a, n_b = (int(r.n) if measure == "solved" else int(r.known) for r in (ra, rb))
     k_a, k_b = int(ra[measure]), int(rb[measure])
@@ -324,7 +328,15 @@ def claim_line(text: str, a: str, b: str, summary: pd.DataFrame, measure: str, b
         k_min = smallest_decisive_count(n_a, n_b)
         nums += (f". No seed of either variant reached the goal, so the test has nothing to compare; with these seeds, {a} would "
                  + (f"need at least {k_min} of {n_a} against {b}'s 0 for p < {ALPHA}" if k_min else f"not reach p < {ALPHA} even at {n_a} of {n_a}"))
-    return f"- **{text}** ({what}): **{verdict} at this budget**. {nums}."
+    return f"- **{text}** ({what}): **{verdict} at this budget**. {nums}.", (p_more if n_a and n_b else None)
+
+
+def _exact_cell(x, a: str, b: str) -> str:
+    """'P(a > b) = 0.51 [0.24, 0.78], exact two-sided rank test p = 1 (5 v 5 runs): undecided' for an `evidence.ExactClaim`:
+    the test decides (p <= 0.05), P(a > b) with its bootstrap CI is the effect size."""
+    ci = f" [{x.poi.low:.2f}, {x.poi.high:.2f}]" if np.isfinite(x.poi.low) else ""
+    return (f"P({a} > {b}) = {x.poi.point:.2f}{ci}, exact two-sided rank test p = {x.pvalue:.3g} ({x.runs[0]} v {x.runs[1]} runs): "
+            f"{x.verdict}")
 
 
 def return_statistics(scores: pd.DataFrame, trials: pd.DataFrame, variants: list[str], claims) -> list[str]:
@@ -356,13 +368,12 @@ def return_statistics(scores: pd.DataFrame, trials: pd.DataFrame, variants: list
         if not (norm.variant == c.a).any() or not (norm.variant == c.b).any():
             continue
         env = [norm.env.iloc[0]]
-        iv = evidence.poi(norm, c.a, c.b, env)
-        ci = f" [{iv.low:.2f}, {iv.high:.2f}]" if np.isfinite(iv.low) else ""
+        x = evidence.claim_exact(norm, c.a, c.b, env)
         pair = trials[trials.variant.isin([c.a, c.b]) & (trials.status == "finished")]
         none_reached = not pair.reached_in_training.any() and not (pair.final_success > 0).any()
         why = (" (no seed of either reached the flag, in training or evaluation: their returns are the action cost alone, so this "
                "compares how hard they push, not how they explore)") if none_reached else ""
-        lines.append(f"- On the return: P({c.a} > {c.b}) = {iv.point:.2f}{ci}: {evidence.verdict_poi(iv)}{why}")
+        lines.append(f"- On the return: {_exact_cell(x, c.a, c.b)}{why}")
     lines.append("")
     return lines
 
@@ -480,11 +491,18 @@ def explore_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dic
     parts += ["## Claims", "",
               f"Each claim compares two variants' seed counts with one-sided Fisher exact tests: *supported* when p < {ALPHA} in "
               "its direction, *contradicted* when p < {ALPHA} the other way, *undecided* otherwise.".replace("{ALPHA}", str(ALPHA))
-              + f" That is {2 * len(exp.get('claims') or [])} tests at {ALPHA} each, with no correction for multiple comparisons: "
-              f"read a lone p just under {ALPHA} with care.", ""]
+              + f" That is {2 * len(exp.get('claims') or [])} tests at {ALPHA} each; the Holm-adjusted p-values over them, in the "
+              "claimed direction, follow the lines.", ""]
+    decided = {}
     for c in exp.get("claims") or []:
         for measure in ("solved", "reached"):
-            parts.append(claim_line(c.text, c.a, c.b, summary, measure, budget))
+            line, p = claim_test(c.text, c.a, c.b, summary, measure)
+            parts.append(line)
+            if p is not None:
+                decided[f"{c.a} over {c.b}, {'final policy' if measure == 'solved' else 'in training'}"] = p
+    from . import holm_lines
+
+    parts += holm_lines(decided, "this report tests (one-sided Fisher, claimed direction)")
     parts += ["", f"Steps per trial: {', '.join(_steps(t) for t in steps)}. With this few steps and seeds, *undecided* is the "
               "expected verdict unless the variants differ a lot; it says this budget cannot tell, not that they are equal.", "",
               failures_section(trials)]
