@@ -6,9 +6,10 @@
 #   reproduce fig2 --budget long --out reports/long --jobs 2 --only 'fig2/halfcheetah/td3/*' --only 'fig2/halfcheetah/multi_td3_n_10/*'
 #   reproduce fig3 --budget long --out reports/long --jobs 2 --only 'fig3_n/*'      # N = 2 (N = 10 is fig2's, copied)
 #   reproduce fig2 --budget long --out reports/long --jobs 2 --only 'fig2/halfcheetah/ddpg/*'
-# Cost (measured, see the `long` row of the README's table of commands): 25k-step evidence trials took TD3 3-5 min and
-# Multi-TD3 (N = 10) 15-18 min beside a twin; 100k steps with 90k updates is ~4x that, so TD3 ~0.3 core-h and
-# Multi-TD3 (N = 10) ~1.1 core-h a trial: the first sitting ~7 core-h, N = 2 ~2 core-h, DDPG ~1.5 core-h.
+# Cost: `--dry-run` of the first sitting (2026-12-17, load 0.9 on 2 cores) gave 16.4 min a TD3 trial and 83.2 min a
+# Multi-TD3 (N = 10) trial, ~249 min for its 10 trials on 2 jobs. Measured: TD3 took 24-27 min a trial two at a time
+# beside review work and 46 min beside the test suite (reports/long/runs/*/td3/*/meta.json), so expect Multi-TD3 (N = 10)
+# at ~1.5-2 h a trial: its 5 seeds ~8 core-h, a sitting of its own (or two); N = 2 ~3 core-h; DDPG ~2 core-h.
 name: long
 total_steps: 100000        # 10% of the paper's 1M
 start_steps: 10000         # the `paper` budget's warm-up (Fujimoto et al.'s TD3 value; the paper states none)
