@@ -237,12 +237,15 @@ def test_report_counts_successes_censors_and_judges_the_claims(tmp_path):
     penalty = claim("- **the penalty adds to Thompson sampling** (final policy")
     assert "**undecided at this budget**" in penalty and "5 of 5 seeds, Multi-TD3 (N=5, beta=0): 4 of 5" in penalty
     assert "p = 0.500" in penalty
+    holm = claim("- **Holm over the 4 claims")  # the claims' Fisher p in the claimed direction, step-down adjusted
+    assert "(survives)" in holm and "(does not survive)" in holm
     td3_row = claim("| TD3 | 1 of 5 |")
     assert td3_row == "| TD3 | 1 of 5 | 120 | not reached (> 300) | 4 (censored at 300) | 120 |"  # never 300 as a first success
     assert "| TD3 | 5 | 0 of 5 | [0%, 43%] | 1 of 20 |" in text  # Wilson 95% for 0 of 5
     # the return statistics: score = mean of the last 3 evaluations, e.g. (-1 - 1 + 90 x 0.75) / 3 = 21.8 (hand-computed)
     assert claim("- On the return: P(Multi-TD3 (N=5, beta=1e-6) > TD3)") == (
-        "- On the return: P(Multi-TD3 (N=5, beta=1e-6) > TD3) = 1.00 [1.00, 1.00]: supported")
+        "- On the return: P(Multi-TD3 (N=5, beta=1e-6) > TD3) = 1.00 [1.00, 1.00], exact two-sided rank test p = 0.00794 (5 v 5 runs): "
+        "supported")  # every one of 5 above every one of 5: 2 / C(10, 5), the test decides, not the interval
     # 4 of 5 beta=1e-6 scores (29.3) tie 3 and beat 2 of beta=0's, the fifth (21.8) ties 1 and beats 1: (4 x 3.5 + 1.5) / 25
     assert claim("- On the return: P(Multi-TD3 (N=5, beta=1e-6) > Multi-TD3 (N=5, beta=0)) = 0.62 [")
     assert claim("| TD3 | 5 | -0.67 [")  # IQM of (-0.67 x 4, 6.83): the middle three of five
