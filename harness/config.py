@@ -182,7 +182,7 @@ def validate(cfg: DictConfig) -> None:
         from .layout import check_path
 
         check_path(Path(run.run_dir), "run_dir")
-    from .outside import OUTSIDE_ALGOS, check_config  # lazy: harness.outside imports harness.train, which imports this module
+    from .outside_config import OUTSIDE_ALGOS, check_config  # here, not at the top: its schema imports torch (TD3Config)
 
     name = container["algo"]["name"]
     if name in OUTSIDE_ALGOS:

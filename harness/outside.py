@@ -38,7 +38,6 @@ steps SB3's `learn` is called in chunks that end at every evaluation and `log_ev
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from collections.abc import Mapping
@@ -49,44 +48,16 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from algorithms.config import ConfigError, from_mapping, positive, spec
-from algorithms.td3 import TD3Config
+from algorithms.config import ConfigError
 
 from .envs import make_env
 from .io import atomic_write_text
+from .outside_config import MODEL_FILE, OUTSIDE_ALGOS, SCHEMAS, SB3TD3Config, check_config, typed_config  # noqa: F401 (re-exported)
 from .rundir import CHECKPOINT, EVAL_COLUMNS, EVALUATIONS, METRICS, PROGRESS
 from .train import TrialFailed, TrialStopped, episode_seed, evaluate, metric_columns, progress_bar, resolve_device, write_csv
 
-OUTSIDE_ALGOS = ("sb3_td3",)
-
-MODEL_FILE = "sb3_model.zip"
-
 # SB3 logger keys -> our metric names
 LOGGED_METRICS = {"train/critic_loss": "critic_loss", "train/actor_loss": "actor_loss"}
-
-
-@dataclasses.dataclass(frozen=True)
-class SB3TD3Config(TD3Config):
-    """Our TD3's keys and rules (`TD3Config`), plus SB3's rollout settings."""
-
-    train_freq: int = spec("1 (one env step per rollout: the harness updates once per step and evaluates at exact steps)",
-                           lambda v: v == 1, "env steps per SB3 rollout")
-    gradient_steps: int = positive("a whole number >= 1", "updates per SB3 rollout (1 = ours)")
-
-
-SCHEMAS = {"sb3_td3": SB3TD3Config}
-
-
-def typed_config(algo: Mapping[str, Any]) -> SB3TD3Config:
-    name = algo.get("name")
-    if name not in OUTSIDE_ALGOS:
-        raise ConfigError(f"algo.name={name!r}: not an outside reference; known are {', '.join(OUTSIDE_ALGOS)}")
-    return from_mapping(SCHEMAS[name], algo)
-
-
-def check_config(algo: Mapping[str, Any]) -> None:
-    """Check the `algo` group of an outside reference; a violation raises `ConfigError` in one line."""
-    typed_config(algo)
 
 
 # --- SB3 pieces ------------------------------------------------------------------------------------------

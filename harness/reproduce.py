@@ -22,7 +22,7 @@ from . import config as harness_config
 from . import report
 from .config import ConfigError
 from .io import atomic_write_json
-from .outside import OUTSIDE_ALGOS
+from .outside_config import OUTSIDE_ALGOS
 from .runner import TARGETS, dedupe, expand, load_experiment, refuse_stale, run_trials, slug, status_of
 from .train import resolve_device
 

@@ -95,3 +95,17 @@ def test_unknown_names_of_algorithms_are_attribute_errors():
     with pytest.raises(AttributeError, match="module 'algorithms' has no attribute 'Nope'"):
         algorithms.Nope  # noqa: B018
     assert {"REGISTRY", "Agent", "TD3", "MultiTD3"} <= set(dir(algorithms))
+
+
+def test_config_imports_neither_the_loop_nor_the_outside_runner():
+    """harness.config validates every command's config; harness.train and harness.outside import it, so config must not
+    import them back, not even lazily inside a function (that was the config -> outside -> train circle)."""
+    tree = ast.parse((REPO / "harness" / "config.py").read_text())
+    imported = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            imported.add(("." * node.level) + (node.module or ""))
+        elif isinstance(node, ast.Import):
+            imported.update(a.name for a in node.names)
+    assert not {m for m in imported if m.split(".")[-1] in ("train", "outside", "runner", "reproduce")}, imported
+    assert ".outside_config" in imported  # the outside references' schema, torch-light and loop-free
