@@ -415,22 +415,8 @@ def train(args, out: Path, specs, to_run, sources, jobs: int, do_table1: bool, c
 
 def write_reports(budget: str, out: Path, specs, run_info: dict, results: list[dict], profiles: dict | None) -> int:
     """Every report the target's runs feed (`profiles`: Table 1's, None when not a target), from the run directories."""
-    written = []
-    by_exp = {name: [s for s in specs if s.experiment == name] for name in TARGETS["all"]}
-    if by_exp["fig2"]:
-        written.append(report.fig2_report(by_exp["fig2"], budget, out, run_info))
-    if by_exp["fig3_n"] or by_exp["fig3_beta"]:
-        written.append(report.fig3_report(by_exp["fig3_n"], by_exp["fig3_beta"], budget, out, run_info))
-    if profiles is not None:
-        written.append(report.table1_report(profiles, budget, out, run_info))
-    precision_specs = [s for s in specs if s.experiment == "precision"]
-    if precision_specs:
-        written.append(report.precision_report(precision_specs, budget, out, run_info))
-    explore_specs = [s for s in specs if s.experiment == "explore"]
-    if explore_specs:
-        from .report.explore import explore_report
-
-        written.append(explore_report(explore_specs, budget, out, run_info))
+    by_exp = {name: [s for s in specs if s.experiment == name] for name in {*TARGETS["all"], "precision", "explore"}}
+    written = [r.render(by_exp, profiles, budget, out, run_info) for r in report.REPORTS.values() if r.wanted(by_exp, profiles)]
     failed = [r for r in results if r["status"] != "finished"]
     for r in failed:
         print(f"FAILED {r['trial_id']}: {r['error']}", file=sys.stderr)

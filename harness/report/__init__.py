@@ -6,6 +6,8 @@ so a report can be regenerated at any time with `python -m harness reproduce <ta
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -642,3 +644,34 @@ def precision_report(specs: list[TrialSpec], budget: str, out: Path, run_info: d
 
 
 _write = write
+
+
+# --- the registry -------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Report:
+    """One report: the experiments whose runs it reads (none for Table 1, which reads profiles) and the pure function that
+    renders it, `render(specs by experiment, profiles, budget, out, run_info) -> path`. A report is written when any of its
+    experiments has trials (Table 1: when profiles were asked for)."""
+
+    name: str
+    experiments: tuple[str, ...]
+    render: Callable[[dict, dict | None, str, Path, dict], Path]
+
+    def wanted(self, by_experiment: dict, profiles: dict | None) -> bool:
+        return profiles is not None if not self.experiments else any(by_experiment.get(e) for e in self.experiments)
+
+
+def _render_explore(by_exp: dict, profiles, budget: str, out: Path, run_info: dict) -> Path:
+    from .explore import explore_report  # explore.py imports this module
+
+    return explore_report(by_exp["explore"], budget, out, run_info)
+
+
+REPORTS: dict[str, Report] = {r.name: r for r in (  # in the order they are written (and printed: fig2 first)
+    Report("fig2", ("fig2",), lambda e, _p, *a: fig2_report(e["fig2"], *a)),
+    Report("fig3", ("fig3_n", "fig3_beta"), lambda e, _p, *a: fig3_report(e.get("fig3_n", []), e.get("fig3_beta", []), *a)),
+    Report("table1", (), lambda _e, p, *a: table1_report(p, *a)),
+    Report("precision", ("precision",), lambda e, _p, *a: precision_report(e["precision"], *a)),
+    Report("explore", ("explore",), _render_explore),
+)}
+
