@@ -75,9 +75,15 @@ def test_overlapping_runs_are_undecided_and_few_runs_decide_nothing(tmp_path):
     specs = _write_runs(tmp_path / "a", {"Multi-TD3 (N=10)": 200.0, "TD3": 200.0, "DDPG": 200.0, "DBDDPG (K=5)": 200.0}, spread=50.0)
     claims = _claims(report.fig2_report(specs, "smoke", tmp_path / "a", {"command": "test"}))
     assert claims["(1)"] == "undecided" and claims["(2)"] == "undecided"
+    # an exact test holds at any size: a huge gap at 4 v 4 runs decides (p = 2 / C(8, 4) = 0.029), at 2 v 2 it cannot
+    # (the smallest two-sided p is 2 / C(4, 2) = 0.33), and below 5 runs there is no bootstrap interval beside it
     specs = _write_runs(tmp_path / "b", {"Multi-TD3 (N=10)": 900.0, "TD3": 100.0, "DDPG": 100.0, "DBDDPG (K=5)": 100.0}, seeds=4)
-    claims = _claims(report.fig2_report(specs, "smoke", tmp_path / "b", {"command": "test"}))
-    assert claims["(1)"].startswith("undecided (fewer than 5 runs")  # a huge gap, but 4 v 4 runs: no verdict
+    text = report.fig2_report(specs, "smoke", tmp_path / "b", {"command": "test"}).read_text()
+    assert _claims(tmp_path / "b" / "fig2.md")["(1)"] == "supported" and "p = 0.0286 (U = 16, 4 v 4 runs)" in text
+    assert "(no CI: fewer than 5 runs)" in text
+    specs = _write_runs(tmp_path / "c", {"Multi-TD3 (N=10)": 900.0, "TD3": 100.0, "DDPG": 100.0, "DBDDPG (K=5)": 100.0}, seeds=2)
+    claims = _claims(report.fig2_report(specs, "smoke", tmp_path / "c", {"command": "test"}))
+    assert claims["(1)"] == "undecided"
 
 
 def test_normalisation_uses_step0_and_rl_zoo(tmp_path):

@@ -346,7 +346,8 @@ def test_exploration_numbers_read_coverage_farthest_position_and_head_spread_fro
     assert runs.head_spread.unique().tolist() == [pytest.approx(0.2)]
     lines = exploration_numbers(trials, list(outcome), load_experiment("explore", "smoke").claims, 0.45)
     assert "| TD3 | 5 | 0.0 [0.0, 0.0]% | -0.732 [" in "\n".join(lines)  # mean of bins 11..15's upper edges: -1.2 + 13 x 0.036
-    assert "- farthest position: P(Multi-TD3 (N=5, beta=1e-6) > TD3) = 1.00 [1.00, 1.00]: supported" in lines
+    assert ("- farthest position: P(Multi-TD3 (N=5, beta=1e-6) > TD3) = 1.00 [1.00, 1.00], exact two-sided rank test "
+            "p = 0.00794 (5 v 5 runs): supported") in lines
     assert "- head spread: P(Multi-TD3 (N=5, beta=1e-6) > Multi-TD3 (N=5, beta=0)) = 0.50 [" in "\n".join(lines)  # all tied
 
 

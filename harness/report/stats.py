@@ -465,8 +465,9 @@ def rank_test(x, y) -> tuple[float, float]:
     if np.unique(np.concatenate([x, y])).size == x.size + y.size:
         res = scipy.stats.mannwhitneyu(x, y, alternative="two-sided", method="exact")
         return float(res.statistic), float(res.pvalue)
-    if math.comb(x.size + y.size, x.size) > EXACT_ENUMERATION_LIMIT:
-        return stratified_rank_test([(x, y)])
+    if math.comb(x.size + y.size, x.size) > EXACT_ENUMERATION_LIMIT or min(x.size, y.size) < 2:  # scipy's permutation_test
+        return stratified_rank_test([(x, y)])                                                     # wants 2 runs a side
+
     centre = x.size * y.size / 2
     res = scipy.stats.permutation_test((x, y), lambda a, b, axis: np.abs(_u_batched(a, b, axis) - centre),
                                        permutation_type="independent", vectorized=True, n_resamples=np.inf, alternative="greater")
