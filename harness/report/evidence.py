@@ -43,8 +43,8 @@ NORMALISATION_NOTE = (
 REPS = 2000
 GAIN_REPS = 10_000  # bootstrap samples for a verdict on a difference of gains (its interval is the test there)
 ALPHA = stats.ALPHA  # the exact tests' level, two-sided
-MIN_RUNS = 5  # a pair is decided only with at least this many runs of each: with 3 v 3 no rank test reaches p < 0.05, and a
-              # bootstrap over 2 runs gives intervals like [0, 0] that look certain and mean nothing
+MIN_RUNS = 5  # below this many runs a side, P(X > Y) is shown without an interval (a bootstrap over 2 runs gives intervals like
+              # [0, 0] that look certain and mean nothing); the exact test decides at any size (3 v 3 cannot reach p <= 0.05)
 
 
 def run_scores(curves: pd.DataFrame, trials: pd.DataFrame) -> pd.DataFrame:
