@@ -132,6 +132,7 @@ def test_refused_in_one_line_before_anything_is_written(tmp_path, capsys, monkey
     assert _snapshot(tmp_path) == before
 
 
+@pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
 def test_only_runs_the_matching_trials_and_the_report_lists_the_rest(tmp_path):
     from harness.runner import status_of
 

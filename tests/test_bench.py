@@ -12,6 +12,7 @@ from harness.bench import cases
 from harness.report.bench import _fit
 
 
+@pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
 def test_bench_writes_table_figure_and_scaling(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["bench", "--env", "pendulum", "--iterations", "5", "--actions", "10", "--repeats", "2", "--n", "1,2,3",

@@ -253,6 +253,7 @@ def test_report_counts_successes_censors_and_judges_the_claims(tmp_path):
         assert (tmp_path / "figures" / fig).stat().st_size > 0
 
 
+@pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
 def test_explore_end_to_end_at_smoke(tmp_path):
     """The real command, tiny: every variant trains on MountainCar, writes visits.npz and success columns; the report exists."""
     out = tmp_path / "out"

@@ -71,6 +71,7 @@ def test_a_whole_run_is_counted_with_its_config_fields(copy_of):
     assert rec.metrics is not None and len(rec.metrics)
 
 
+@pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
 def test_a_nan_in_one_evaluation_flags_the_run_and_the_report_lists_it(tmp_path):
     """Once skipped: the score came from the other evaluations. Now the run is not counted, and named with its line."""
     specs = _synthetic_fig2(tmp_path)

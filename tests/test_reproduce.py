@@ -56,6 +56,7 @@ def _wait_for(predicate, timeout: float, proc: subprocess.Popen) -> None:
 
 @pytest.mark.parametrize("env,steps", [("pendulum", ["total_steps=1400", "start_steps=200", "eval_every=200", "checkpoint_every=400"]),
                                        ("hopper", ["total_steps=900", "start_steps=150", "eval_every=150", "checkpoint_every=200"])])
+@pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
 def test_sigkill_after_checkpoint_then_resume_is_bit_identical(tmp_path, env, steps):
     args = ["train", "algo=multi_td3", "algo.n_heads=3", f"env={env}", "seed=5", *steps, *SMALL]
     ref = _cli(*args, f"run_dir={tmp_path / 'ref'}")
@@ -73,6 +74,7 @@ def test_sigkill_after_checkpoint_then_resume_is_bit_identical(tmp_path, env, st
     assert json.loads((killed_dir / "meta.json").read_text())["status"] == "finished"
 
 
+@pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
 def test_killed_multi_trial_job_rerun_loses_and_duplicates_nothing(tmp_path):
     out = tmp_path / "out"
     args = ["reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--jobs", "2", "algo.hidden=[32,32]", "algo.buffer_size=1000"]
@@ -93,6 +95,7 @@ def test_killed_multi_trial_job_rerun_loses_and_duplicates_nothing(tmp_path):
     assert (out / "fig2.md").exists() and (out / "figures" / "fig2.png").exists()
 
 
+@pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
 def test_ctrl_c_with_one_job_stops_at_once_keeps_runs_and_resumes(tmp_path):
     """Ctrl-C (SIGINT to the process group) with --jobs 1, where each trial runs in a spawned child: the command
     stops within seconds with one line and exit 130, the running trial records itself interrupted, and the same
@@ -134,6 +137,7 @@ def _spec(tmp_path: Path, name: str, env: str, *extra: str) -> TrialSpec:
     return TrialSpec(name, "test", name, env, 0, harness_config.to_container(cfg))
 
 
+@pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
 def test_failing_trials_are_recorded_while_others_finish(tmp_path):
     specs = [_spec(tmp_path, "nan", "tests.faulty_envs:NaNReward-v0"), _spec(tmp_path, "raises", "tests.faulty_envs:Raises-v0"),
              _spec(tmp_path, "good", "pendulum")]
@@ -153,6 +157,7 @@ def test_failing_trials_are_recorded_while_others_finish(tmp_path):
     assert "## Failed or missing trials" in (out / "fig2.md").read_text()
 
 
+@pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
 def test_dask_backend_gives_the_same_results_as_loky(tmp_path):
     pytest.importorskip("dask.distributed")
     by_backend = {}
@@ -245,6 +250,7 @@ def test_precision_report_judges_bf16_against_the_fp32_spread(tmp_path):
     assert "10.0 .. 12.0 | 52.0 | no" in mt
 
 
+@pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
 def test_identical_configs_in_two_experiments_train_once(tmp_path):
     """fig2 and fig3 share DBDDPG (K=5) on the same env: one run, copied to the twin, with a note."""
     specs = [s for s in expand(["all"], "smoke", tmp_path / "out", extra=SMALL) if s.variant == "DBDDPG (K=5)"]
@@ -260,6 +266,7 @@ def test_identical_configs_in_two_experiments_train_once(tmp_path):
     assert run_trials(specs, jobs=1, progress=False)[0]["seconds"] == 0.0  # both finished now: nothing reruns
 
 
+@pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
 def test_a_fig3_command_copies_finished_fig2_twins_and_trains_the_rest(tmp_path, capsys):
     """`reproduce fig3` after `reproduce fig2` in the same --out: fig3's DBDDPG (K=5) is fig2's finished run, copied,
     not trained (its pid is fig2's); with fig2's run unfinished it trains itself; --dry-run says which is which."""
@@ -288,6 +295,7 @@ def test_a_fig3_command_copies_finished_fig2_twins_and_trains_the_rest(tmp_path,
     assert "- training wall time: 1.00 h summed" in report.provenance_block("t", "smoke", trials.assign(wall_time_s=3600.0), {})
 
 
+@pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
 def test_reports_list_every_training_command_with_its_wall_time(tmp_path, monkeypatch):
     """Two sittings (`--only` TD3, then `--only` DDPG) and a re-render: fig2.md names both training commands with their
     minutes, the re-render adds none; a reproduce.json of the older flat format is kept as the first entry."""
@@ -358,6 +366,7 @@ def test_table1_claim_needs_the_same_order_in_every_round():
     assert "**supported**" in next(x for x in report._table1_claim(results, exp) if x.startswith("- (6) training"))
 
 
+@pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
 def test_table1_profiles_each_variant_once_and_reports_ratios_with_provenance(tmp_path):
     """`reproduce table1`: one profile per variant (in its own process), normalised by Multi-TD3 N=5, the profiles'
     commit in the header; a rerun reuses the profiles instead of timing again."""

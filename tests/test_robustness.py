@@ -164,6 +164,7 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.parametrize("jobs", ["1", "2"])
+@pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
 def test_sigkill_of_reproduce_leaves_no_worker_behind_and_the_rerun_resumes(tmp_path, jobs):
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "harness", "reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--jobs", jobs,

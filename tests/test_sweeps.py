@@ -42,6 +42,7 @@ def last5_from_csv(run_dir: str, cwd: Path) -> float:
     return float(ev["mean_return"].tail(5).mean())
 
 
+@pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
 def test_beta_sweep_writes_report_and_objective_matches_evaluations(tmp_path):
     res = run_sweep(tmp_path, "beta", "--seeds", "2")
     assert res.returncode == 0, res.stderr[-2000:]
@@ -79,6 +80,7 @@ def _wait_for_complete_and_running(db: Path, proc, timeout: float = 300) -> None
     pytest.fail("the sweep never had a complete and a running trial")
 
 
+@pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
 def test_sigkill_mid_study_then_rerun_keeps_completed_and_reaches_count(tmp_path):
     args = ("beta", "--trials", "3", "--heartbeat", "1")
     db = tmp_path / "studies" / "beta-hopper-smoke.db"
@@ -107,6 +109,7 @@ def test_sigkill_mid_study_then_rerun_keeps_completed_and_reaches_count(tmp_path
     assert len(retry) == 1 and retry[0].user_attrs["beta"] == killed[0].user_attrs["beta"]  # re-run with its parameters
 
 
+@pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
 def test_ctrl_c_stops_with_one_line_then_rerun_reaches_the_count(tmp_path):
     """Ctrl-C (SIGINT to the process group) mid-trial: exit 130 with one line and no traceback; the same command then
     completes the study to its count, keeping what had completed."""
@@ -141,6 +144,7 @@ def test_ctrl_c_stops_with_one_line_then_rerun_reaches_the_count(tmp_path):
     assert len(retry) == 1 and retry[0].user_attrs["beta"] == stopped[0].user_attrs["beta"]  # the stopped point, again
 
 
+@pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
 def test_two_workers_share_one_storage(tmp_path):
     res = run_sweep(tmp_path, "n", "--trials", "3", "--workers", "2")
     assert res.returncode == 0, res.stderr[-2000:]
@@ -174,6 +178,7 @@ def test_bad_input_one_line_exit_2_no_study(tmp_path, args, key):
     assert not (tmp_path / "studies").exists() and not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
 def test_failing_trials_are_marked_failed_with_their_error_and_the_study_goes_on(tmp_path):
     res = run_sweep(tmp_path, "beta", "--trials", "2", "--env", "tests.faulty_envs:Raises-v0", "total_steps=200", "algo.hidden=[16,16]")
     assert res.returncode == 1, res.stderr[-2000:]  # failures make the exit code non-zero, after the study is done
