@@ -98,3 +98,14 @@ def test_run_score_is_the_mean_of_the_last_evaluations():
     trials = pd.DataFrame({"env": ["e"], "variant": ["v"], "seed": [0], "status": ["finished"]})
     s = evidence.run_scores(curves, trials).iloc[0]
     assert s.step0 == 5.0 and s.score == pytest.approx((2.0 + 3.0 + 7.0) / 3)
+
+
+def test_a_claim_without_a_seed_common_to_every_env_is_undecided_not_a_crash():
+    from harness.report import _claims_section
+
+    rows = [{"env": env, "variant": v, "seed": seed, "step0": 0.0, "score": 100.0 + seed, "final_step": 300}
+            for v in ("Multi-TD3 (N=10)", "TD3") for env, seeds in (("hopper", range(0, 5)), ("ant", range(5, 10))) for seed in seeds]
+    lines = _claims_section(pd.DataFrame(rows), ["Multi-TD3 (N=10)", "TD3"], ["hopper", "ant"], {}, "smoke")
+    (line,) = [x for x in lines if x.startswith("- (1)")]
+    assert line == "- (1) Multi-TD3 beats TD3: undecided (no seed of both finished on every one of hopper, ant)"
+    assert not any("Holm" in x for x in lines)  # nothing was tested, so there is no family to correct

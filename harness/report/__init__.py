@@ -348,6 +348,9 @@ def _claims_section(scores: pd.DataFrame, variants: list[str], envs: list[str], 
             lines.append(f"- {title}: undecided (no finished runs of both yet)")
             return
         c = evidence.claim_exact(norm, x, y, on)
+        if c is None:  # runs on every env, but no seed that every env has: nothing to pair within envs
+            lines.append(f"- {title}: undecided (no seed of both finished on every one of {', '.join(on)})")
+            return
         decided[title.split(" ")[0]] = c.pvalue
         per_env = "; ".join(f"{e}: {_exact_text(evidence.claim_exact(norm, x, y, [e]), x, y)}" for e in on) if len(on) > 1 else ""
         missing = [e for e in envs if e not in on]
@@ -379,9 +382,12 @@ def _claims_section(scores: pd.DataFrame, variants: list[str], envs: list[str], 
         on = evidence.envs_of(norm, td3, sb3)
         c = evidence.claim_exact(norm, td3, sb3, on)
         meaning = {"supported": "our TD3 scores higher", "contradicted": "SB3's TD3 scores higher",
-                   "undecided": "no difference detected at this budget"}[c.verdict]
-        lines.append(f"- Outside reference, our TD3 against SB3's TD3 (not a claim of the paper; outside the Holm family) on "
-                     f"{', '.join(on)}: {meaning}; {_exact_text(c, 'ours', 'SB3')}")
+                   "undecided": "no difference detected at this budget"}[c.verdict] if c is not None else None
+        if c is None:
+            lines.append(f"- Outside reference, our TD3 against SB3's TD3: undecided (no seed of both finished on every one of {', '.join(on)})")
+        else:
+            lines.append(f"- Outside reference, our TD3 against SB3's TD3 (not a claim of the paper; outside the Holm family) on "
+                         f"{', '.join(on)}: {meaning}; {_exact_text(c, 'ours', 'SB3')}")
     scope = BUDGET_NOTE.get(budget, "")
     lines += ["", f"Budget `{budget}`: {scope}" if scope else "", ""]
     return lines
