@@ -224,6 +224,7 @@ class SB3Trial:
         self.env = SeededResets(make_env(self.env_id), self.seed)
         self.model = build_model(self.algo, self.env, self.seed, int(cfg["start_steps"]), self.device)
         self.step, self.episode, self.wall = 0, 0, 0.0
+        self.start_step = 0  # no resume: every attempt trains from step 0
         self.evaluations: list[dict] = []
         self.metrics: list[dict] = []
         self.diverged: dict | None = None  # SB3 logs no q_mean: the divergence rule cannot fire

@@ -19,6 +19,12 @@ notes) are not checked and do not make a run altered.
 
 Status: `meta.json` says `running` while a process trains the run; a process killed without a word (SIGKILL, a
 machine lost) leaves it so. `effective_status` reads such a run as `interrupted` when its pid is dead on this host.
+
+Attempts: `meta.json`'s `attempts` lists every process that trained the run, oldest first, each with its commit, start, end,
+status, the step it began at (`from_step`: 0, or the checkpoint it resumed) and the step it reached (`to_step`). A resume
+starts at the last checkpoint, so the steps an attempt trained past it are trained again by the next. A resume carries the
+list on; a run that starts from step 0 (no checkpoint to resume) starts a new one. `commit` stays the last attempt's, and
+`run_commits` gives them all, so a run trained under several commits is reported under each.
 """
 
 from __future__ import annotations
@@ -42,9 +48,9 @@ from .io import atomic_write, atomic_write_json, atomic_write_text
 __all__ = [
     "AGENT", "CHECKPOINT", "CONFIG", "DIVERGENCE_FACTOR", "DIVERGENCE_RULE", "EVALUATIONS", "EVAL_COLUMNS", "LOCK", "META", "METRICS",
     "PROFILE", "PROGRESS", "TB", "VISITS",
-    "atomic_write", "atomic_write_json", "atomic_write_text", "backfill_manifest", "comparable_config", "copy_run", "effective_status",
-    "file_sha256", "finished_files_problem", "host_name", "manifest_of", "pid_alive", "read_config", "read_meta", "verify_checkpoint",
-    "verify_manifest",
+    "atomic_write", "atomic_write_json", "atomic_write_text", "backfill_manifest", "comparable_config", "copy_run", "earlier_attempts", "effective_status",
+    "file_sha256", "finished_files_problem", "host_name", "manifest_of", "pid_alive", "read_config", "read_meta", "run_commits",
+    "verify_checkpoint", "verify_manifest",
 ]
 
 CONFIG = "config.yaml"
@@ -278,6 +284,30 @@ def effective_status(meta: Mapping | None) -> str:
     if "pid" in meta and not pid_alive(meta["pid"], meta.get("started")):
         return "interrupted"
     return status
+
+
+def earlier_attempts(meta: Mapping | None, run_dir: Path) -> list[dict]:
+    """The attempts a new process continues: those of the previous `meta.json` while its checkpoint is there to resume
+    (none when the run starts from step 0, or was finished). The last one gets the status its process left (`interrupted` for
+    a dead pid). A `meta.json` from before attempts were recorded gives its one attempt, said to be the last only."""
+    if not meta or meta.get("status") == "finished" or not (Path(run_dir) / CHECKPOINT).is_file():
+        return []
+    if isinstance(meta.get("attempts"), list):
+        attempts = [dict(a) for a in meta["attempts"] if isinstance(a, Mapping)]
+    else:
+        attempts = [{"commit": meta.get("commit"), "started": meta.get("started"), "from_step": None,
+                     "note": "recorded before attempts were: any earlier attempt is not on disk"}]
+    if attempts and "status" not in attempts[-1]:
+        attempts[-1]["status"] = effective_status(meta)
+    return attempts
+
+
+def run_commits(meta: Mapping | None) -> list[str]:
+    """Every commit a run was trained under, oldest first without repeats: its attempts', else its one `commit`."""
+    if not meta:
+        return []
+    found = [a.get("commit") for a in meta.get("attempts") or [] if isinstance(a, Mapping)] + [meta.get("commit")]
+    return list(dict.fromkeys(str(c) for c in found if c))
 
 
 # --- checkpoint ----------------------------------------------------------------------------------------------------

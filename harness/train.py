@@ -6,7 +6,8 @@ Run directory (the unit of truth for every report):
                      says `env.success: terminated` (MountainCarContinuous), also success_rate: the fraction of the
                      evaluation's episodes that terminated (reached the goal) before the time limit
   metrics.csv        training losses, Q means, penalty, head, episode returns (every `log_every` steps)
-  meta.json          status, git commit, package versions, machine, device, pid and host, wall time (error if failed); for a
+  meta.json          status, git commit, package versions, machine, device, pid and host, wall time (error if failed);
+                     attempts (each process that trained the run: commit, start, end, status, from_step, to_step); for a
                      success env, first_success_step (the step at which the first training episode reached the goal;
                      null if none did: censored at total_steps) and train_successes (training episodes that did); once
                      finished, the manifest: the sha256 of every file above that the run wrote (`harness.rundir`)
@@ -314,6 +315,7 @@ class Trial:
         ckpt_every, log_every = int(cfg["checkpoint_every"]), int(cfg["log_every"])
         if self.checkpoint_path.exists():
             self.load_checkpoint()
+        self.start_step = self.step  # where this process began: meta.json's attempts
         self.open_logger()
         try:
             self._loop(total, start_steps, eval_every, ckpt_every, log_every)
@@ -496,12 +498,15 @@ def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None, on_evalua
             if problem is None:
                 return run_dir
             print(f"warning: {run_dir} says finished but {problem}: training it again from step 0", file=sys.stderr, flush=True)
+    earlier = rundir.earlier_attempts(rundir.read_meta(run_dir) if old is not None else None, run_dir)
     atomic_write_text(existing, config_text)
     device = resolve_device(cfg["device"])
+    commit, started = provenance.git_commit(), _now()
+    attempt = {"commit": commit, "started": started, "from_step": None}  # completed when this process ends (see _end_attempt)
     meta = {"status": "running", "seed": cfg["seed"], "algo": cfg["algo"]["name"], "env": cfg["env"]["id"],
-            "commit": provenance.git_commit(), "versions": provenance.versions(), "machine": provenance.machine(device),
-            "threads": cfg["threads"], "flush_denormal": True, "started": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-            "pid": os.getpid(), "host": rundir.host_name()}
+            "commit": commit, "versions": provenance.versions(), "machine": provenance.machine(device),
+            "threads": cfg["threads"], "flush_denormal": True, "started": started,
+            "pid": os.getpid(), "host": rundir.host_name(), "attempts": [*earlier, attempt]}
     atomic_write_json(run_dir / META, meta)
     trial = None
     try:
@@ -519,17 +524,29 @@ def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None, on_evalua
         else:
             trial.save_model()  # an outside library's agent: its own file format (sb3_model.zip), not agent.pt
         finished = {"status": "finished", "wall_time_s": round(trial.wall, 3), "steps": trial.step, "episodes": trial.episode,
-                    "diverged": trial.diverged, "finished": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+                    "diverged": trial.diverged, "finished": _now()}
+        _end_attempt(meta["attempts"], trial, "finished", finished["finished"])
         if getattr(trial, "success", False):  # null first_success_step: no training episode reached the goal (censored at steps)
             finished.update(first_success_step=trial.first_success_step, train_successes=trial.train_successes, success_rule=success_rule(cfg))
         finished["manifest"] = rundir.manifest_of(run_dir, _written_files(trial))  # what a reader checks the run against
         atomic_write_json(run_dir / META, {**meta, **finished})
     except BaseException as e:
         meta.update(status=_failure_status(e), error=f"{type(e).__name__}: {e}", failed_at_step=trial.step if trial else 0)
+        _end_attempt(meta["attempts"], trial, meta["status"], _now())
         _write_meta_anyway(run_dir / META, meta)
         raise
     trial.checkpoint_path.unlink(missing_ok=True)  # the run is complete; its files are the record
     return run_dir
+
+
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+def _end_attempt(attempts: list[dict], trial, status: str, ended: str) -> None:
+    """Complete this process's entry of meta.json's `attempts`: how it ended, the step it began at and the step it reached.
+    A process killed without a word (SIGKILL) leaves its entry without them: unknown, and reported so."""
+    attempts[-1].update(ended=ended, status=status, from_step=getattr(trial, "start_step", None), to_step=trial.step if trial is not None else None)
 
 
 def _written_files(trial) -> list[str]:

@@ -263,6 +263,41 @@ def _raise(e: BaseException):
     raise e
 
 
+def test_a_run_resumed_under_another_commit_records_both_attempts_and_reports_both(tmp_path, monkeypatch, reference):
+    """Stopped at its third checkpoint under one commit, resumed under another: meta.json's attempts say which commit
+    trained which steps, the report's commit line names both, and a restart from step 0 keeps no earlier attempt."""
+    import harness.train as train
+    from harness import provenance
+    from harness.report import sittings
+
+    run_dir, real_save = tmp_path / "run", train.atomic_torch_save
+    monkeypatch.setattr(provenance, "git_commit", lambda: "a" * 40)
+    monkeypatch.setattr(train, "atomic_torch_save", _fail_on_call(3, train.atomic_torch_save))  # checkpoints at 200, 400, then stop
+    assert main(["train", *LONGER, f"run_dir={run_dir}"]) == 2
+    (first,) = _meta(run_dir)["attempts"]
+    assert first["commit"] == "a" * 40 and first["status"] == "interrupted" and first["from_step"] == 0 and first["to_step"] == 600
+    monkeypatch.undo()
+    monkeypatch.setattr(provenance, "git_commit", lambda: "b" * 40)
+    assert main(["train", *LONGER, f"run_dir={run_dir}"]) == 0
+    meta = _meta(run_dir)
+    assert meta["commit"] == "b" * 40 and rundir.run_commits(meta) == ["a" * 40, "b" * 40]
+    old, new = meta["attempts"]
+    assert old["commit"] == "a" * 40 and new["commit"] == "b" * 40 and new["status"] == "finished"
+    assert new["from_step"] == 400 and new["to_step"] == 1200  # resumed from the checkpoint at 400: 400-600 trained again
+    assert (run_dir / rundir.EVALUATIONS).read_bytes() == (reference / rundir.EVALUATIONS).read_bytes()  # still the same run
+    (line,) = [x for x in sittings.lines([{**meta, "trial_id": "t"}], []) if "commits" in x]
+    assert line.endswith("`t` was trained under 2 commits, by attempt: aaaaaaa (steps 0-600), bbbbbbb (steps 400-1200)")
+
+    fresh = tmp_path / "fresh"  # interrupted before any checkpoint: the rerun starts at step 0 and is one attempt
+    monkeypatch.setattr(train, "atomic_torch_save", _fail_on_call(1, train.atomic_torch_save))
+    assert main(["train", *LONGER, f"run_dir={fresh}"]) == 2
+    (fresh / rundir.CHECKPOINT).unlink(missing_ok=True)
+    monkeypatch.setattr(train, "atomic_torch_save", real_save)
+    assert main(["train", *LONGER, f"run_dir={fresh}"]) == 0
+    (only,) = _meta(fresh)["attempts"]
+    assert only["commit"] == "b" * 40 and only["from_step"] == 0 and only["status"] == "finished"
+
+
 # --- folders that are not run directories ---------------------------------------------------------------------------
 def test_a_folder_of_other_files_is_refused_and_left_untouched(tmp_path, capsys):
     folder = tmp_path / "mine"
@@ -324,3 +359,19 @@ def test_copy_run_gives_the_twin_every_file_and_its_own_config(tmp_path):
     with pytest.raises(ConfigError, match=r"altered since it finished \(metrics.csv: sha256 differs"):
         rundir.copy_run(source, tmp_path / "c")
     assert not (tmp_path / "c").exists()
+
+
+def test_earlier_attempts_come_only_with_a_checkpoint_to_resume_and_old_meta_says_it_is_partial(tmp_path):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    old = {"status": "interrupted", "commit": "a" * 40, "started": "2026-01-01T10:00:00+00:00"}  # written before attempts existed
+    assert rundir.earlier_attempts(old, run_dir) == []  # no checkpoint: the next process starts from step 0, a new run
+    (run_dir / rundir.CHECKPOINT).write_bytes(b"")
+    (att,) = rundir.earlier_attempts(old, run_dir)
+    assert att["commit"] == "a" * 40 and att["status"] == "interrupted" and "earlier attempt is not on disk" in att["note"]
+    assert rundir.earlier_attempts({**old, "status": "finished"}, run_dir) == []
+    dead = {"status": "running", "pid": 2**22 + 12345, "host": rundir.host_name(), "attempts": [{"commit": "b" * 40, "from_step": 0}]}
+    (att,) = rundir.earlier_attempts(dead, run_dir)
+    assert att["status"] == "interrupted"  # a dead pid's attempt ends as what it was, not "running"
+    assert rundir.run_commits({"commit": "b" * 40, "attempts": [{"commit": "a" * 40}, {"commit": "b" * 40}, {"commit": "a" * 40}]}) == ["a" * 40, "b" * 40]
+    assert rundir.run_commits(old) == ["a" * 40] and rundir.run_commits(None) == []

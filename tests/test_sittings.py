@@ -74,3 +74,15 @@ def test_history_lines_say_how_a_command_ended_and_add_the_lost_sittings():
     assert "fig3 C" not in text
     # fig3's command is not this report's: the 10:00 sitting is lost for fig2, and so is the 12:32 one
     assert text.count("reconstructed from the runs' meta.json") == 2
+
+
+def test_a_run_trained_under_several_commits_lists_each_attempt_and_unknown_steps_say_so():
+    attempts = [{"commit": "a" * 40, "from_step": 0, "to_step": 600, "status": "interrupted"},
+                {"commit": "a" * 40, "from_step": 400, "status": "interrupted"},  # SIGKILL: it could not say where it got to
+                {"commit": "c" * 40, "from_step": 800, "to_step": 1200, "status": "finished"}]
+    runs = [run("m0", "10:00", "10:10", commit="c" * 40, attempts=attempts), run("m1", "10:00", "10:10")]
+    history = [{"command": "reproduce fig2", "finished": "2026-01-01T10:10:00Z", "wall_time_s": 600}]
+    (line,) = sittings.lines(runs, history)
+    assert line == "  - `m0` was trained under 2 commits, by attempt: aaaaaaa (steps 0-600), aaaaaaa (steps 400-?), ccccccc (steps 800-1200)"
+    one_commit = [run("m0", "10:00", "10:10", commit="a" * 40, attempts=attempts[:2])]
+    assert sittings.lines(one_commit, history) == []  # resumed under the same commit: nothing to add

@@ -116,7 +116,11 @@ def provenance_block(title: str, budget: str, trials: pd.DataFrame | None, run_i
     shared the machine, when not `run_info['jobs']` parallel trials (Table 1 profiles one at a time)."""
     from .. import provenance
 
-    if commits is None:
+    if commits is None and trials is not None and len(trials) and "record" in trials:  # every attempt's commit (rundir.run_commits)
+        from ..rundir import run_commits
+
+        commits = [c for r in trials.itertuples() for c in (run_commits(r.record.meta) if r.record is not None else [r.commit])]
+    elif commits is None:
         commits = trials.commit.dropna() if trials is not None and len(trials) else []
     commits = sorted({c for c in commits if c})
     lines = [f"# {title}", "",

@@ -14,12 +14,16 @@ summed over every attempt. Reconstruction:
    Every sitting covered by no recorded command is listed as reconstructed.
 4. A run whose wall time exceeds its last attempt's span by more than `RESUME_S` was resumed: part of it was trained by an
    earlier attempt whose date is not on disk; the report says how much.
+5. A run whose `meta.json` records attempts under more than one commit (`harness.rundir.run_commits`) is listed with each
+   commit and the steps trained under it.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from datetime import datetime, timedelta
+
+from ..rundir import run_commits
 
 GAP_S = 300.0
 RESUME_S = 30.0
@@ -109,4 +113,9 @@ def lines(runs: list[dict], history: list[dict]) -> list[str]:
             out.append(f"  - {len(s.resumed)} trials of the command finished {s.end:%Y-%m-%d %H:%M} UTC were resumed: "
                        f"{s.earlier_s / 60:.1f} min of their training ran in an earlier command not in reproduce.json "
                        f"(reconstructed from their meta.json: wall time beyond the last attempt's span)")
+    for r in runs:
+        if len(run_commits(r)) > 1:
+            steps = lambda a: f"steps {a.get('from_step', '?')}-{a.get('to_step', '?')}".replace("None", "?")
+            parts = ", ".join(f"{str(a.get('commit'))[:7]} ({steps(a)})" for a in r["attempts"])
+            out.append(f"  - `{r['trial_id']}` was trained under {len(run_commits(r))} commits, by attempt: {parts}")
     return out
