@@ -366,22 +366,29 @@ def reproduce(args) -> int:
 
 
 def dry_run(specs, sources, budget: str, jobs: int, do_table1: bool) -> int:
-    """List the trials, their status and a measured estimate of the wall time; run nothing, write nothing."""
+    """List the trials, their status and a measured estimate of the wall time; run nothing, write nothing. The estimate
+    counts the steps left to train: from a resumable (or running) run's checkpoint on, and warm-up steps (random actions, no
+    update) as free."""
+    from .rundir import checkpoint_step
+
     costs = estimate_seconds(specs)
     _, twins = dedupe([s for s in specs if status_of(s) != "finished"], [*sources, *specs])
     total = 0.0
     print(f"{len(specs)} trials at budget {budget}, {jobs} parallel jobs:")
     for s in specs:
-        sec = costs[(s.variant, s.env)] * int(s.config["total_steps"])
-        status = status_of(s)
+        status, begin, note = status_of(s), 0, ""
+        if status in ("resumable", "running") and (begin := checkpoint_step(s.run_dir) or 0):
+            note = f" (from its checkpoint at step {begin:,})"
+        sec = costs[(s.variant, s.env)] * max(0, int(s.config["total_steps"]) - max(begin, int(s.config["start_steps"])))
         if s.trial_id in twins:
             status, sec = f"copy       = {twins[s.trial_id][0].trial_id}", 0.0
-        total += 0 if status == "finished" else sec
-        print(f"  {s.trial_id:60s} {status:10s} ~{sec / 60:6.1f} min")
+        sec = 0.0 if status == "finished" else sec
+        total += sec
+        print(f"  {s.trial_id:60s} {status:10s} ~{sec / 60:6.1f} min{note}")
     if do_table1:
         print("  + table1 profiles (sequential)")
-    print(f"estimated wall time: ~{total / jobs / 60:.1f} min for the trials (measured per-iteration cost x steps / jobs; "
-          f"evaluations add ~10-20%)")
+    print(f"estimated wall time: ~{total / jobs / 60:.1f} min for the trials (measured per-iteration cost x steps left to train "
+          f"after the warm-up / jobs; evaluations add ~10-20%)")
     load = os.getloadavg()[0]
     if load > 0.5:
         print(f"note: measured with a load average of {load:.1f} on {os.cpu_count()} cores: other work slowed the probe, "

@@ -50,7 +50,7 @@ __all__ = [
     "PROFILE", "PROGRESS", "TB", "VISITS",
     "atomic_write", "atomic_write_json", "atomic_write_text", "backfill_manifest", "comparable_config", "copy_run", "earlier_attempts", "effective_status",
     "file_sha256", "finished_files_problem", "host_name", "manifest_of", "pid_alive", "read_config", "read_meta", "run_commits",
-    "verify_checkpoint", "verify_manifest",
+    "verify_checkpoint", "verify_manifest", "checkpoint_step",
 ]
 
 CONFIG = "config.yaml"
@@ -325,6 +325,17 @@ def verify_checkpoint(path: Path) -> None:
         raise _config_error(f"{path}: not a readable checkpoint ({type(e).__name__}: {str(e)[:100]}); {way_out}") from None
     if bad is not None:
         raise _config_error(f"{path}: corrupted (entry {bad} fails its CRC check: the file changed after it was written); {way_out}")
+
+
+def checkpoint_step(run_dir: Path) -> int | None:
+    """The step a resume of this run would start from (its checkpoint's), None if it has no readable checkpoint. Memory-mapped:
+    the replay buffer in it is not read."""
+    import torch
+
+    try:
+        return int(torch.load(Path(run_dir) / CHECKPOINT, map_location="cpu", weights_only=True, mmap=True)["step"])
+    except Exception:  # missing, cut, foreign: the resume itself says which; an estimate only needs to know it cannot tell
+        return None
 
 
 # --- copy ---------------------------------------------------------------------------------------------------------

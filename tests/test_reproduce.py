@@ -404,3 +404,30 @@ def test_table1_profiles_each_variant_once_and_reports_ratios_with_provenance(tm
     td3["config"]["algo"]["tau"] = 0.5  # a different algorithm config: refused, not overwritten
     td3_path.write_text(json.dumps(td3))
     assert main(args) == 2 and json.loads(td3_path.read_text()) == td3
+
+
+def test_dry_run_counts_only_the_steps_left_to_train(tmp_path, capsys, monkeypatch):
+    """--dry-run's estimate: a new trial costs its steps after the warm-up, a resumable one the steps after its checkpoint,
+    (with a cost of 1 s a step, the minutes printed are those step counts / 60)."""
+    import torch
+    import yaml
+
+    import harness.reproduce as reproduce
+    from harness.__main__ import main
+
+    out = tmp_path / "out"
+    specs = [s for s in expand(["fig2"], "smoke", out, 2, extra=SMALL) if s.variant == "TD3"][:2]
+    monkeypatch.setattr(reproduce, "estimate_seconds", lambda specs: {(s.variant, s.env): 1.0 for s in specs})
+    new, resumable = specs
+    total, warm = int(new.config["total_steps"]), int(new.config["start_steps"])
+    resumable.run_dir.mkdir(parents=True)
+    (resumable.run_dir / "config.yaml").write_text(yaml.safe_dump(resumable.config, sort_keys=False))
+    (resumable.run_dir / "meta.json").write_text(json.dumps({"status": "interrupted"}))
+    at = warm + (total - warm) // 2
+    torch.save({"step": at}, resumable.run_dir / "checkpoint.pt")
+    only = [a for s in specs for a in ("--only", s.trial_id)]
+    assert main(["reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--dry-run", "--jobs", "1", "--seeds", "2", *only, *SMALL]) == 0
+    text = capsys.readouterr().out
+    assert re.search(rf"{re.escape(new.trial_id)}\s+new\s+~\s*{(total - warm) / 60:.1f} min\n", text), text
+    assert re.search(rf"{re.escape(resumable.trial_id)}\s+resumable\s+~\s*{(total - at) / 60:.1f} min \(from its checkpoint at step {at:,}\)", text), text
+    assert f"estimated wall time: ~{(2 * total - warm - at) / 60:.1f} min" in text
