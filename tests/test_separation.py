@@ -61,6 +61,15 @@ def test_section_writes_one_figure_per_pair_and_names_a_pair_not_run(tmp_path):
     lines = separation.section(c, [("(1) X beats Y", "X", "Y"), ("(2) Z beats Y", "Z", "Y")], ["e"], tmp_path, "fig2")
     text = "\n".join(lines)
     assert "**separated from step 40,000 on (X higher)**" in text
-    assert "(2) Z beats Y: not run" in text
+    assert "(2) Z beats Y: not run" in text and lines[-1] == ""  # the list ends: the report's next paragraph is not its last item
     figs = list((tmp_path / "figures").glob("fig2_separation_e_*.png"))
     assert len(figs) == 1 and figs[0].stat().st_size > 1000
+
+
+def test_holm_over_one_claim_says_claim_and_is_its_own_p():
+    from harness.report import holm_lines
+
+    (one,) = holm_lines({"(1)": 0.0317}, "this report tests exactly")
+    assert one.startswith("- **Holm over the 1 claim this report tests exactly**") and "(1): p = 0.0317, Holm 0.0317 (survives)" in one
+    (two,) = holm_lines({"(1)": 0.0317, "(2)": 0.04}, "this report tests exactly")
+    assert "Holm over the 2 claims" in two and "(1): p = 0.0317, Holm 0.0634 (does not survive)" in two

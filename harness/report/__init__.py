@@ -325,7 +325,8 @@ def holm_lines(decided: dict[str, float], what: str) -> list[str]:
     cells = "; ".join(f"{k}: p = {decided[k]:.3g}, Holm {adjusted[k]:.3g} ({'survives' if adjusted[k] <= stats.ALPHA else 'does not survive'})"
                       for k in decided)
     kept = [k for k in decided if adjusted[k] <= stats.ALPHA]
-    return [f"- **Holm over the {len(decided)} claims {what}** (family-wise error rate <= 0.05): {cells}. "
+    claims = "the 1 claim" if len(decided) == 1 else f"the {len(decided)} claims"  # one claim: Holm is its own p
+    return [f"- **Holm over {claims} {what}** (family-wise error rate <= 0.05): {cells}. "
             + (f"Significant after the correction: {', '.join(kept)}." if kept else "None is significant after the correction.")]
 
 

@@ -132,4 +132,4 @@ def section(curves: pd.DataFrame, pairs: list[tuple[str, str, str]], envs: list[
                       f"{last.iqm_y:.0f} [{last.iqm_y_low:.0f}, {last.iqm_y_high:.0f}], P({x} > {y}) = {last.poi:.2f} "
                       f"[{last.poi_low:.2f}, {last.poi_high:.2f}], exact p = {last.p:.3f}", "",
                       f"![{title} on {env}]({fig.relative_to(out)})", ""]
-    return lines
+    return lines if lines[-1] == "" else [*lines, ""]  # a blank line ends the list: what follows is not part of its last item
