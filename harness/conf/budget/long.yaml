@@ -8,8 +8,10 @@
 #   reproduce fig2 --budget long --out reports/long --jobs 2 --only 'fig2/halfcheetah/ddpg/*'
 # Cost: `--dry-run` of the first sitting (2026-12-17, load 0.9 on 2 cores) gave 16.4 min a TD3 trial and 83.2 min a
 # Multi-TD3 (N = 10) trial, ~249 min for its 10 trials on 2 jobs. Measured: TD3 took 24-27 min a trial two at a time
-# beside review work and 46 min beside the test suite (reports/long/runs/*/td3/*/meta.json), so expect Multi-TD3 (N = 10)
-# at ~1.5-2 h a trial: its 5 seeds ~8 core-h, a sitting of its own (or two); N = 2 ~3 core-h; DDPG ~2 core-h.
+# beside review work and 46 min beside the test suite (reports/long/runs/*/td3/*/meta.json). Multi-TD3 (N = 10) took 60-68
+# min a trial two at a time on an otherwise quiet machine (seeds 0 and 1, meta.json's wall_time_s), about 1.1 core-h, and
+# half again as long three to two cores: its 5 seeds ~6 core-h, more than one 3-hour sitting on 2 cores beside tests and CI.
+# N = 2 ~3 core-h; DDPG ~2 core-h. `--dry-run` counts what is left, from each run's checkpoint.
 name: long
 total_steps: 100000        # 10% of the paper's 1M
 start_steps: 10000         # the `paper` budget's warm-up (Fujimoto et al.'s TD3 value; the paper states none)
