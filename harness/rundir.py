@@ -48,9 +48,9 @@ from .io import atomic_write, atomic_write_json, atomic_write_text
 __all__ = [
     "AGENT", "CHECKPOINT", "CONFIG", "DIVERGENCE_FACTOR", "DIVERGENCE_RULE", "EVALUATIONS", "EVAL_COLUMNS", "LOCK", "META", "METRICS",
     "PROFILE", "PROGRESS", "TB", "VISITS",
-    "atomic_write", "atomic_write_json", "atomic_write_text", "backfill_manifest", "comparable_config", "copy_run", "earlier_attempts", "effective_status",
-    "file_sha256", "finished_files_problem", "host_name", "manifest_of", "pid_alive", "read_config", "read_meta", "run_commits",
-    "verify_checkpoint", "verify_manifest", "checkpoint_step",
+    "atomic_write", "atomic_write_json", "atomic_write_text", "backfill_manifest", "checkpoint_step", "comparable_config", "copy_run",
+    "earlier_attempts", "effective_status", "file_sha256", "finished_files_problem", "host_name", "manifest_of", "pid_alive",
+    "read_config", "read_meta", "run_commits", "verify_checkpoint", "verify_manifest",
 ]
 
 CONFIG = "config.yaml"

@@ -113,9 +113,10 @@ def lines(runs: list[dict], history: list[dict]) -> list[str]:
             out.append(f"  - {len(s.resumed)} trials of the command finished {s.end:%Y-%m-%d %H:%M} UTC were resumed: "
                        f"{s.earlier_s / 60:.1f} min of their training ran in an earlier command not in reproduce.json "
                        f"(reconstructed from their meta.json: wall time beyond the last attempt's span)")
+    known = lambda v: "?" if v is None else v  # a SIGKILLed attempt could not say where it got to
     for r in runs:
         if len(run_commits(r)) > 1:
-            steps = lambda a: f"steps {a.get('from_step', '?')}-{a.get('to_step', '?')}".replace("None", "?")
-            parts = ", ".join(f"{str(a.get('commit'))[:7]} ({steps(a)})" for a in r["attempts"])
+            attempts = [a for a in r.get("attempts") or [] if isinstance(a, dict)]
+            parts = ", ".join(f"{str(a.get('commit'))[:7]} (steps {known(a.get('from_step'))}-{known(a.get('to_step'))})" for a in attempts)
             out.append(f"  - `{r['trial_id']}` was trained under {len(run_commits(r))} commits, by attempt: {parts}")
     return out

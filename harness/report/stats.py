@@ -467,7 +467,6 @@ def rank_test(x, y) -> tuple[float, float]:
         return float(res.statistic), float(res.pvalue)
     if math.comb(x.size + y.size, x.size) > EXACT_ENUMERATION_LIMIT or min(x.size, y.size) < 2:  # scipy's permutation_test
         return stratified_rank_test([(x, y)])                                                     # wants 2 runs a side
-
     centre = x.size * y.size / 2
     res = scipy.stats.permutation_test((x, y), lambda a, b, axis: np.abs(_u_batched(a, b, axis) - centre),
                                        permutation_type="independent", vectorized=True, n_resamples=np.inf, alternative="greater")

@@ -10,7 +10,7 @@
 # Multi-TD3 (N = 10) trial, ~249 min for its 10 trials on 2 jobs. Measured: TD3 took 24-27 min a trial two at a time
 # beside review work and 46 min beside the test suite (reports/long/runs/*/td3/*/meta.json). Multi-TD3 (N = 10) took 60-68
 # min a trial two at a time on an otherwise quiet machine (seeds 0 and 1, meta.json's wall_time_s), about 1.1 core-h, and
-# half again as long three to two cores: its 5 seeds ~6 core-h, more than one 3-hour sitting on 2 cores beside tests and CI.
+# 117 min (seed 2) with three trials and the CI run on the two cores: its 5 seeds ~6 core-h, more than one 3-hour sitting.
 # N = 2 ~3 core-h; DDPG ~2 core-h. `--dry-run` counts what is left, from each run's checkpoint.
 name: long
 total_steps: 100000        # 10% of the paper's 1M
