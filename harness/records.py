@@ -148,9 +148,12 @@ def _diff_keys(a: Mapping, b: Mapping, prefix: str = "") -> list[str]:
     return out
 
 
+_ABSENT = object()
+
+
 def _lookup(cfg: Mapping, dotted: str):
     for part in dotted.split("."):
-        cfg = cfg.get(part) if isinstance(cfg, Mapping) else None
+        cfg = cfg.get(part, _ABSENT) if isinstance(cfg, Mapping) else _ABSENT
     return cfg
 
 
@@ -158,9 +161,16 @@ def _check_config(config: dict, expected: Mapping, problems: list[str]) -> None:
     mine, theirs = comparable_config(config), comparable_config(expected)
     if mine != theirs:
         keys = _diff_keys(mine, theirs)
-        shown = ", ".join(f"{k}={_lookup(mine, k)!r} (the trial's: {_lookup(theirs, k)!r})" for k in keys[:3])
+
+        def one(k: str) -> str:
+            have, want = _lookup(mine, k), _lookup(theirs, k)
+            return f"no {k} (the trial's: {want!r})" if have is _ABSENT else f"{k}={have!r} (the trial's: {'none' if want is _ABSENT else repr(want)})"
+
+        shown = ", ".join(one(k) for k in keys[:3])
         more = f" and {len(keys) - 3} more" if len(keys) > 3 else ""
-        problems.append(f"{CONFIG}: another config than the trial's: {shown}{more} (edited, or another run?)")
+        # A key the run's config lacks is most often one added to the harness after the run was trained.
+        why = "written before the harness had that key, edited, or another run?" if any(_lookup(mine, k) is _ABSENT for k in keys) else "edited, or another run?"
+        problems.append(f"{CONFIG}: another config than the trial's: {shown}{more} ({why})")
 
 
 def _read_evaluations(path: Path, config: Mapping | None, finished: bool, problems: list[str]) -> pd.DataFrame | None:

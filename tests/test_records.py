@@ -170,6 +170,19 @@ def test_a_hand_edited_config_is_another_run_not_this_trial(copy_of, tmp_path):
     assert load_record(run_dir).problems == []  # without a trial to compare with, a config is only read
 
 
+def test_a_config_without_a_key_the_trial_has_is_named_as_older_not_counted(copy_of):
+    # A run trained before the harness had a key (DBDDPG's confidence_rule, say) is another config than today's trial.
+    run_dir, cfg = copy_of
+    stored = yaml.safe_load((run_dir / "config.yaml").read_text())
+    tau = stored["algo"].pop("tau")
+    (run_dir / "config.yaml").write_text(yaml.safe_dump(stored, sort_keys=False))
+    _without_manifest(run_dir)
+    rec = load_record(run_dir, cfg)
+    assert not rec.counted
+    assert rec.problems == [f"config.yaml: another config than the trial's: no algo.tau (the trial's: {tau!r}) "
+                            "(written before the harness had that key, edited, or another run?)"]
+
+
 def test_a_cut_meta_json_is_named_and_the_report_renders(tmp_path):
     specs = _synthetic_fig2(tmp_path)
     bad = specs[0]
