@@ -95,7 +95,7 @@ def _history_lines(run_info: dict, targets: tuple[str, ...], trials: pd.DataFram
     lost = sittings.lines(runs, rows) if runs else []
     if not rows and not lost:
         return []
-    lines = ["- the commands that trained these runs (from `reproduce.json`; wall time on this machine):"]
+    lines = ["- the commands that trained these runs (from `reproduce.json`; wall time of each, on the machine that ran it):"]
     for h in rows:
         status = h.get("status", "finished")
         if status == "running" and not pid_alive(h.get("pid"), h.get("started")):
