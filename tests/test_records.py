@@ -310,3 +310,11 @@ def test_a_sweep_report_reads_n_from_the_runs_and_lists_a_run_trained_with_anoth
     assert "Best n_heads = **1** with objective **10.0**" in text  # not trial #1's 99.0: its run has N = 3
     assert f"- `{dirs[2]}` (trial #1): config.yaml: algo.n_heads=3, but the study's trial #1 is n_heads=2" in text
     assert "| 1 | 2 | n/a | 99.0 | not_counted |" in text
+
+
+def test_the_dbddpg_reconstruction_note_is_where_dbddpg_is(tmp_path):
+    specs = _synthetic_fig2(tmp_path)
+    assert "DBDDPG is a reconstruction" in report.fig2_report(specs, "smoke", tmp_path, {"command": "t"}).read_text()
+    without = [s for s in specs if s.config["algo"]["name"] != "dbddpg"]
+    assert without and len(without) < len(specs)
+    assert "DBDDPG is a reconstruction" not in report.fig2_report(without, "smoke", tmp_path, {"command": "t"}).read_text()

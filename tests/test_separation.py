@@ -44,16 +44,21 @@ def test_separated_from_is_the_start_of_the_last_unbroken_run_of_significant_ste
     c = curves(gap_at={10_000, 15_000, 20_000, *range(30_000, 55_000, 5_000)})
     table = separation.per_step(c, "X", "Y", "e", reps=200)
     assert separation.separated_from(table) == (30_000, "X higher")
-    assert separation.first_significant(table) == 10_000
+    assert [h[:2] for h in separation.significant_steps(table)] == [(s, "X higher") for s in (10_000, 15_000, 20_000, *range(30_000, 55_000, 5_000))]
     # the same curves read the other way round: Y lower, the same step
     assert separation.separated_from(separation.per_step(c, "Y", "X", "e", reps=200)) == (30_000, "Y higher")
 
 
-def test_not_separated_when_the_last_step_is_not_significant():
+def test_not_separated_when_the_last_step_is_not_significant(tmp_path):
     c = curves(gap_at={20_000, 25_000})
     table = separation.per_step(c, "X", "Y", "e", reps=200)
     assert separation.separated_from(table) == (None, None)
-    assert separation.first_significant(table) == 20_000
+    assert separation.significant_steps(table) == [(20_000, "X higher", pytest.approx(2 / 252)), (25_000, "X higher", pytest.approx(2 / 252))]
+    lines = separation.section(c, [("(1) X beats Y", "X", "Y")], ["e"], tmp_path, "fig2")
+    assert ("**not separated at the last evaluation (p <= 0.05 at steps 20,000 (X higher, p = 0.0079) and 25,000 (X higher, "
+            f"p = 0.0079), uncorrected over {len(STEPS)} steps)**") in "\n".join(lines)
+    lines = separation.section(curves(gap_at=set()), [("(1) X beats Y", "X", "Y")], ["e"], tmp_path, "fig2")
+    assert "**not separated at the last evaluation (no step with p <= 0.05)**" in "\n".join(lines)
 
 
 def test_section_writes_one_figure_per_pair_and_names_a_pair_not_run(tmp_path):

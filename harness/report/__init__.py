@@ -139,6 +139,11 @@ def _environment_lines(metas: list[dict], run_info: dict, concurrency: str | Non
             f"- this report was rendered with {differs}, on {cpu} ({cores} cores)"]
 
 
+def _dbddpg_note(specs: list[TrialSpec]) -> list[str]:
+    """The reconstruction note, where a report has DBDDPG trials (the long budget's have none)."""
+    return [f"- DBDDPG: {RECONSTRUCTION_NOTE}"] if any((s.config.get("algo") or {}).get("name") == "dbddpg" for s in specs) else []
+
+
 def provenance_block(title: str, budget: str, trials: pd.DataFrame | None, run_info: dict, extra: list[str] = (), unit: str = "trials",
                      commits: list[str] | None = None, concurrency: str | None = None, budget_note: str | None = None,
                      targets: tuple[str, ...] = (), metas: list[dict] | None = None) -> str:
@@ -256,7 +261,7 @@ def fig2_report(specs: list[TrialSpec], budget: str, out: Path, run_info: dict) 
     fig = figures.curves(curves, envs, out / "figures" / "fig2.png",
                          "Fig. 2: evaluation return (mean, 95% bootstrap CI; dashed: best trial; dotted: RL Zoo at 1M steps)", refs)
     cfg0 = specs[0].config if specs else {}
-    extra = [f"- DBDDPG: {RECONSTRUCTION_NOTE}"] + _dbddpg_rules(trials)
+    extra = _dbddpg_note(specs) + _dbddpg_rules(trials)
     if cfg0:
         extra.append(f"- per trial: {cfg0['total_steps']:,} steps ({cfg0['start_steps']:,} random warm-up), evaluation every "
                      f"{cfg0['eval_every']:,} steps over {cfg0['eval_episodes']} seeded greedy episodes, precision {cfg0['precision']}")
@@ -465,7 +470,7 @@ def fig3_report(specs_n: list[TrialSpec], specs_beta: list[TrialSpec], budget: s
     all_trials = pd.concat([trials_n, trials_b], ignore_index=True)
     envs_here = ", ".join(dict.fromkeys(s.env for s in [*specs_n, *specs_beta]))  # the paper's Fig. 3 is on Ant; a budget picks
     parts.append(provenance_block(f"Fig. 3: degree of bootstrapping N and potential penalty beta ({envs_here})", budget, all_trials, run_info,
-                                  [f"- DBDDPG: {RECONSTRUCTION_NOTE}"], targets=("fig3", "all")))
+                                  _dbddpg_note([*specs_n, *specs_beta]), targets=("fig3", "all")))
     if specs_n:
         envs = list(dict.fromkeys(s.env for s in specs_n))
         fig = figures.curves(curves_n, envs, out / "figures" / "fig3_n.png", "Fig. 3 (left): Multi-TD3 for several N, DBDDPG (K=5)")

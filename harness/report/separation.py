@@ -67,9 +67,18 @@ def separated_from(table: pd.DataFrame, alpha: float = ALPHA) -> tuple[int | Non
     return int(table.step.iloc[k]), ("X higher" if sign[-1] > 0 else "Y higher")
 
 
-def first_significant(table: pd.DataFrame, alpha: float = ALPHA) -> int | None:
-    hits = table[table.p <= alpha]
-    return None if hits.empty else int(hits.step.iloc[0])
+def significant_steps(table: pd.DataFrame, alpha: float = ALPHA) -> list[tuple[int, str, float]]:
+    """(step, "X higher" or "Y higher", p) for every step whose exact test gives p <= alpha, in step order."""
+    return [(int(r.step), "X higher" if r.poi > 0.5 else "Y higher", float(r.p)) for r in table.itertuples() if r.p <= alpha]
+
+
+def _steps_text(hits: list[tuple[int, str, float]], x: str, y: str, total: int) -> str:
+    """'p <= 0.05 at step 60,000 (TD3 higher, p = 0.0079) and 90,000 (...), uncorrected over 21 steps'."""
+    if not hits:
+        return f"no step with p <= {ALPHA:g}"
+    each = [f"{s:,} ({x if d == 'X higher' else y} higher, p = {p:.2g})" for s, d, p in hits]
+    listed = each[0] if len(each) == 1 else ", ".join(each[:-1]) + " and " + each[-1]
+    return f"p <= {ALPHA:g} at step{'s' * (len(hits) > 1)} {listed}, uncorrected over {total} steps"
 
 
 def figure(table: pd.DataFrame, x: str, y: str, env: str, path: Path, alpha: float = ALPHA) -> Path:
@@ -122,11 +131,9 @@ def section(curves: pd.DataFrame, pairs: list[tuple[str, str, str]], envs: list[
             slug = "".join(c if c.isalnum() else "_" for c in f"{x}_v_{y}").strip("_").lower()
             fig = figure(table, x, y, env, out / "figures" / f"{stem}_separation_{env}_{slug}.png")
             start, direction = separated_from(table)
-            first = first_significant(table)
             last = table.iloc[-1]
             when = (f"separated from step {start:,} on ({x if direction == 'X higher' else y} higher)" if start is not None
-                    else "not separated at the last evaluation" + (f" (first step with p <= {ALPHA:g}: {first:,})" if first is not None
-                                                                    else f" (no step with p <= {ALPHA:g})"))
+                    else f"not separated at the last evaluation ({_steps_text(significant_steps(table), x, y, len(table))})")
             lines += [f"- {title} on {env}: **{when}**. At the last evaluation (step {int(last.step):,}, {int(last.n_x)} v "
                       f"{int(last.n_y)} runs): IQM {last.iqm_x:.0f} [{last.iqm_x_low:.0f}, {last.iqm_x_high:.0f}] against "
                       f"{last.iqm_y:.0f} [{last.iqm_y_low:.0f}, {last.iqm_y_high:.0f}], P({x} > {y}) = {last.poi:.2f} "
