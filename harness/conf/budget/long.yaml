@@ -11,7 +11,8 @@
 # beside review work and 46 min beside the test suite (reports/long/runs/*/td3/*/meta.json). Multi-TD3 (N = 10) took 60-68
 # min a trial two at a time on an otherwise quiet machine (seeds 0 and 1, meta.json's wall_time_s), about 1.1 core-h, and
 # 117 min (seed 2) with three trials and the CI run on the two cores: its 5 seeds ~6 core-h, more than one 3-hour sitting.
-# N = 2 ~3 core-h; DDPG ~2 core-h. `--dry-run` counts what is left, from each run's checkpoint.
+# N = 2 ~3 core-h (estimate). DDPG measured: 30 min a trial two at a time on quiet cores (seeds 0, 1), 50-63 min beside the
+# CI run; its 5 seeds took 99.8 min on 2 cores. `--dry-run` counts what is left, from each run's checkpoint.
 name: long
 total_steps: 100000        # 10% of the paper's 1M
 start_steps: 10000         # the `paper` budget's warm-up (Fujimoto et al.'s TD3 value; the paper states none)
