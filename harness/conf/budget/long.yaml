@@ -24,8 +24,8 @@ reproduce:
   separation: true           # the reports add "when do the curves separate?" per claimed pair (harness/report/separation.py)
   trials: 5                  # seeds per variant: the fewest at which an exact rank test can reach p < 0.05
   fig2_envs: [halfcheetah]
-  fig2_variants_on:          # the claims' pairs only: TD3 v Multi-TD3 (1), DDPG for claim (2); no DBDDPG, no SB3
-    halfcheetah: [TD3, Multi-TD3 (N=10), DDPG]
+  fig2_variants_on:          # the claims' pairs only: TD3 v Multi-TD3 (1), DDPG for claim (2), DBDDPG for (3a) and (3b); no SB3
+    halfcheetah: [TD3, Multi-TD3 (N=10), DDPG, DBDDPG (K=5)]
   fig3_env: halfcheetah      # so that fig3_n's N = 10 is fig2's run, copied, never trained twice
   fig3_n_variants:           # claim (4) at its ends
     Multi-TD3 (N=2): [algo=multi_td3, algo.n_heads=2]
