@@ -6,7 +6,8 @@ names the file. A run is *counted* as a finished run of the experiment only when
 no problem:
 
   meta.json        parses to a mapping; its status is read by `rundir.effective_status` (a `running` run whose process
-                   is dead is `interrupted`); its manifest, when it has one, matches every file (else the run is `altered`)
+                   is dead is `interrupted`); a finished run passes `rundir.verify_manifest` (sealed, its manifest covering
+                   every file read here and matching each, its seed/algo/env those of config.yaml), else it is `altered`
   config.yaml      parses to a mapping; with `expected_config` (the trial the report plans), its comparable config is
                    the same (a hand-edited config.yaml is another run, not this trial's)
   evaluations.csv  exactly EVAL_COLUMNS (+ success_rate where the config says env.success), whole lines (every row has
@@ -34,7 +35,7 @@ import yaml
 from .rundir import CONFIG, EVAL_COLUMNS, EVALUATIONS, META, METRICS, VISITS, comparable_config, effective_status, verify_manifest
 
 SUCCESS_COLUMN = "success_rate"  # evaluations.csv of an env whose config says env.success (harness.train writes it)
-ALTERED = "altered"  # the status of a finished run whose files no longer match its manifest
+ALTERED = "altered"  # the status of a finished run that fails `rundir.verify_manifest` (unsealed, or a file or field changed)
 UNREADABLE = "unreadable"  # the status of a run whose meta.json cannot be read
 MISSING = "missing"  # no meta.json: the run has not started
 

@@ -6,16 +6,25 @@ Every module that reads or writes a run directory takes its names and rules from
   config.yaml        the fully resolved config; `comparable_config` of it is the run's identity
   evaluations.csv    EVAL_COLUMNS (+ success_rate for a success env)
   metrics.csv        training scalars every `log_every` steps
-  meta.json          status, provenance, and once finished a `manifest`: {file: sha256} of every file the run wrote
+  meta.json          status, provenance, and once finished a `manifest`: {file: sha256} of every file the run wrote,
+                     and a `seal`: the sha256 of every other field of meta.json itself (`sealed`)
   visits.npz         the replay buffer's observation histogram (bounded envs)
   agent.pt           the finished agent (`harness.agent_file`)
   checkpoint.pt      the resume state (a torch zip; `verify_checkpoint` checks its CRCs before it is loaded)
   progress, .lock    the latest step and the writer's lock: live state, never part of the record
   tb/                TensorBoard events (logger=tensorboard): a view of the CSVs, not part of the record
 
-The manifest is what makes a finished run checkable: a file edited, cut or replaced after the run finished no longer
-matches its sha256, and `verify_manifest` names it. Files not in the manifest (a profile written later, a user's
-notes) are not checked and do not make a run altered.
+The manifest and the seal are what make a finished run checkable, and `verify_manifest` is the one check every reader
+applies (reports, the planner, evaluate). A finished run is trusted only when all of this holds, else each failure is a
+line naming the file:
+  - meta.json has a manifest and a seal, and its fields (commit, wall time, `diverged`, the manifest itself ...) still
+    give the seal: deleting the manifest, or a field, or editing one, is seen;
+  - the manifest covers every file a reader reads (`SEALED_FILES`, and visits.npz where there is one);
+  - every file it lists matches its sha256; only a `DETACHABLE` artefact (the agent, kept out of git for its size) may
+    be absent, and then a reader that needs it (evaluate) says so;
+  - meta.json's seed, algo and env are config.yaml's (a run copied under another seed's name is not that seed's run).
+Files not in the manifest (a profile written later, a user's notes) are not checked and do not make a run altered.
+The seal is a checksum, not a signature: it catches hand edits, cut files and copies, not a forger who recomputes it.
 
 Status: `meta.json` says `running` while a process trains the run; a process killed without a word (SIGKILL, a
 machine lost) leaves it so. `effective_status` reads such a run as `interrupted` when its pid is dead on this host.
@@ -43,14 +52,14 @@ from pathlib import Path
 
 import yaml
 
-from .io import atomic_write, atomic_write_json, atomic_write_text
+from .io import atomic_write, atomic_write_json, atomic_write_text, json_text
 
 __all__ = [
-    "AGENT", "CHECKPOINT", "CONFIG", "DIVERGENCE_FACTOR", "DIVERGENCE_RULE", "EVALUATIONS", "EVAL_COLUMNS", "LOCK", "META", "METRICS",
-    "PROFILE", "PROGRESS", "TB", "VISITS",
+    "AGENT", "CHECKPOINT", "CONFIG", "DETACHABLE", "DIVERGENCE_FACTOR", "DIVERGENCE_RULE", "EVALUATIONS", "EVAL_COLUMNS", "LOCK", "META",
+    "METRICS", "PROFILE", "PROGRESS", "SB3_MODEL", "SEAL", "SEALED_FILES", "TB", "VISITS",
     "atomic_write", "atomic_write_json", "atomic_write_text", "backfill_manifest", "checkpoint_step", "comparable_config", "copy_run",
-    "earlier_attempts", "effective_status", "file_sha256", "finished_files_problem", "host_name", "manifest_of", "pid_alive",
-    "read_config", "read_meta", "run_commits", "verify_checkpoint", "verify_manifest",
+    "earlier_attempts", "effective_status", "file_sha256", "finished_files_problem", "host_name", "manifest_of", "meta_digest",
+    "pid_alive", "read_config", "read_meta", "run_commits", "sealed", "verify_checkpoint", "verify_manifest",
 ]
 
 CONFIG = "config.yaml"
@@ -74,6 +83,11 @@ DIVERGENCE_RULE = (
     f"exceeds {DIVERGENCE_FACTOR:g} x R / (1 - gamma), R the largest |reward| seen in training so far: no true "
     f"discounted return can exceed R / (1 - gamma), so a critic {DIVERGENCE_FACTOR:g} times past it has diverged "
     f"even if every number is finite. The run still finishes; the flag is in the log, meta.json and the report.")
+
+SB3_MODEL = "sb3_model.zip"  # an outside reference's agent (Stable-Baselines3's own format), where agent.pt is ours
+SEAL = "seal"  # meta.json's key: the sha256 of its other fields
+SEALED_FILES = (CONFIG, EVALUATIONS, METRICS)  # every reader of a finished run reads these: its manifest must cover them
+DETACHABLE = frozenset({AGENT, SB3_MODEL})  # large artefacts a committed record may leave behind: absent is allowed, changed is not
 
 NOT_IN_MANIFEST = frozenset({META, CHECKPOINT, PROGRESS, LOCK})  # meta.json holds the manifest; the rest is live state
 NOT_IN_MANIFEST_DIRS = frozenset({TB})
@@ -146,12 +160,20 @@ def finished_files_problem(run_dir: Path, total_steps: int) -> str | None:
 
 
 # --- manifest ---------------------------------------------------------------------------------------------------
+_DIGESTS: dict[tuple, str] = {}  # (path, device, inode, size, mtime_ns) -> sha256: a command hashes each file once
+
+
 def file_sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
+    """sha256 of a file, computed once per command for a file that has not changed since (same inode, size, mtime)."""
+    st = os.stat(path)
+    key = (os.path.abspath(path), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+    if key not in _DIGESTS:
+        digest = hashlib.sha256()
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                digest.update(block)
+        _DIGESTS[key] = digest.hexdigest()
+    return _DIGESTS[key]
 
 
 def _recorded_files(run_dir: Path) -> list[str]:
@@ -179,40 +201,83 @@ def manifest_of(run_dir: Path, names: Iterable[str] | None = None) -> dict[str, 
     return {name: file_sha256(run_dir / name) for name in names}
 
 
-def verify_manifest(run_dir: Path, meta: Mapping) -> list[str]:
-    """What no longer matches the manifest in `meta` (empty: every file as the run wrote it, or no manifest to check);
-    each problem names the file. A file the manifest does not list is not checked."""
+def meta_digest(meta: Mapping) -> str:
+    """sha256 of meta.json's fields but the seal, as JSON with sorted keys: what `sealed` stores and a reader recomputes.
+    Computed over the values as JSON gives them back, so a value written through `default=str` seals as it is read."""
+    fields = json.loads(json_text({k: v for k, v in meta.items() if k != SEAL}))
+    return hashlib.sha256(json.dumps(fields, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def sealed(meta: Mapping) -> dict:
+    """`meta` with its seal: every writer of a finished run's meta.json writes it through here."""
+    return {**{k: v for k, v in meta.items() if k != SEAL}, SEAL: meta_digest(meta)}
+
+
+def _seal_problems(meta: Mapping) -> list[str]:
     manifest = meta.get("manifest")
     if manifest is None:
-        return []
+        return [f"{META}: finished but has no manifest (a finished run records the sha256 of its files; without it nothing "
+                f"it holds can be checked)"]
     if not isinstance(manifest, dict):
         return [f"{META}: its manifest is not a mapping of file to sha256"]
-    problems = []
+    if SEAL not in meta:
+        return [f"{META}: finished but has no seal (the sha256 of its own fields; without it a field could be edited unseen)"]
+    if meta[SEAL] != meta_digest(meta):
+        return [f"{META}: its fields no longer give its seal (a field edited, added or removed after the run finished?)"]
+    return []
+
+
+def _identity_problems(run_dir: Path, meta: Mapping) -> list[str]:
+    """meta.json's seed, algo and env against config.yaml's: a run copied under another seed's (or algo's) name disagrees."""
+    try:
+        config = yaml.safe_load((Path(run_dir) / CONFIG).read_text())
+    except (OSError, yaml.YAMLError):
+        return []  # the config's own problem is named by whoever reads it
+    if not isinstance(config, Mapping):
+        return []
+    algo, env = config.get("algo"), config.get("env")
+    theirs = {"seed": config.get("seed"), "algo": algo.get("name") if isinstance(algo, Mapping) else None,
+              "env": env.get("id") if isinstance(env, Mapping) else None}
+    return [f"{META}: {key}={meta[key]!r} but {CONFIG} says {want!r} (a run copied under another name?)"
+            for key, want in theirs.items() if key in meta and meta[key] != want]
+
+
+def verify_manifest(run_dir: Path, meta: Mapping) -> list[str]:
+    """Why the finished run in `run_dir` cannot be trusted as it lies (empty: it can): see the module's docstring for
+    each rule. Every problem is one line naming the file."""
+    problems = _seal_problems(meta)
+    if problems:
+        return problems
+    manifest = meta["manifest"]
+    present = set(_recorded_files(run_dir))
+    needed = [*SEALED_FILES, *([VISITS] if VISITS in present else [])]
+    problems += [f"{META}: its manifest does not cover {name}, which every reader reads" for name in needed if name not in manifest]
     for name, digest in sorted(manifest.items()):
         path = Path(run_dir) / name
         try:
             actual = file_sha256(path)
         except FileNotFoundError:
-            problems.append(f"{name}: missing (listed in the manifest in {META})")
+            if name not in DETACHABLE:
+                problems.append(f"{name}: missing (listed in the manifest in {META})")
             continue
         except OSError as e:
             problems.append(f"{name}: unreadable ({e.strerror})")
             continue
         if actual != digest:
             problems.append(f"{name}: sha256 differs from the manifest in {META} (edited after the run finished?)")
-    return problems
+    return problems + _identity_problems(run_dir, meta)
 
 
 def backfill_manifest(run_dir: Path) -> bool:
-    """One-off, for runs that finished before the manifest existed: add `manifest` to a finished run's meta.json, computed
-    from its files as they are, and change nothing else (keys sorted, as the writer writes them). Returns whether it
-    wrote: a run that is not finished, or already has a manifest, is left as it is."""
+    """One-off, for runs that finished before the manifest (or the seal) existed: add what is missing of `manifest` (from
+    its files as they are) and `seal` to a finished run's meta.json, and change nothing else (keys sorted, as the writer
+    writes them). Returns whether it wrote: a run that is not finished, or is already sealed, is left as it is."""
     run_dir = Path(run_dir)
     meta = read_meta(run_dir)
-    if meta is None or meta.get("status") != "finished" or "manifest" in meta:
+    if meta is None or meta.get("status") != "finished" or SEAL in meta:
         return False
-    meta["manifest"] = manifest_of(run_dir)
-    atomic_write_json(run_dir / META, meta)
+    meta.setdefault("manifest", manifest_of(run_dir))
+    atomic_write_json(run_dir / META, sealed(meta))
     return True
 
 
@@ -362,8 +427,9 @@ def copy_run(source_dir: Path, twin_dir: Path, config: Mapping | None = None) ->
     else:
         atomic_write_text(twin_dir / CONFIG, yaml.safe_dump(dict(config), sort_keys=False))
     meta["copied_from"] = str(source_dir)  # same config, same seed: the same run, trained once
-    if "manifest" in meta:
-        meta["manifest"] = manifest_of(twin_dir, meta["manifest"].keys() | {CONFIG})
+    if "manifest" in meta:  # what the source's manifest lists and the twin holds (a detached agent stays detached)
+        meta["manifest"] = manifest_of(twin_dir, {n for n in meta["manifest"] if (twin_dir / n).is_file()} | {CONFIG})
+    meta = sealed(meta) if SEAL in meta or meta.get("status") == "finished" else meta
     atomic_write_json(twin_dir / META, meta)
     return meta
 

@@ -19,7 +19,7 @@ import yaml
 
 from harness import report
 from harness.records import load_record
-from harness.rundir import manifest_of
+from harness.rundir import SEAL, backfill_manifest
 from harness.runner import expand
 
 REPO = Path(__file__).resolve().parents[1]
@@ -39,6 +39,7 @@ def _synthetic_fig2(out: Path, seeds: int = 5):
         (s.run_dir / "metrics.csv").write_text("step,critic_loss\n50,1.0\n100,\n")
         (s.run_dir / "config.yaml").write_text(yaml.safe_dump(s.config))
         (s.run_dir / "meta.json").write_text(json.dumps({"status": "finished", "commit": "abc", "wall_time_s": 1.0}))
+        backfill_manifest(s.run_dir)  # sealed, as the trainer seals a finished run
     return specs
 
 
@@ -135,11 +136,13 @@ def test_a_row_with_a_missing_field_is_named(copy_of):
     assert not rec.counted and "evaluations.csv: line 3 has 2 field(s), the header 3 (a row cut or edited?)" in rec.problems
 
 
-def _without_manifest(run_dir: Path) -> None:
-    """As a run that predates the manifest: each file check is then seen on its own."""
+def _resealed(run_dir: Path) -> None:
+    """As if the edit had been sealed with the run (the manifest and seal recomputed from the files as they are now): each
+    file check is then seen on its own, past the seal."""
     meta = json.loads((run_dir / "meta.json").read_text())
-    del meta["manifest"]
+    del meta["manifest"], meta[SEAL]
     (run_dir / "meta.json").write_text(json.dumps(meta))
+    backfill_manifest(run_dir)
 
 
 def test_a_metrics_csv_cut_mid_line_is_not_a_finished_run(copy_of):
@@ -149,7 +152,7 @@ def test_a_metrics_csv_cut_mid_line_is_not_a_finished_run(copy_of):
     path.write_text(text[: len(text) - 7])  # cut inside the last row
     rec = load_record(run_dir, cfg)
     assert rec.status == "altered" and "metrics.csv: sha256 differs from the manifest in meta.json (edited after the run finished?)" in rec.problems
-    _without_manifest(run_dir)
+    _resealed(run_dir)
     rec = load_record(run_dir, cfg)
     assert rec.status == "finished" and not rec.counted and rec.problems == ["metrics.csv: does not end with a newline (cut mid-line?)"]
 
@@ -165,8 +168,8 @@ def test_a_hand_edited_config_is_another_run_not_this_trial(copy_of, tmp_path):
     altered = "config.yaml: sha256 differs from the manifest in meta.json (edited after the run finished?)"
     rec = load_record(run_dir, cfg)
     assert not rec.counted and rec.status == "altered" and rec.problems == [edited, altered]
-    _without_manifest(run_dir)
-    assert load_record(run_dir, cfg).problems == [edited]  # a run from before the manifest: the trial's config still tells
+    _resealed(run_dir)
+    assert load_record(run_dir, cfg).problems == [edited]  # an edit sealed again: the trial's config still tells
     assert load_record(run_dir).problems == []  # without a trial to compare with, a config is only read
 
 
@@ -176,7 +179,7 @@ def test_a_config_without_a_key_the_trial_has_is_named_as_older_not_counted(copy
     stored = yaml.safe_load((run_dir / "config.yaml").read_text())
     tau = stored["algo"].pop("tau")
     (run_dir / "config.yaml").write_text(yaml.safe_dump(stored, sort_keys=False))
-    _without_manifest(run_dir)
+    _resealed(run_dir)
     rec = load_record(run_dir, cfg)
     assert not rec.counted
     assert rec.problems == [f"config.yaml: another config than the trial's: no algo.tau (the trial's: {tau!r}) "
@@ -211,9 +214,6 @@ def test_a_file_changed_after_the_manifest_makes_the_run_altered(copy_of, tmp_pa
 
 def test_an_altered_run_is_listed_by_the_report(tmp_path):
     specs = _synthetic_fig2(tmp_path)
-    for s in specs:  # as the trainer writes it: a manifest of the run's files
-        meta = json.loads((s.run_dir / "meta.json").read_text())
-        (s.run_dir / "meta.json").write_text(json.dumps({**meta, "manifest": manifest_of(s.run_dir)}))
     (specs[1].run_dir / "metrics.csv").write_text("step,critic_loss\n50,2.0\n100,\n")
     _, trials = report.load_trials(specs)
     assert trials.status.tolist().count("altered") == 1 and trials.status.tolist().count("finished") == len(specs) - 1
@@ -249,6 +249,7 @@ def test_fig3_reads_n_and_beta_from_the_runs_configs(tmp_path):
         (s.run_dir / "metrics.csv").write_text("step\n")
         (s.run_dir / "config.yaml").write_text(yaml.safe_dump(s.config))
         (s.run_dir / "meta.json").write_text(json.dumps({"status": "finished", "commit": "abc", "wall_time_s": 1.0}))
+        backfill_manifest(s.run_dir)
     for s in beta:
         s.variant = {"beta=0": "beta=1e-06", "beta=1e-06": "beta=0"}[s.variant]
     text = report.fig3_report(n, beta, "smoke", tmp_path, {"command": "test"}).read_text()
@@ -298,6 +299,7 @@ def test_a_sweep_report_reads_n_from_the_runs_and_lists_a_run_trained_with_anoth
         cfg = yaml.safe_load((d / "config.yaml").read_text())
         cfg["algo"]["n_heads"] = stored
         (d / "config.yaml").write_text(yaml.safe_dump(cfg))
+        _resealed(d)  # a whole, sealed run: only its N differs from its trial's
         dirs[n] = str(d)
     study = optuna.create_study(direction="maximize")
     dist = optuna.distributions.CategoricalDistribution([1, 2, 5, 10, 20])

@@ -91,14 +91,87 @@ def test_a_file_edited_after_the_run_finished_is_named_and_the_run_counts_as_alt
     problems = rundir.verify_manifest(run_dir, _meta(run_dir))
     assert problems == ["evaluations.csv: sha256 differs from the manifest in meta.json (edited after the run finished?)"]
     assert status_of(_spec(run_dir)) == "altered"
-    (run_dir / "agent.pt").unlink()
-    assert "agent.pt: missing" in rundir.verify_manifest(run_dir, _meta(run_dir))[0]
+    (run_dir / "metrics.csv").unlink()
+    assert "metrics.csv: missing (listed in the manifest in meta.json)" in rundir.verify_manifest(run_dir, _meta(run_dir))
     (run_dir / "notes.txt").write_text("a file the run did not write is not checked\n")
     assert len(rundir.verify_manifest(run_dir, _meta(run_dir))) == 2
     # a rerun says which file and trains the run again: a trial is a pure function of (config, seed)
     run_trial(_cfg(run_dir))
-    assert "agent.pt: missing" in capsys.readouterr().err
+    assert "metrics.csv: missing" in capsys.readouterr().err
     assert ev.read_bytes() == before and rundir.verify_manifest(run_dir, _meta(run_dir)) == []
+
+
+def test_a_detached_agent_is_allowed_but_a_changed_one_is_not(tmp_path):
+    """Committed runs keep their small files only: a manifest-listed agent.pt that is absent leaves the record trusted (evaluate
+    says it is missing), one that is there but changed does not."""
+    run_dir = tmp_path / "run"
+    run_trial(_cfg(run_dir))
+    agent = (run_dir / rundir.AGENT).read_bytes()
+    (run_dir / rundir.AGENT).unlink()
+    assert rundir.verify_manifest(run_dir, _meta(run_dir)) == [] and status_of(_spec(run_dir)) == "finished"
+    (run_dir / rundir.AGENT).write_bytes(agent[:-1] + bytes([agent[-1] ^ 1]))
+    assert rundir.verify_manifest(run_dir, _meta(run_dir)) == ["agent.pt: sha256 differs from the manifest in meta.json (edited after the run finished?)"]
+
+
+def _reseal(run_dir: Path, meta: dict) -> None:
+    """What a careful forger does after an edit: write meta.json sealed again."""
+    (run_dir / rundir.META).write_text(json.dumps(rundir.sealed(meta), indent=2, sort_keys=True) + "\n")
+
+
+def test_the_seal_cannot_be_switched_off(tmp_path):
+    """Each way of taking a finished run out of its own checks is itself seen, and the run is not counted."""
+    run_dir = tmp_path / "run"
+    run_trial(_cfg(run_dir))
+    meta = _meta(run_dir)
+    assert rundir.SEAL in meta and meta[rundir.SEAL] == rundir.meta_digest(meta)
+    ev = run_dir / rundir.EVALUATIONS
+    lines = ev.read_text().splitlines()
+    lines[-1] = lines[-1].replace(lines[-1].split(",")[1], "99999.0")
+    ev.write_text("\n".join(lines) + "\n")  # an edited return, then each way of hiding it:
+    no_manifest = {k: v for k, v in meta.items() if k != "manifest"}
+    (run_dir / rundir.META).write_text(json.dumps(no_manifest))  # 1. drop the manifest
+    assert rundir.verify_manifest(run_dir, no_manifest)[0].startswith("meta.json: finished but has no manifest")
+    assert status_of(_spec(run_dir)) == "altered"
+    no_seal = {k: v for k, v in no_manifest.items() if k != rundir.SEAL}  # 2. drop the manifest and the seal
+    assert rundir.verify_manifest(run_dir, no_seal)[0].startswith("meta.json: finished but has no manifest")
+    assert rundir.verify_manifest(run_dir, {**no_seal, "manifest": meta["manifest"]})[0].startswith("meta.json: finished but has no seal")
+    fewer = {**meta, "manifest": {k: v for k, v in meta["manifest"].items() if k != rundir.EVALUATIONS}}
+    assert rundir.verify_manifest(run_dir, fewer) == ["meta.json: its fields no longer give its seal (a field edited, added or removed after the run finished?)"]
+    _reseal(run_dir, fewer)  # 3. drop evaluations.csv from the manifest and seal again
+    assert rundir.verify_manifest(run_dir, _meta(run_dir)) == ["meta.json: its manifest does not cover evaluations.csv, which every reader reads"]
+    assert status_of(_spec(run_dir)) == "altered"
+
+
+def test_meta_fields_are_sealed_and_a_copy_under_another_seed_is_named(tmp_path):
+    run_dir = tmp_path / "seed0"
+    run_trial(_cfg(run_dir))
+    meta = _meta(run_dir)
+    forged = {**meta, "diverged": True}  # a forged flag would list the run as diverged
+    (run_dir / rundir.META).write_text(json.dumps(forged))
+    assert rundir.verify_manifest(run_dir, forged)[0].startswith("meta.json: its fields no longer give its seal")
+    (run_dir / rundir.META).write_text(json.dumps(meta))
+    # a copy of seed 0 passed off as seed 1: config.yaml edited, the manifest and the seal recomputed, meta.json's seed left
+    twin = tmp_path / "seed1"
+    twin.mkdir()
+    for name in rundir.manifest_of(run_dir):
+        (twin / name).write_bytes((run_dir / name).read_bytes())
+    config = (twin / rundir.CONFIG).read_text().replace("seed: 0\n", "seed: 1\n", 1)
+    assert config != (run_dir / rundir.CONFIG).read_text()
+    (twin / rundir.CONFIG).write_text(config.replace(str(run_dir), str(twin)))
+    _reseal(twin, {**meta, "manifest": rundir.manifest_of(twin)})
+    assert rundir.verify_manifest(twin, _meta(twin)) == ["meta.json: seed=0 but config.yaml says 1 (a run copied under another name?)"]
+
+
+def test_a_file_is_hashed_once_per_command_until_it_changes(tmp_path, monkeypatch):
+    path = tmp_path / "f"
+    path.write_text("one")
+    opened = []
+    real_open = open
+    monkeypatch.setattr("builtins.open", lambda p, *a, **k: (opened.append(str(p)), real_open(p, *a, **k))[1])
+    first = rundir.file_sha256(path)
+    assert rundir.file_sha256(path) == first and opened.count(str(path)) == 1
+    path.write_text("two, longer")  # another size and mtime: hashed again
+    assert rundir.file_sha256(path) != first and opened.count(str(path)) == 2
 
 
 def test_manifest_leaves_out_live_state_and_temporaries(tmp_path):
@@ -109,17 +182,19 @@ def test_manifest_leaves_out_live_state_and_temporaries(tmp_path):
     assert rundir.manifest_of(tmp_path, ["progress"]) == {"progress": rundir.file_sha256(tmp_path / "progress")}
 
 
-def test_backfill_adds_only_the_manifest_and_only_to_finished_runs(tmp_path):
+def test_backfill_adds_only_the_manifest_and_the_seal_and_only_to_finished_runs(tmp_path):
     run_dir = tmp_path / "run"
     run_trial(_cfg(run_dir))
     meta = _meta(run_dir)
-    manifest = meta.pop("manifest")
+    manifest, seal = meta.pop("manifest"), meta.pop(rundir.SEAL)
     (run_dir / rundir.META).write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")  # as a run before the manifest
     assert rundir.backfill_manifest(run_dir) is True
-    assert _meta(run_dir) == {**meta, "manifest": manifest}
+    assert _meta(run_dir) == {**meta, "manifest": manifest, rundir.SEAL: seal}
     text = (run_dir / rundir.META).read_text()
-    assert text == json.dumps({**meta, "manifest": manifest}, indent=2, sort_keys=True) + "\n"  # as the writer writes it
+    assert text == json.dumps({**meta, "manifest": manifest, rundir.SEAL: seal}, indent=2, sort_keys=True) + "\n"  # as the writer writes it
     assert rundir.backfill_manifest(run_dir) is False and (run_dir / rundir.META).read_text() == text  # once
+    (run_dir / rundir.META).write_text(json.dumps({**meta, "manifest": manifest}, indent=2, sort_keys=True) + "\n")  # manifest, no seal
+    assert rundir.backfill_manifest(run_dir) is True and _meta(run_dir)[rundir.SEAL] == seal  # sealed, its manifest kept
     other = tmp_path / "stopped"
     with pytest.raises(TrialStopped):
         run_trial(_cfg(other), on_evaluation=lambda step, ev: step >= 200)
