@@ -6,9 +6,10 @@ hundreds (TD3 on HalfCheetah went 557, -876, 242 at 20k, 22.5k, 25k steps in one
 evaluation (the untrained policy).
 
 Normalisation (for aggregating over envs): per env, `(score - low) / (high - low)` with `low` the mean step-0 return of every
-run on that env (untrained policies) and `high` RL Zoo's published TD3 return at 1M steps on that env's PyBullet task
-(`RL_ZOO`, one run each, gym's `pybullet_envs` v0 tasks, a sibling of today's gymnasium port). 0 = untrained, 1 = a
-well-tuned TD3 after 1M steps. Stated in every report that uses it.
+run on that env (untrained policies) and `high` a published return on that env, from the experiment's reference
+(`harness/conf/reference/<name>.yaml`, which says where each number comes from). An env without a published `high` has no
+such scale: `normalised` then keeps the raw score (`norm = score`), which a rank test on one env, or within each env, reads
+the same way; only an aggregate over several envs needs the common scale, and the report says when it has none.
 
 Verdicts. A claim "X beats Y" is judged on the probability of improvement P(X > Y) (Agarwal et al. 2021) and its 95%
 stratified-bootstrap interval: supported when the interval lies above 0.5, contradicted when it lies below 0.5, undecided
@@ -25,21 +26,15 @@ keeps its bootstrap interval, with GAIN_REPS samples when it decides (`gain_diff
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
-from . import stats
+from . import power, stats
 
 FINAL_EVALS = 3
-RL_ZOO = {  # RL Zoo (rl-baselines3-zoo) benchmark, 1M steps, one run each, `*BulletEnv-v0` under gym's pybullet_envs
-    "TD3": {"halfcheetah": 2822.0, "ant": 3300.0, "walker2d": 2214.0, "hopper": 2682.0},
-    "DDPG": {"halfcheetah": 2078.0, "ant": 2399.0, "walker2d": 1388.0, "hopper": 1157.0},
-}
-NORMALISATION_NOTE = (
-    "Normalised score per env: (score - mean step-0 return of all runs on that env) / (RL Zoo's TD3 at 1M steps - that), "
-    "so 0 = untrained and 1 = RL Zoo's published TD3 after 1M steps (one run, gym's pybullet_envs v0 tasks).")
 REPS = 2000
 GAIN_REPS = 10_000  # bootstrap samples for a verdict on a difference of gains (its interval is the test there)
 ALPHA = stats.ALPHA  # the exact tests' level, two-sided
@@ -76,12 +71,14 @@ def learning_table(scores: pd.DataFrame) -> tuple[list[str], dict]:
     return lines, learned
 
 
-def normalised(scores: pd.DataFrame) -> pd.DataFrame:
+def normalised(scores: pd.DataFrame, high: Mapping[str, float] | None = None) -> pd.DataFrame:
+    """`scores` with `low`, `high` and `norm`: per env (score - low) / (high - low), `low` the env's mean step-0 return and
+    `high` its published return (`high`: env -> return); `high=None`, or an env it does not list, keeps the raw score."""
     out = scores.copy()
-    low = scores.groupby("env").step0.mean()
-    out["low"] = out.env.map(low)
-    out["high"] = out.env.map(RL_ZOO["TD3"])
-    out["norm"] = (out.score - out.low) / (out.high - out.low)
+    out["low"] = out.env.map(scores.groupby("env").step0.mean())
+    out["high"] = out.env.map(dict(high or {})).astype(float)
+    scaled = (out.score - out.low) / (out.high - out.low)
+    out["norm"] = scaled.where(out.high.notna(), out.score)
     return out
 
 
@@ -139,8 +136,14 @@ def verdict_interval(lo: float, hi: float, null: float = 0.0) -> str:
     return "supported" if lo > null else ("contradicted" if hi < null else "undecided")
 
 
-def iqm_table(norm: pd.DataFrame, variants: list[str]) -> list[str]:
-    """Per env (one task: the stratified bootstrap is the plain one) and aggregated over the envs each variant ran on."""
+def _iqm_cell(m: np.ndarray, v: str) -> str:
+    iv = stats.aggregate_metrics({v: m}, reps=REPS, seed=0)[v]["iqm"]
+    return f"{iv.point:.3f} [{iv.low:.3f}, {iv.high:.3f}]"
+
+
+def iqm_table(norm: pd.DataFrame, variants: list[str], pooled: bool = True) -> list[str]:
+    """Per env (one task: the stratified bootstrap is the plain one) and aggregated over the envs each variant ran on.
+    `pooled=False` (raw returns, no common scale): the aggregate only where a variant ran on one env."""
     envs = list(dict.fromkeys(norm.env))
     head = "| variant | " + " | ".join(f"{e}: IQM [95% CI]" for e in envs) + " | all envs it ran on: IQM [95% CI] |"
     lines = [head, "|---|" + "---|" * (len(envs) + 1)]
@@ -148,18 +151,15 @@ def iqm_table(norm: pd.DataFrame, variants: list[str]) -> list[str]:
         cells = []
         for e in envs:
             m = score_matrix(norm, v, [e])
-            if m is None:
-                cells.append("not run")
-                continue
-            iv = stats.aggregate_metrics({v: m}, reps=REPS, seed=0)[v]["iqm"]
-            cells.append(f"{iv.point:.3f} [{iv.low:.3f}, {iv.high:.3f}]")
+            cells.append("not run" if m is None else _iqm_cell(m, v))
         ran = envs_of(norm, v)
         m = score_matrix(norm, v, ran)
         if m is None:
             cells.append("n/a")
+        elif not pooled and len(ran) > 1:
+            cells.append("n/a (raw returns: no common scale)")
         else:
-            iv = stats.aggregate_metrics({v: m}, reps=REPS, seed=0)[v]["iqm"]
-            cells.append(f"{iv.point:.3f} [{iv.low:.3f}, {iv.high:.3f}] ({', '.join(ran)})")
+            cells.append(f"{_iqm_cell(m, v)} ({', '.join(ran)})")
         lines.append(f"| {v} | " + " | ".join(cells) + " |")
     return lines
 
@@ -215,3 +215,14 @@ def claim_exact(norm: pd.DataFrame, x: str, y: str, envs: list[str], *, reps: in
     else:
         iv = stats.probability_of_improvement_ci(mx, my, reps=reps, seed=seed)
     return ExactClaim(verdict_exact(p, iv.point, alpha), u, p, (len(mx), len(my)), tuple(envs), iv)
+
+
+def what_it_would_take(norm: pd.DataFrame, x: str, y: str, envs: list[str], c: ExactClaim | None,
+                       names: tuple[str, str] | None = None) -> str | None:
+    """For an undecided claim with at least MIN_RUNS runs a side: the runs a side the same exact test would need to decide it
+    with 80% power if the effect is the observed P(x > y), or either end of its interval (`power.runs_needed_line`, by
+    simulation). None where the claim is decided, or too few runs say what the effect is."""
+    if c is None or c.verdict != "undecided" or min(c.runs) < MIN_RUNS or not np.isfinite([c.poi.low, c.poi.high]).all():
+        return None
+    mx, my = score_matrix(norm, x, envs), score_matrix(norm, y, envs)
+    return "  - " + power.runs_needed_line(mx, my, c.poi.point, (c.poi.low, c.poi.high), names=names or (x, y), alpha=ALPHA)
