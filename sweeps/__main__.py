@@ -1,4 +1,5 @@
-"""`python -m sweeps beta|n`: an Optuna study of Multi-TD3's beta or N, resumable, on one or many workers."""
+"""`python -m sweeps NAME`: an Optuna study over one config key, resumable, on one or many workers. NAME is a space file of
+harness/conf/sweep (beta: Multi-TD3's beta; n: its N), or the path of one; adding a sweep is adding a file there."""
 
 from __future__ import annotations
 
@@ -6,20 +7,21 @@ import argparse
 import os
 import shlex
 import sys
+import textwrap
 import time
 from pathlib import Path
 
 from algorithms.config import ConfigError
 from harness.cli import OneLineParser
 
-HELP = """\
-Optuna sweeps of the paper's two new hyperparameters (objective: the Fig. 3 metric, the mean of the last
-five evaluations, averaged over the budget's seeds; every trial uses the same seeds).
+from .spaces import PRUNERS, Space, get_space, load_space, range_options, space_names, space_path
 
-  beta  Multi-TD3 N=5, beta log-uniform over --beta-range (default 1e-9 1e-2); beta = 0 is tried first.
-        TPE sampler (seeded), median pruner on the periodic evaluations (--pruner none to switch off).
-  n     Multi-TD3, N over the grid {1, 2, 5, 10, 20}, each point once, no pruning.
-
+HEAD = """\
+Optuna sweeps of one config key each (objective: the Fig. 3 metric, the mean of the last five evaluations, averaged
+over the budget's seeds; every trial uses the same seeds). A sweep is a yaml file of harness/conf/sweep: its key, how
+its values are drawn, the base config. The sweeps there:
+"""
+TAIL = """
 Storage: SQLite at <studies>/<study>.db by default; --storage takes any RDB URL (postgresql://user@host/db)
 for many workers on many machines. Rerunning the same command continues the study; trials of a killed
 sweep are retried from their checkpoints. --workers K runs K processes on the same storage.
@@ -28,25 +30,45 @@ Examples:
   python -m sweeps beta --budget smoke
   python -m sweeps n --budget reduced --workers 2
   python -m sweeps beta --storage postgresql://me@db/sweeps --workers 4   # on each of several machines
+  python -m sweeps my_space.yaml --budget smoke                          # a space file of your own
   optuna-dashboard sqlite:///results/reduced/studies/beta-ant-reduced.db   # watch it
 """
 
 
+def _help() -> str:
+    lines = []
+    for name in space_names():
+        try:
+            text = load_space(space_path(name)).help
+        except ConfigError as e:
+            text = f"(unreadable: {e})"
+        lines += textwrap.wrap(text, 110, initial_indent=f"  {name:<5} ", subsequent_indent=" " * 8) or [f"  {name}"]
+    return HEAD + "\n".join(lines) + "\n" + TAIL
+
+
+def _dest(option: str) -> str:
+    return option.lstrip("-").replace("-", "_")
+
+
 def parse(argv: list[str]) -> argparse.Namespace:
-    p = OneLineParser(prog="python -m sweeps", description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("sweep", help="beta | n")
+    p = OneLineParser(prog="python -m sweeps", description=_help(), formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("sweep", help=f"{' | '.join(space_names())}, or the path of a space .yaml file")
     p.add_argument("--budget", default="reduced", help="smoke | ci | reduced | evidence | paper (default: reduced)")
-    p.add_argument("--env", default=None, help="env alias or id (default: the budget's sweep env, Ant)")
-    p.add_argument("--trials", type=int, default=None, help="finished Optuna trials to reach (default: the budget's)")
+    p.add_argument("--env", default=None, help="env alias or id (default: the budget's sweep env)")
+    p.add_argument("--trials", type=int, default=None, help="finished Optuna trials to reach (default: the budget's; a grid: all its points)")
     p.add_argument("--seeds", type=int, default=None, help="seeds per trial (default: the budget's)")
     p.add_argument("--workers", type=int, default=1, help="worker processes on this machine (default: 1)")
     p.add_argument("--storage", default=None, help="RDB URL (default: sqlite:///<studies>/<study>.db)")
     p.add_argument("--studies", default=None, help="folder of SQLite studies and their trial runs (default: <out>/studies)")
     p.add_argument("--study-name", default=None, help="default: <sweep>-<env>-<budget>")
-    p.add_argument("--pruner", default=None, help="median | none (default: median for beta, none for the n grid)")
-    p.add_argument("--beta-range", nargs=2, type=float, default=None, metavar=("LOW", "HIGH"), help="beta sweep only (default: 1e-9 1e-2)")
-    p.add_argument("--sampler-seed", type=int, default=0, help="seed of the TPE sampler (each worker launch draws from (seed, worker, trials so far))")
-    p.add_argument("--heartbeat", type=int, default=10, help="seconds between trial heartbeats; a trial silent for twice this is retried")
+    p.add_argument("--pruner", default=None, help="median | none (default: the space's; a grid is never pruned)")
+    for option, name in range_options().items():
+        p.add_argument(option, nargs=2, type=float, default=None, metavar=("LOW", "HIGH"), dest=_dest(option),
+                       help=f"the {name} sweep only: its range (default: its space file's)")
+    p.add_argument("--sampler-seed", type=int, default=None, help="seed of the TPE sampler (default 0; each worker launch draws from "
+                   "(seed, worker, trials so far))")
+    p.add_argument("--heartbeat", type=int, default=10, help="seconds between trial heartbeats; a trial silent for twice this, whose "
+                   "worker is not alive on this host, is retried")
     p.add_argument("--out", default=None, help="folder of the report sweep_<name>.md, figures/ and sweeps/<study>.csv (default: "
                    "results/<budget>, git-ignored; the committed results are reports/<budget>, written only when named here)")
     p.add_argument("--report-only", action="store_true", help="rewrite the report from the stored study, run nothing")
@@ -57,9 +79,11 @@ def parse(argv: list[str]) -> argparse.Namespace:
 BOUNDS = {"trials": 10_000, "seeds": 1000, "workers": 1024, "heartbeat": 3600}  # far beyond any budget: a typo is refused at once
 
 
-def owned_keys(space) -> dict[str, tuple[str, str | None]]:
+def owned_keys(space: Space) -> dict[str, tuple[str, str | None]]:
     """Keys the sweep sets itself for every run: an override of one would silently replace the swept value (every grid
     point trained with N = 3, reported as N = 1, 2, ...) or what the report says the sweep holds fixed."""
+    from harness.config import override_key
+
     owned: dict[str, tuple[str, str | None]] = {
         "seed": ("set per run by the sweep (use --seeds N)", None),
         "run_dir": ("set per run by the sweep, under --studies (use --studies DIR)", None),
@@ -70,88 +94,150 @@ def owned_keys(space) -> dict[str, tuple[str, str | None]]:
         "progress": ("set per run by the sweep (runs train without a progress bar)", "false"),
         "threads": ("set per run by the sweep (one torch thread per run; --workers sets how many run at once)", "1"),
     }
-    what = "--beta-range LOW HIGH sets its range" if space.name == "beta" else "--trials picks how many of the grid's points"
-    owned[f"algo.{space.param}"] = (f"swept by `sweeps {space.name}` ({what})", None)
-    from harness.config import override_key
-
+    if space.grid is not None:
+        what = "--trials picks how many of the grid's points"
+    else:
+        what = f"{space.range_option} LOW HIGH sets its range" if space.range_option else f"its range is in {space.source}"
+    owned[space.key] = (f"swept by `sweeps {space.name}` ({what})", None)
     for o in space.base:
         owned.setdefault(override_key(o), (f"fixed by `sweeps {space.name}` ({space.title}: {o})", None))
     return owned
 
 
-def settings_from(args: argparse.Namespace):
-    """Every input checked, nothing touched: the sweep's settings."""
+# --- the plan: every input checked, nothing touched ------------------------------------------------------------------
+def chosen_space(args: argparse.Namespace) -> Space:
+    """The sweep's space, with the range its option gave; a range option of another sweep is refused."""
+    space = get_space(args.sweep)
+    for option, owner in range_options().items():
+        value = getattr(args, _dest(option), None)
+        if value is not None and owner != space.name:
+            raise ConfigError(f"{option}: only the {owner} sweep has a {get_space(owner).param} range")
+        if value is not None:
+            space = space.with_range(*value)
+    return space
+
+
+def budget_plan(budget: str):
+    """The budget's `sweep` block: env, seeds, trials per sweep name, default_trials."""
     from omegaconf import OmegaConf
 
     from harness import config as harness_config
 
-    from .spaces import SPACES, get_space
-    from .study import SweepSettings
-
-    if args.sweep not in SPACES:
-        raise ConfigError(f"sweep={args.sweep!r}: unknown sweep; known are {', '.join(SPACES)}")
-    space = get_space(args.sweep, tuple(args.beta_range) if args.beta_range else None)
-    harness_config.check_budget(args.budget)
-    plan = OmegaConf.load(harness_config.CONF_DIR / "budget" / f"{args.budget}.yaml").get("sweep")
+    harness_config.check_budget(budget)
+    plan = OmegaConf.load(harness_config.CONF_DIR / "budget" / f"{budget}.yaml").get("sweep")
     if plan is None:
-        raise ConfigError(f"--budget={args.budget!r}: this budget has no `sweep` block")
+        raise ConfigError(f"--budget={budget!r}: this budget has no `sweep` block")
+    return plan
+
+
+def check_options(args: argparse.Namespace) -> None:
     for key, high in BOUNDS.items():
         value = getattr(args, key)
         if value is not None and not 1 <= value <= high:
             raise ConfigError(f"--{key}={value}: allowed is a whole number from 1 to {high}")
-    harness_config.refuse_owned(args.overrides, owned_keys(space))
-    trials = args.trials or int(plan.trials[args.sweep])
-    if space.grid is not None and trials > len(space.grid):
-        raise ConfigError(f"--trials={trials}: the {args.sweep} sweep is a grid of {len(space.grid)} points; allowed is 1..{len(space.grid)}")
-    pruner = args.pruner or space.default_pruner
-    if pruner not in ("median", "none"):
-        raise ConfigError(f"--pruner={pruner!r}: allowed are median, none")
-    if not (0 <= args.sampler_seed < 2**32):
+    if args.pruner is not None and args.pruner not in PRUNERS:
+        raise ConfigError(f"--pruner={args.pruner!r}: allowed are {', '.join(PRUNERS)}")
+    if args.sampler_seed is not None and not (0 <= args.sampler_seed < 2**32):
         raise ConfigError(f"--sampler-seed={args.sampler_seed}: allowed is a whole number in [0, 2^32)")
+
+
+def trial_count(args: argparse.Namespace, plan, space: Space) -> int:
+    """--trials, else the budget's count for this sweep, else a grid's every point, else the budget's default_trials."""
+    per_sweep = plan.get("trials") or {}
+    trials = args.trials or per_sweep.get(space.name) or (len(space.grid) if space.grid is not None else plan.get("default_trials"))
+    if trials is None:
+        raise ConfigError(f"--trials: the {args.budget} budget gives no trial count for the {space.name} sweep (its sweep block has no "
+                          f"trials.{space.name} and no default_trials); give --trials N")
+    if space.grid is not None and int(trials) > len(space.grid):
+        raise ConfigError(f"--trials={trials}: the {space.name} sweep is a grid of {len(space.grid)} points; allowed is 1..{len(space.grid)}")
+    return int(trials)
+
+
+def check_folders(args: argparse.Namespace) -> None:
+    """--out and --studies (their defaults filled in): folders of this budget, whose runs' paths Hydra can read."""
+    from harness import config as harness_config
     from harness import layout
 
     args.out = args.out or str(layout.default_out(args.budget))
     args.studies = args.studies or str(Path(args.out) / "studies")
     layout.check_out(Path(args.out), args.budget)
     layout.check_out(Path(args.studies), args.budget, "--studies")
-    env = args.env or str(plan.env)
     if harness_config.unreadable_override(f"run_dir={Path(args.studies) / 'x'}"):
         raise ConfigError(f"--studies={args.studies!r}: the runs' run_dir would hold a character Hydra's override grammar cannot read "
                           "(e.g. a non-ASCII letter); choose a path of ASCII letters, digits and - _ . /")
-    cfg = harness_config.load([*space.base, f"env={env}", f"budget={args.budget}", *args.overrides])  # checks env and overrides
+
+
+def check_trial_config(args: argparse.Namespace, space: Space, env: str) -> None:
+    """Compose a trial's config (checks env and overrides) and that K workers' runs fit in memory at once."""
+    from harness import config as harness_config
     from harness.envs import check_env_spaces
 
+    cfg = harness_config.load([*space.base, f"env={env}", f"budget={args.budget}", *args.overrides])
     harness_config.check_memory(harness_config.to_container(cfg)["algo"], *check_env_spaces(cfg.env.id), cfg.device,
-                                copies=args.workers, option="--workers")  # K workers train K runs at once
-    name = args.study_name or f"{args.sweep}-{env}-{args.budget}"
-    storage = args.storage or f"sqlite:///{Path(args.studies) / (name + '.db')}"
-    return SweepSettings(sweep=args.sweep, budget=args.budget, env=env, trials=trials, seeds=args.seeds or int(plan.seeds),
-                         storage=storage, study_name=name, studies_dir=args.studies, workers=args.workers, pruner=pruner,
-                         sampler_seed=args.sampler_seed, heartbeat=args.heartbeat, beta_range=space.options.get("beta_range"),
-                         overrides=tuple(args.overrides))
+                                copies=args.workers, option="--workers")
+
+
+def given_keys(args: argparse.Namespace) -> set[str]:
+    """The settings the command set itself, not left to a default (--report-only renders the rest as stored)."""
+    given = {k for k in ("env", "seeds", "pruner", "sampler_seed", "trials") if getattr(args, k) is not None}
+    given |= {"overrides"} if args.overrides else set()
+    given |= {"space"} if any(getattr(args, _dest(o), None) is not None for o in range_options()) else set()
+    return given
+
+
+def settings_from(args: argparse.Namespace):
+    """Every input checked, nothing touched: the sweep's settings."""
+    from harness.config import refuse_owned
+
+    from .study import SweepSettings
+
+    space = chosen_space(args)
+    plan = budget_plan(args.budget)
+    check_options(args)
+    refuse_owned(args.overrides, owned_keys(space))
+    trials = trial_count(args, plan, space)
+    check_folders(args)
+    env = args.env or str(plan.env)
+    check_trial_config(args, space, env)
+    name = args.study_name or f"{space.name}-{env}-{args.budget}"
+    return SweepSettings(sweep=space.name, budget=args.budget, env=env, trials=trials, seeds=args.seeds or int(plan.seeds),
+                         storage=args.storage or f"sqlite:///{Path(args.studies) / (name + '.db')}", study_name=name,
+                         studies_dir=args.studies, workers=args.workers, pruner=args.pruner or space.pruner,
+                         sampler_seed=args.sampler_seed or 0, heartbeat=args.heartbeat, overrides=tuple(args.overrides), space=space)
+
+
+# --- run, record, report -----------------------------------------------------------------------------------------
+def launch(settings):
+    """Create or continue the study, and run its workers to the trial count; the study."""
+    from joblib import Parallel, delayed
+
+    from .study import prepare_study, wait_for_stale, worker
+
+    study = prepare_study(settings)
+    wait_for_stale(study, settings)
+    print(f"sweep {settings.sweep}: study {settings.study_name!r} at {settings.storage}; {settings.trials} trials x "
+          f"{settings.seeds} seed(s) on {settings.env} ({settings.budget} budget), {settings.workers} worker(s)", flush=True)
+    Parallel(n_jobs=settings.workers, backend="loky")(delayed(worker)(settings, k, os.getpid()) for k in range(settings.workers))
+    return study
 
 
 def run(args: argparse.Namespace) -> int:
+    from harness import layout
+
     from .report import write_report
-    from .study import check_storage_reachable, open_study, prepare_study, wait_for_stale, worker
+    from .storage import check_storage_reachable
+    from .study import open_study, stored_settings
 
     settings = settings_from(args)
     check_storage_reachable(settings.storage, must_exist=args.report_only)
     t0 = time.perf_counter()
-    if args.report_only:
-        study = open_study(settings, create=False)  # a missing study is one line (study.open_study), none is created
+    if args.report_only:  # a missing study is one line (study.open_study), none is created
+        study = open_study(settings, create=False)
+        settings = stored_settings(study, settings, given_keys(args))
     else:
-        from harness import layout
-
         layout.claim_out(Path(args.out), settings.budget)
         layout.claim_out(Path(settings.studies_dir), settings.budget, "--studies")
-        study = prepare_study(settings)
-        wait_for_stale(study, settings)
-        print(f"sweep {settings.sweep}: study {settings.study_name!r} at {settings.storage}; {settings.trials} trials x "
-              f"{settings.seeds} seed(s) on {settings.env} ({settings.budget} budget), {settings.workers} worker(s)", flush=True)
-        from joblib import Parallel, delayed
-
-        Parallel(n_jobs=settings.workers, backend="loky")(delayed(worker)(settings, k, os.getpid()) for k in range(settings.workers))
+        study = launch(settings)
     run_info = {"device": "cpu", "jobs": settings.workers, "wall_time_s": time.perf_counter() - t0,
                 "command": "python -m sweeps " + shlex.join(sys.argv[1:])}
     if args.report_only:  # nothing ran: the report says so instead of a wall time

@@ -1,12 +1,18 @@
 """Optuna studies that survive restarts: RDB storage, heartbeats, retries of killed trials, exact trial counts.
 
-- Storage: SQLite by default (`<studies>/<study>.db`), or any RDB URL (`postgresql://...`) shared by many
-  workers on many machines. Rerunning the same command loads the study and continues it.
-- A trial's seeds train in `<studies>/<study>/runs/<value>/seed<k>`, keyed by the swept value, so a trial
-  retried after its worker was killed resumes its seeds from their checkpoints.
-- Killed workers: every running trial sends a heartbeat; one whose heartbeat stops is failed and re-queued
-  with the same parameters (Optuna's `RetryHeartbeatStaleTrialCallback`). A launch that finds running
-  trials first waits out their grace period, so it never counts a dead trial as running.
+- Storage (`sweeps.storage`): SQLite by default (`<studies>/<study>.db`), or any RDB URL (`postgresql://...`) shared by
+  many workers on many machines. Rerunning the same command loads the study and continues it.
+- The study keeps what it was made with (budget, env, seeds, overrides, space, pruner, sampler seed) in its user
+  attributes. A later command that says otherwise is refused, one line naming the key, the stored value and the
+  command's; `--report-only` renders from the stored values what the command left to its defaults.
+- A trial's seeds train in `<studies>/<study>/runs/<value>/seed<k>`, keyed by the swept value, so a trial retried after its
+  worker was killed resumes its seeds from their checkpoints. The trial stores these paths relative to the studies
+  folder, so a report finds them from any working directory, and after the folder moved.
+- Killed workers: every running trial sends a heartbeat; one whose heartbeat stops, and whose worker is not alive on this
+  host, is failed and re-queued with the same parameters (Optuna's `RetryHeartbeatStaleTrialCallback`). A launch that
+  finds running trials of dead or distant workers first waits out their grace period.
+- A late result (a worker on another host failed as stale while it still computed) is closed with one line and not
+  counted: its retry, resuming the same run folders, counts instead. Each trial is told exactly once.
 - Ctrl-C: the stopped trial fails without an error and is not counted; the next launch queues its point again
   (`retry_of`), so its seeds resume from their checkpoints instead of being orphaned by a fresh draw.
 - Counting: the study stops at `--trials` finished trials (complete, pruned, or failed with an error).
@@ -16,19 +22,22 @@
 
 from __future__ import annotations
 
-import contextlib
+import dataclasses
+import json
 import math
 import os
+import sys
 import time
-import warnings
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from algorithms.config import ConfigError
 
 from .spaces import Space, get_space
+from .storage import WORKER_ATTR, Heartbeat, make_storage, this_worker, worker_alive
 
 LAST_K = 5  # the paper's Fig. 3 metric: mean of the last five evaluations
+SETTINGS_ATTR, TRIALS_ATTR = "settings", "trials_requested"  # the study's user attributes: what it was made with, how many asked
 
 
 @dataclass(frozen=True)
@@ -45,193 +54,154 @@ class SweepSettings:
     pruner: str = "median"
     sampler_seed: int = 0
     heartbeat: int = 10
-    beta_range: tuple[float, float] | None = None
     overrides: tuple[str, ...] = field(default_factory=tuple)
+    space: Space | None = None  # default: the space file of `sweep`
 
-    @property
-    def space(self) -> Space:
-        return get_space(self.sweep, self.beta_range)
+    def __post_init__(self):
+        if self.space is None:
+            object.__setattr__(self, "space", get_space(self.sweep))
 
     def identity(self) -> dict:
-        """What must not change when a study is continued (the trial count may grow)."""
-        d = asdict(self)
-        for k in ("trials", "workers", "storage", "studies_dir", "heartbeat"):
-            d.pop(k)
-        d["beta_range"] = list(d["beta_range"]) if d["beta_range"] else None
-        d["overrides"] = list(d["overrides"])
-        return d
+        """What must not change when a study is continued (the trial count may grow), as stored (JSON) values."""
+        d = {k: getattr(self, k) for k in ("sweep", "budget", "env", "seeds", "study_name", "pruner", "sampler_seed")}
+        return json.loads(json.dumps({**d, "overrides": list(self.overrides), "space": self.space.identity()}))
+
+    def with_stored(self, stored: dict) -> SweepSettings:
+        """These settings with the stored values of the study's identity (the space's drawing with it)."""
+        simple = {k: stored[k] for k in ("env", "seeds", "pruner", "sampler_seed") if k in stored}
+        space = self.space
+        if "space" in stored:
+            s = stored["space"]
+            dist = {k: tuple(v) if isinstance(v, list) else v for k, v in s["dist"].items()}
+            space = dataclasses.replace(space, key=s["key"], base=tuple(s["base"]), kind=s["kind"], dist=dist, first=tuple(s["first"]))
+        return dataclasses.replace(self, **simple, overrides=tuple(stored.get("overrides", self.overrides)), space=space)
+
+
+OPTION = {"budget": "--budget", "env": "--env", "seeds": "--seeds", "pruner": "--pruner", "sampler_seed": "--sampler-seed",
+          "overrides": "the overrides", "sweep": "sweep", "study_name": "--study-name"}
+
+
+def _space_text(space: Space) -> str:
+    return f"{space.describe()} from `{' '.join(space.base)}`"
+
+
+def reconcile(stored: dict, settings: SweepSettings, given: set[str] | None) -> SweepSettings:
+    """The settings to continue or render the stored study with. `given`: the identity keys the command set itself
+    (None: all of them, as when a study is continued). A key it set that differs from the stored one is refused; one it
+    left to its default takes the stored value. Keys stored by an older version and no longer used are ignored."""
+    current = settings.identity()
+    for key in sorted(set(stored) & set(current)):
+        if stored[key] != current[key] and (given is None or key in given or key in ("sweep", "budget")):
+            option = OPTION.get(key) or (settings.space.range_option if key == "space" and settings.space.range_option else "the space")
+            shown = {"space": lambda d: _space_text(settings.with_stored({"space": d}).space)}.get(key, json.dumps)
+            raise ConfigError(f"--study-name={settings.study_name!r}: the stored study was made with {key} {shown(stored[key])}, "
+                              f"this command gives {shown(current[key])} ({option}); give the stored value, or choose another "
+                              "--study-name or --storage")
+    return settings.with_stored(stored)
 
 
 class SurplusTrial(Exception):
     """Another worker already started the last trial the study needed."""
 
 
-# --- storage ------------------------------------------------------------------------------------
-def make_storage(settings: SweepSettings):
-    import optuna
-    from optuna.storages import RDBStorage, RetryHeartbeatStaleTrialCallback
-
-    url = settings.storage
-    engine = {"connect_args": {"timeout": 60}} if url.startswith("sqlite") else {}
-    if url.startswith("sqlite:///"):
-        Path(url[len("sqlite:///"):]).parent.mkdir(parents=True, exist_ok=True)
-    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
-    warnings.filterwarnings("ignore", category=FutureWarning, module="optuna")
-    try:
-        return RDBStorage(url, engine_kwargs=engine, heartbeat_interval=settings.heartbeat, grace_period=2 * settings.heartbeat,
-                          heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=3))
-    except Exception as e:  # unreachable server, missing driver, bad path: one line, nothing created
-        reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise ConfigError(f"--storage={url!r}: cannot open it ({type(e).__name__}: {reason[:160]})") from None
-
-
-SQLITE_MAGIC = b"SQLite format 3\x00"  # the first 16 bytes of every SQLite database file
-
-
-def check_storage_reachable(url: str, must_exist: bool = False) -> None:
-    """Before anything is created (folders, BUDGET stamps): a SQLite path must be a folder we can write in and, where the
-    file exists, an SQLite database; any other URL must connect. `must_exist` (--report-only): the SQLite file must be
-    there (opening a missing one would create an empty study database)."""
-    if url.startswith("sqlite:///"):
-        path = Path(url[len("sqlite:///"):])
-        if path.is_dir():
-            raise ConfigError(f"--storage={url!r}: {str(path)!r} is a folder, not a database file; name a .db file")
-        if path.exists():
-            try:
-                with open(path, "rb") as f:
-                    head = f.read(len(SQLITE_MAGIC))
-            except OSError as e:
-                raise ConfigError(f"--storage={url!r}: cannot read {str(path)!r} ({e.strerror})") from None
-            if head and head != SQLITE_MAGIC:
-                raise ConfigError(f"--storage={url!r}: {str(path)!r} is not an SQLite database; choose another --storage, or move the "
-                                  "file aside if it is yours")
-            return
-        if must_exist:
-            raise ConfigError(f"--storage={url!r}: no study database at {str(path)!r}; run the sweep first (without --report-only), "
-                              "or name its --storage or --studies")
-        missing = [p for p in (path.parent, *path.parent.parents) if not p.exists()]
-        try:  # create the missing folders to learn whether they can be, then remove them again: nothing is left
-            for folder in reversed(missing):
-                folder.mkdir()
-        except OSError as e:
-            raise ConfigError(f"--storage={url!r}: cannot create its folder {str(path.parent)!r} ({e.strerror})") from None
-        finally:
-            for folder in missing:
-                with contextlib.suppress(OSError):
-                    folder.rmdir()
-        if not os.access(path.parent if path.parent.exists() else next(p for p in path.parents if p.exists()), os.W_OK):
-            raise ConfigError(f"--storage={url!r}: no write access to {str(path.parent)!r}")
-        return
-    try:
-        import sqlalchemy
-
-        engine = sqlalchemy.create_engine(url)
-        with engine.connect():
-            pass
-        engine.dispose()
-    except Exception as e:
-        reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise ConfigError(f"--storage={url!r}: cannot connect ({type(e).__name__}: {reason[:160]})") from None
-
-
-def make_pruner(name: str, settings: SweepSettings):
+# --- the study --------------------------------------------------------------------------------------------------
+def make_pruner(settings: SweepSettings):
     import optuna
 
-    if name == "none" or settings.space.grid is not None:
+    if settings.pruner == "none" or settings.space.grid is not None:
         return optuna.pruners.NopPruner()
-    if name == "median":  # compare from the second half of the first seed on, once 2 trials have finished
-        from harness import config as harness_config
+    from harness import config as harness_config  # compare from the second half of the first seed on, once 2 trials have finished
 
-        budget = harness_config.load([f"budget={settings.budget}", f"env={settings.env}"])
-        return optuna.pruners.MedianPruner(n_startup_trials=2, n_warmup_steps=int(budget.total_steps) // 2)
-    raise ConfigError(f"--pruner={name!r}: allowed are median, none")
+    budget = harness_config.load([f"budget={settings.budget}", f"env={settings.env}"])
+    return optuna.pruners.MedianPruner(n_startup_trials=2, n_warmup_steps=int(budget.total_steps) // 2)
 
 
-class _InterruptWithoutTraceback:
-    """Logging filter: Optuna logs a trial stopped by Ctrl-C with the KeyboardInterrupt's traceback, one per worker;
-    keep its one-line warning (which trial, which parameters) and drop the traceback."""
-
-    @staticmethod
-    def filter(record) -> bool:
-        if record.exc_info and isinstance(record.exc_info[1], KeyboardInterrupt):
-            record.exc_info = record.exc_text = None
-        return True
-
-
-def open_study(settings: SweepSettings, create: bool):
+def open_study(settings: SweepSettings, create: bool, storage=None):
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    for handler in optuna.logging.get_logger("optuna").handlers:  # a handler's filters see its child loggers' records too
-        if not any(isinstance(f, _InterruptWithoutTraceback) for f in handler.filters):
-            handler.addFilter(_InterruptWithoutTraceback())
-    storage = make_storage(settings)
+    storage = storage or make_storage(settings.storage, settings.heartbeat)
     sampler = optuna.samplers.TPESampler(seed=settings.sampler_seed, n_startup_trials=3)
-    pruner = make_pruner(settings.pruner, settings)
     if create:
-        return optuna.create_study(study_name=settings.study_name, storage=storage, sampler=sampler, pruner=pruner,
+        return optuna.create_study(study_name=settings.study_name, storage=storage, sampler=sampler, pruner=make_pruner(settings),
                                    direction="maximize", load_if_exists=True)
     try:
-        return optuna.load_study(study_name=settings.study_name, storage=storage, sampler=sampler, pruner=pruner)
+        return optuna.load_study(study_name=settings.study_name, storage=storage, sampler=sampler, pruner=make_pruner(settings))
     except KeyError:  # optuna: "Record does not exist."
         known = optuna.study.get_all_study_names(storage)
         raise ConfigError(f"--study-name={settings.study_name!r}: no such study at {settings.storage}; "
                           + (f"studies there: {', '.join(known)}" if known else "it holds none; run the sweep first (without --report-only)")) from None
 
 
+def stored_settings(study, settings: SweepSettings, given: set[str] | None) -> SweepSettings:
+    """`settings` reconciled with what `study` was made with (see `reconcile`); the trial count the last launch asked
+    for where the command gave none."""
+    stored = study.user_attrs.get(SETTINGS_ATTR)
+    if stored is None:
+        return settings
+    settings = reconcile(stored, settings, given)
+    if given is not None and "trials" not in given and TRIALS_ATTR in study.user_attrs:
+        settings = dataclasses.replace(settings, trials=int(study.user_attrs[TRIALS_ATTR]))
+    return settings
+
+
 def prepare_study(settings: SweepSettings):
-    """Create or continue the study; enqueue the space's first points once; refuse a changed sweep."""
+    """Create or continue the study: refuse a changed sweep, record the settings, enqueue the points it still needs."""
     from harness import provenance
 
     study = open_study(settings, create=True)
-    stored = study.user_attrs.get("settings")
-    if stored is None:
-        for point in settings.space.initial_points(settings.trials):
+    if SETTINGS_ATTR not in study.user_attrs:
+        for point in settings.space.initial_points():
             study.enqueue_trial(point["params"], user_attrs=point["user_attrs"])
-        study.set_user_attr("settings", settings.identity())
         study.set_user_attr("created_commit", provenance.git_commit())
-    elif stored != settings.identity():
-        diff = sorted(k for k in stored if stored[k] != settings.identity().get(k))
-        raise ConfigError(f"--study-name={settings.study_name!r}: the stored study was made with other settings ({', '.join(diff)}); "
-                          "choose another --study-name or --storage")
-    from optuna.trial import TrialState
-
-    if settings.space.grid is None:  # a trial stopped by Ctrl-C failed with no error: queue its point again, once
-        trials = study.get_trials(deepcopy=False)
-        retried = {t.user_attrs.get("retry_of") for t in trials} | {t.system_attrs.get("failed_trial") for t in trials}
-        for t in trials:
-            if t.state == TrialState.FAIL and not {"error", "surplus"} & set(t.user_attrs) and t.number not in retried:
-                attrs = {k: t.user_attrs[k] for k in settings.space.enqueue_attrs if k in t.user_attrs}
-                study.enqueue_trial(t.params, user_attrs={**attrs, "retry_of": t.number})
-    if settings.space.grid is not None:  # every grid point once: enqueue those no live trial holds yet
-
-        held = {t.params.get("n_heads") for t in study.get_trials(deepcopy=False)
-                if t.state != TrialState.FAIL or "error" in t.user_attrs}
-        held |= {t.system_attrs.get("fixed_params", {}).get("n_heads") for t in study.get_trials(deepcopy=False, states=(TrialState.WAITING,))}
-        for point in settings.space.grid_points(settings.trials):
-            if point["params"]["n_heads"] not in held:
-                study.enqueue_trial(point["params"], user_attrs=point["user_attrs"])
+    settings = stored_settings(study, settings, None)
+    study.set_user_attr(SETTINGS_ATTR, settings.identity())  # a study stored by an older version gains its space here
+    study.set_user_attr(TRIALS_ATTR, settings.trials)
+    (enqueue_grid if settings.space.grid is not None else requeue_interrupted)(study, settings)
     return study
 
 
-def finished_count(study, include_running: bool) -> int:
+def requeue_interrupted(study, settings: SweepSettings) -> None:
+    """A trial stopped by Ctrl-C failed with no error: queue its point again, once."""
     from optuna.trial import TrialState
 
-    n = 0
-    for t in study.get_trials(deepcopy=False):
-        if t.state in (TrialState.COMPLETE, TrialState.PRUNED) or (t.state == TrialState.FAIL and "error" in t.user_attrs):
-            n += 1
-        elif include_running and t.state == TrialState.RUNNING:
-            n += 1
-    return n
+    trials = study.get_trials(deepcopy=False)
+    retried = {t.user_attrs.get("retry_of") for t in trials} | {t.system_attrs.get("failed_trial") for t in trials}
+    for t in trials:
+        if t.state == TrialState.FAIL and not {"error", "surplus"} & set(t.user_attrs) and t.number not in retried:
+            attrs = {k: t.user_attrs[k] for k in settings.space.enqueue_attrs if k in t.user_attrs}
+            study.enqueue_trial(t.params, user_attrs={**attrs, "retry_of": t.number})
+
+
+def enqueue_grid(study, settings: SweepSettings) -> None:
+    """Every grid point once: enqueue those no live or counted trial holds yet."""
+    from optuna.trial import TrialState
+
+    param, trials = settings.space.param, study.get_trials(deepcopy=False)
+    held = {t.params.get(param) for t in trials if t.state != TrialState.FAIL or "error" in t.user_attrs}
+    held |= {t.system_attrs.get("fixed_params", {}).get(param) for t in trials if t.state == TrialState.WAITING}
+    for point in settings.space.grid_points(settings.trials):
+        if point["params"][param] not in held:
+            study.enqueue_trial(point["params"], user_attrs=point["user_attrs"])
+
+
+def counted(t) -> bool:
+    """Whether a finished trial counts towards the study's trials: complete, pruned, or failed with an error."""
+    return t.state.name in ("COMPLETE", "PRUNED") or (t.state.name == "FAIL" and "error" in t.user_attrs)
+
+
+def finished_count(study, include_running: bool) -> int:
+    return sum(1 for t in study.get_trials(deepcopy=False) if counted(t) or (include_running and t.state.name == "RUNNING"))
 
 
 def wait_for_stale(study, settings: SweepSettings, log=print) -> None:
-    """Running trials at launch may be dead (a killed sweep) or alive elsewhere: wait out their grace period."""
+    """Running trials at launch may be dead (a killed sweep) or alive elsewhere: wait out their grace period. Those whose
+    worker runs on this host are alive and need no wait."""
     from optuna.storages import fail_stale_trials
     from optuna.trial import TrialState
 
-    running = [t.number for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))]
+    running = [t.number for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
+               if not worker_alive(t.user_attrs.get(WORKER_ATTR))]
     if not running:
         return
     grace = 2 * settings.heartbeat
@@ -241,80 +211,165 @@ def wait_for_stale(study, settings: SweepSettings, log=print) -> None:
     fail_stale_trials(study)
 
 
-# --- the objective -------------------------------------------------------------------------------
-def last_k_mean(evaluations) -> float:
-    values = [float(e["mean_return"]) for e in evaluations][-LAST_K:]
-    return sum(values) / len(values)
+# --- run dirs ------------------------------------------------------------------------------------------------------
+def value_key(space: Space, value) -> str:
+    return f"{space.param}_{value!r}".replace("+", "")
 
 
-def seed_config(settings: SweepSettings, value_overrides: list[str], value_key: str, seed: int) -> dict:
+def run_dir_of(settings: SweepSettings, key: str, seed: int) -> Path:
+    """Where a trial's seed trains, relative to the studies folder (what the trial stores)."""
+    return Path(settings.study_name) / "runs" / key / f"seed{seed}"
+
+
+def resolve_run_dir(stored: str, settings: SweepSettings) -> Path:
+    """A run dir a trial stored: absolute as it is; relative to the studies folder from the study's own folder on (a path
+    stored by an older version, relative to its command's working directory, is re-rooted there too)."""
+    p = Path(stored)
+    if p.is_absolute():
+        return p
+    parts = p.parts
+    start = parts.index(settings.study_name) if settings.study_name in parts else 0
+    return Path(settings.studies_dir).joinpath(*parts[start:])
+
+
+def seed_config(settings: SweepSettings, value_overrides: list[str], key: str, seed: int) -> dict:
     from harness import config as harness_config
 
-    run_dir = Path(settings.studies_dir) / settings.study_name / "runs" / value_key / f"seed{seed}"
+    run_dir = Path(settings.studies_dir) / run_dir_of(settings, key, seed)
     cfg = harness_config.load([*settings.space.base, *value_overrides, f"env={settings.env}", f"budget={settings.budget}",
                                f"seed={seed}", f"run_dir={run_dir}", "progress=false", "threads=1", *settings.overrides])
     return harness_config.to_container(cfg)
 
 
-def value_key(space: Space, value) -> str:
-    return f"{space.param}_{value!r}".replace("+", "")
+# --- the objective ---------------------------------------------------------------------------------------------------
+def last_k_mean(evaluations) -> float:
+    values = [float(e["mean_return"]) for e in evaluations][-LAST_K:]
+    return sum(values) / len(values)
+
+
+class TrialWriter:
+    """A running trial's writes (intermediate values, user attributes), noticing once another worker has closed it (failed
+    as stale while this one computed): from then on nothing is written and nothing pruned; training goes on, so that the
+    run folders are whole for the trial's retry, which waits on their locks and then finds them finished."""
+
+    def __init__(self, trial):
+        self.trial, self.reported, self.lost = trial, set(), False
+
+    def _write(self, fn, *args) -> None:
+        from optuna.exceptions import UpdateFinishedTrialError
+
+        if not self.lost:
+            try:
+                fn(*args)
+            except UpdateFinishedTrialError:
+                self.lost = True
+
+    def attr(self, key: str, value) -> None:
+        self._write(self.trial.set_user_attr, key, value)
+
+    def report(self, value: float, step: int) -> bool:
+        """Report the running objective at `step` (once per step: a resumed seed may reach a step twice); True to prune."""
+        if step not in self.reported:
+            self.reported.add(step)
+            self._write(self.trial.report, value, step)
+        return not self.lost and self.trial.should_prune()
+
+
+def check_not_surplus(trial, settings: SweepSettings) -> None:
+    rank = sum(1 for t in trial.study.get_trials(deepcopy=False)
+               if t.number < trial.number and (counted(t) or t.state.name == "RUNNING"))
+    if rank >= settings.trials:
+        trial.set_user_attr("surplus", True)
+        raise SurplusTrial(f"the study already has {settings.trials} trials")
+
+
+def run_seeds(writer: TrialWriter, settings: SweepSettings, overrides: list[str], key: str) -> list[float]:
+    """Train the trial's seeds in turn; report the running mean after each evaluation. Returns the per-seed objectives."""
+    import csv
+
+    from harness.train import run_trial
+
+    per_seed: list[float] = []
+    run_dirs: list[str] = []
+    for k in range(settings.seeds):
+        cfg = seed_config(settings, overrides, key, k)
+        offset = k * (int(cfg["total_steps"]) + 1)  # intermediate steps: seed k's evaluations after seed k-1's
+
+        def on_evaluation(step, evaluations, offset=offset):
+            return writer.report((sum(per_seed) + last_k_mean(evaluations)) / (len(per_seed) + 1), offset + step)
+
+        run_dir = run_trial(cfg, progress=False, on_evaluation=on_evaluation)
+        with open(Path(run_dir) / "evaluations.csv") as f:
+            per_seed.append(last_k_mean(list(csv.DictReader(f))))
+        run_dirs.append(str(run_dir_of(settings, key, k)))
+        writer.report(sum(per_seed) / len(per_seed), offset + int(cfg["total_steps"]))
+        writer.attr("seed_values", per_seed)
+        writer.attr("run_dirs", run_dirs)
+    return per_seed
 
 
 def objective(trial, settings: SweepSettings) -> float:
     """Mean over seeds of the mean of the last five evaluations; reports running values for pruning."""
-    import csv
-
     import optuna
 
-    from harness.train import TrialStopped, run_trial
+    from harness.train import TrialStopped
 
-    rank = sum(1 for t in trial.study.get_trials(deepcopy=False)
-               if t.number < trial.number and (t.state.is_finished() or t.state.name == "RUNNING")
-               and not (t.state.name == "FAIL" and "error" not in t.user_attrs))
-    if rank >= settings.trials:
-        trial.set_user_attr("surplus", True)
-        raise SurplusTrial(f"the study already has {settings.trials} trials")
+    check_not_surplus(trial, settings)
     space = settings.space
     value, overrides = space.suggest(trial)
     if space.grid is not None and value not in space.grid[: settings.trials]:  # queued when the study asked for more points
         trial.set_user_attr("surplus", True)
         raise SurplusTrial(f"{space.param}={value} is beyond the {settings.trials} grid points now requested")
-    key = value_key(space, value)
-    per_seed: list[float] = []
-    run_dirs: list[str] = []
-    reported: set[int] = set()
-
-    def report(value: float, step: int) -> None:
-        if step not in reported:  # a resumed or finished seed may reach a step twice
-            reported.add(step)
-            trial.report(value, step)
-
+    writer = TrialWriter(trial)
     try:
-        for k in range(settings.seeds):
-            cfg = seed_config(settings, overrides, key, k)
-            offset = k * (int(cfg["total_steps"]) + 1)  # intermediate steps: seed k's evaluations after seed k-1's
-
-            def on_evaluation(step, evaluations, offset=offset):
-                report((sum(per_seed) + last_k_mean(evaluations)) / (len(per_seed) + 1), offset + step)
-                return trial.should_prune()
-
-            run_dir = run_trial(cfg, progress=False, on_evaluation=on_evaluation)
-            with open(Path(run_dir) / "evaluations.csv") as f:
-                per_seed.append(last_k_mean(list(csv.DictReader(f))))
-            run_dirs.append(str(run_dir))
-            report(sum(per_seed) / len(per_seed), offset + int(cfg["total_steps"]))
-            trial.set_user_attr("seed_values", per_seed)
-            trial.set_user_attr("run_dirs", run_dirs)
+        per_seed = run_seeds(writer, settings, overrides, value_key(space, value))
     except TrialStopped:
-        raise optuna.TrialPruned(f"pruned during seed {len(per_seed)}") from None
+        raise optuna.TrialPruned(f"pruned during seed {len(trial.user_attrs.get('seed_values', []))}") from None
     except Exception as e:
-        trial.set_user_attr("error", f"{type(e).__name__}: {e}"[:500])
+        writer.attr("error", f"{type(e).__name__}: {e}"[:500])
         raise
     result = sum(per_seed) / len(per_seed)
     if not math.isfinite(result):
-        trial.set_user_attr("error", f"non-finite objective {result}")
+        writer.attr("error", f"non-finite objective {result}")
         raise ValueError(f"non-finite objective {result}")
     return result
+
+
+# --- the worker loop -------------------------------------------------------------------------------------------------
+def run_next_trial(study, storage, objective_fn, heartbeat: float, log=None) -> str:
+    """Ask for one trial, run `objective_fn` on it with a heartbeat, tell its outcome once. Returns the state it ends in.
+
+    Optuna's `study.optimize` does the same, but tells unconditionally: a trial that another worker failed as stale
+    meanwhile then ends in a traceback ("Cannot tell a FAIL trial"). Here such a late result is closed with one line and not
+    counted; the trial's retry counts instead."""
+    import optuna
+    from optuna.storages import fail_stale_trials
+    from optuna.trial import TrialState
+
+    log = log or (lambda line: print(line, file=sys.stderr, flush=True))
+    fail_stale_trials(study)  # what study.optimize does before each trial (live workers on this host are spared)
+    trial = study.ask()
+    trial.set_user_attr(WORKER_ATTR, this_worker())
+    state, value = TrialState.FAIL, None
+    try:
+        with Heartbeat(storage, study.study_name, trial.number, heartbeat):
+            value, state = objective_fn(trial), TrialState.COMPLETE
+    except optuna.TrialPruned:
+        state = TrialState.PRUNED
+    except SurplusTrial:
+        pass
+    except Exception as e:
+        log(f"trial #{trial.number} failed: {type(e).__name__}: {str(e).strip().splitlines()[0][:300] if str(e).strip() else ''}")
+    except KeyboardInterrupt:
+        study.tell(trial, state=TrialState.FAIL, skip_if_finished=True)
+        raise
+    if state == TrialState.COMPLETE and not (isinstance(value, (int, float)) and math.isfinite(value)):
+        state, value = TrialState.FAIL, None
+    told = study.tell(trial, value, state=state, skip_if_finished=True)
+    if told.state != state or (state == TrialState.COMPLETE and told.values != [value]):
+        log(f"trial #{trial.number}: another worker failed it as stale while it ran (its heartbeat came late); its result "
+            f"({state.name.lower()}) is not counted, its retry is")
+    return told.state.name
 
 
 def worker(settings: SweepSettings, worker_id: int, launcher_pid: int | None = None) -> int:
@@ -323,16 +378,15 @@ def worker(settings: SweepSettings, worker_id: int, launcher_pid: int | None = N
     from harness.isolate import exit_with_parent
 
     exit_with_parent(launcher_pid)  # a killed sweep leaves no worker behind (its trial is retried on the next launch)
-    import dataclasses
-
     import numpy as np
 
-    existing = len(open_study(settings, create=False).get_trials(deepcopy=False))
+    storage = make_storage(settings.storage, settings.heartbeat)
+    existing = len(open_study(settings, create=False, storage=storage).get_trials(deepcopy=False))
     # a relaunched sweep must not replay its sampler's first draws: seed from (seed, worker, trials so far)
     seed = int(np.random.SeedSequence([settings.sampler_seed, worker_id, existing]).generate_state(1)[0])
-    study = open_study(dataclasses.replace(settings, sampler_seed=seed), create=False)
+    study = open_study(dataclasses.replace(settings, sampler_seed=seed), create=False, storage=storage)
     ran = 0
     while finished_count(study, include_running=True) < settings.trials:
-        study.optimize(lambda t: objective(t, settings), n_trials=1, catch=(Exception,), gc_after_trial=False)
+        run_next_trial(study, storage, lambda t: objective(t, settings), settings.heartbeat)
         ran += 1
     return ran

@@ -1,4 +1,5 @@
-"""Optuna sweeps end to end at the smoke budget: report, objective, SIGKILL and resume, two workers, bad input."""
+"""Optuna sweeps end to end at the smoke budget: report, objective, SIGKILL and resume, two workers, bad input; sweeps as
+yaml spaces (a new one over another algorithm's key), what a stored study was made with, run dirs found from anywhere."""
 
 from __future__ import annotations
 
@@ -12,7 +13,9 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+import yaml
 
+from algorithms.config import ConfigError
 from tests.conftest import default_sigint
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -37,8 +40,10 @@ def states(study) -> list[str]:
     return [t.state.name for t in study.get_trials(deepcopy=False)]
 
 
-def last5_from_csv(run_dir: str, cwd: Path) -> float:
-    ev = pd.read_csv(cwd / run_dir / "evaluations.csv")
+def last5_from_csv(run_dir: str, studies: Path) -> float:
+    """The objective of one seed from its own files; a trial stores its run dirs relative to the studies folder."""
+    assert not Path(run_dir).is_absolute() and Path(run_dir).parts[0] != "studies", run_dir
+    ev = pd.read_csv(studies / run_dir / "evaluations.csv")
     return float(ev["mean_return"].tail(5).mean())
 
 
@@ -56,7 +61,7 @@ def test_beta_sweep_writes_report_and_objective_matches_evaluations(tmp_path):
     for t in done:  # objective = mean over seeds of the mean of the last five evaluations, from the runs' own files
         dirs = t.user_attrs["run_dirs"]
         assert [Path(d).name for d in dirs] == ["seed0", "seed1"]
-        expected = sum(last5_from_csv(d, tmp_path) for d in dirs) / len(dirs)
+        expected = sum(last5_from_csv(d, tmp_path / "studies") for d in dirs) / len(dirs)
         assert t.value == pytest.approx(expected, rel=1e-12, abs=1e-9)
         assert f"| {t.number} | {t.user_attrs['beta']:g} | {t.value:.1f} |" in report
     best = max(done, key=lambda t: t.value)
@@ -187,3 +192,163 @@ def test_failing_trials_are_marked_failed_with_their_error_and_the_study_goes_on
     assert all("injected failure" in t.user_attrs["error"] for t in study.trials)
     report = (tmp_path / "out" / "sweep_beta.md").read_text()
     assert report.count("injected failure") == 2 and "No trial completed." in report
+
+
+# --- sweeps are data -----------------------------------------------------------------------------------------------
+TAU_SPACE = """\
+title: Target smoothing tau (TD3)
+help: TD3, tau over a two-point grid.
+base: [algo=td3]
+key: algo.tau
+grid: [0.005, 0.02]
+axis: {label: tau (Polyak step), scale: linear}
+"""
+
+
+@pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
+def test_a_sweep_over_another_algorithms_key_is_one_yaml_file_and_its_report_finds_its_runs_from_anywhere(tmp_path):
+    """A space file outside the package (TD3's tau, a 2-point grid; no trial count in the budget for it) sweeps at the
+    smoke budget; its report's axis is tau; each run trained with its trial's tau; a report rendered from another working
+    directory, with relative paths, finds every run."""
+    (tmp_path / "tau.yaml").write_text(TAU_SPACE)
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    cmd = [sys.executable, "-m", "sweeps", "tau.yaml", "--budget", "smoke", "--studies", "studies", "--out", "out"]
+    res = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    study = load(tmp_path, "tau-hopper-smoke")
+    done = [t for t in study.trials if t.state.name == "COMPLETE"]
+    assert sorted(t.params["tau"] for t in done) == [0.005, 0.02]  # the whole grid: the budget names no count for `tau`
+    for t in done:
+        (run_dir,) = t.user_attrs["run_dirs"]
+        cfg = yaml.safe_load((tmp_path / "studies" / run_dir / "config.yaml").read_text())
+        assert cfg["algo"]["name"] == "td3" and cfg["algo"]["tau"] == t.params["tau"]
+    report = (tmp_path / "out" / "sweep_tau.md").read_text()
+    assert "# Sweep: Target smoothing tau (TD3)" in report and "- swept: `algo.tau`, the grid 0.005, 0.02, each point once" in report
+    assert "| # | tau | objective |" in report and "Best tau = **" in report
+    assert (tmp_path / "out" / "figures" / "sweep_tau.png").stat().st_size > 1000
+    assert "- seed runs: 2 (2 finished, 0 failed, 0 missing" in report
+
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    cmd = [sys.executable, "-m", "sweeps", "../tau.yaml", "--budget", "smoke", "--studies", "../studies", "--out", "../out", "--report-only"]
+    res = subprocess.run(cmd, cwd=elsewhere, env=env, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    again = (tmp_path / "out" / "sweep_tau.md").read_text()
+    assert "- seed runs: 2 (2 finished, 0 failed, 0 missing" in again and "Runs not counted" not in again
+
+
+def _made_study(tmp_path: Path, *args: str):
+    """A study prepared as `python -m sweeps` does (settings stored, first points queued), without training."""
+    from sweeps.__main__ import parse, settings_from
+    from sweeps.study import prepare_study
+
+    return prepare_study(settings_from(parse(["beta", "--budget", "smoke", "--studies", str(tmp_path / "studies"),
+                                              "--out", str(tmp_path / "out"), *args])))
+
+
+def test_report_only_refuses_a_command_that_contradicts_the_stored_study_and_renders_the_rest_from_it(tmp_path, capsys):
+    from sweeps.__main__ import main
+
+    study = _made_study(tmp_path, "--seeds", "2", "algo.hidden=[16,16]")
+    assert study.user_attrs["settings"]["seeds"] == 2 and study.user_attrs["settings"]["overrides"] == ["algo.hidden=[16,16]"]
+    where = ["--studies", str(tmp_path / "studies"), "--out", str(tmp_path / "out"), "--report-only"]
+    db = f"sqlite:///{tmp_path / 'studies' / 'beta-hopper-smoke.db'}"
+    for args, shown in [(["--budget", "ci", "--study-name", "beta-hopper-smoke", "--storage", db], 'budget "smoke", this command gives "ci" (--budget)'),
+                        (["--budget", "smoke", "--seeds", "3"], "seeds 2, this command gives 3 (--seeds)"),
+                        (["--budget", "smoke", "algo.hidden=[32,32]"], 'overrides ["algo.hidden=[16,16]"], this command gives ["algo.hidden=[32,32]"]'),
+                        (["--budget", "smoke", "--beta-range", "1e-6", "1e-3"],
+                         "log-uniform over [1e-09, 0.01]; first tried: 0 from `algo=multi_td3 algo.n_heads=5`, this command gives "
+                         "`algo.beta`, log-uniform over [1e-06, 0.001]; first tried: 0 from `algo=multi_td3 algo.n_heads=5` (--beta-range)")]:
+        capsys.readouterr()
+        assert main(["beta", *args, *where]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("error: ") and shown in err[0], err
+    assert not (tmp_path / "out" / "sweep_beta.md").exists()
+
+    assert main(["beta", "--budget", "smoke", *where]) == 0  # what the command left to its defaults is the study's
+    report = (tmp_path / "out" / "sweep_beta.md").read_text()
+    assert "2 seed(s) per trial" in report and "- the command's overrides, in every run: `algo.hidden=[16,16]`" in report
+    assert "3 trials requested" in report and "**Budget: `smoke`.**" in report
+
+
+def test_continuing_a_study_with_other_settings_is_refused_naming_the_key_and_both_values(tmp_path, capsys):
+    from sweeps.__main__ import main
+
+    _made_study(tmp_path, "--seeds", "2")
+    capsys.readouterr()
+    assert main(["beta", "--budget", "smoke", "--studies", str(tmp_path / "studies"), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == ("error: --study-name='beta-hopper-smoke': the stored study was made with seeds 2, this command gives 1 (--seeds); "
+                   "give the stored value, or choose another --study-name or --storage"), err
+
+
+def test_stored_run_dirs_resolve_against_the_studies_folder_wherever_the_command_runs(tmp_path):
+    from sweeps.study import SweepSettings, resolve_run_dir
+
+    settings = SweepSettings(sweep="n", budget="smoke", env="hopper", trials=2, seeds=1, storage="sqlite:///x.db",
+                             study_name="n-ant-reduced", studies_dir="reports/reduced/studies")
+    assert resolve_run_dir("n-ant-reduced/runs/n_heads_1/seed0", settings) == Path("reports/reduced/studies/n-ant-reduced/runs/n_heads_1/seed0")
+    # stored by an older version, relative to its first command's working directory (the studies folder has moved since)
+    assert resolve_run_dir("reports/studies/n-ant-reduced/runs/n_heads_1/seed0", settings) == \
+        Path("reports/reduced/studies/n-ant-reduced/runs/n_heads_1/seed0")
+    assert resolve_run_dir(str(tmp_path / "x" / "seed0"), settings) == tmp_path / "x" / "seed0"
+
+
+def test_the_trial_count_defaults_to_the_budget_then_the_grid_then_the_budget_default():
+    from omegaconf import OmegaConf
+
+    from sweeps.__main__ import parse, trial_count
+    from sweeps.spaces import Space
+
+    grid = Space(name="g", title="g", key="algo.tau", base=(), kind="grid", dist={"values": (0.1, 0.2, 0.3)})
+    ranged = Space(name="r", title="r", key="algo.tau", base=(), kind="float", dist={"low": 0.001, "high": 0.1, "log": True})
+    plan = OmegaConf.create({"trials": {"g": 2}, "default_trials": 7})
+    args = parse(["g", "--budget", "smoke"])
+    assert trial_count(args, plan, grid) == 2 and trial_count(args, plan, ranged) == 7
+    assert trial_count(args, OmegaConf.create({"trials": {}}), grid) == 3
+    with pytest.raises(ConfigError, match=r"^--trials: the smoke budget gives no trial count for the r sweep"):
+        trial_count(args, OmegaConf.create({"trials": {}}), ranged)
+
+
+def test_an_unknown_sweep_names_the_value_and_the_sweeps_of_the_folder(tmp_path, capsys):
+    from sweeps.__main__ import main
+    from sweeps.spaces import SPACE_DIR, space_names
+
+    assert space_names() == sorted(p.stem for p in SPACE_DIR.glob("*.yaml")) and {"beta", "n"} <= set(space_names())
+    for name, what in [("gamma", "unknown sweep"), ("nothing/here.yaml", "no such file")]:
+        assert main([name, "--budget", "smoke", "--out", str(tmp_path / "o")]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err == f"error: sweep={name!r}: {what}; known are {', '.join(space_names())}, or the path of a space .yaml file", err
+
+
+@pytest.mark.parametrize("text, message", [
+    ("key: algo.tau\nfloat: {low: 0.1, high: 0.01}\n", "float: low=0.1, high=0.01: allowed is low < high"),
+    ("key: algo.tau\ngrid: [1, 1]\n", "grid: allowed is a list of distinct numbers"),
+    ("key: algo.tau\ngrid: [1]\nfloat: {low: 0.1, high: 1.0}\n", "give exactly one of float, int, grid"),
+    ("key: algo.tau\nint: {low: 1, high: 8, log: true, step: 0.5}\n", "int: low=1, high=8: allowed is whole numbers"),
+    ("key: algo.tau\ngrid: [1, 2]\nrange_option: --tau-range\n", "range_option='--tau-range': allowed is an option name"),
+    ("key: algo.tau\ngrid: [1, 2]\nsamples: 3\n", "unknown field(s) samples"),
+    ("grid: [1, 2]\n", "key: allowed is a config key"),
+])
+def test_a_broken_space_file_is_one_line_naming_the_file_and_the_field(tmp_path, text, message):
+    from sweeps.spaces import get_space
+
+    (tmp_path / "bad.yaml").write_text(text)
+    with pytest.raises(ConfigError) as e:
+        get_space(str(tmp_path / "bad.yaml"))
+    assert str(e.value).startswith(f"{tmp_path / 'bad.yaml'}: ") and message in str(e.value) and "\n" not in str(e.value)
+
+
+def test_no_sweep_name_or_swept_key_is_written_in_the_sweeps_code():
+    """beta and n are two yaml files; the code knows neither (no string constant is a sweep's name, key or parameter)."""
+    import ast
+
+    from sweeps.spaces import get_space, space_names
+
+    names = set()
+    for name in space_names():
+        space = get_space(name)
+        names |= {name, space.key, space.param, space.fixed_attr}
+    for path in sorted((ROOT / "sweeps").glob("*.py")):
+        constants = {n.value for n in ast.walk(ast.parse(path.read_text())) if isinstance(n, ast.Constant) and isinstance(n.value, str)}
+        assert not constants & names, f"{path.name}: {sorted(constants & names)}"

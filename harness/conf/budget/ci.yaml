@@ -26,3 +26,4 @@ sweep:                     # what `python -m sweeps` runs at this budget
   env: hopper
   seeds: 2                   # seeds per Optuna trial; the objective is their mean
   trials: {beta: 4, n: 3}    # Optuna trials per sweep
+  default_trials: 3        # a sweep with no count above: a grid runs all its points, any other this many

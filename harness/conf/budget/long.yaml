@@ -43,3 +43,4 @@ sweep:
   env: halfcheetah
   seeds: 3
   trials: {beta: 8, n: 5}
+  default_trials: 8        # a sweep with no count above: a grid runs all its points, any other this many

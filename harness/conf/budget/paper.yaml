@@ -26,3 +26,4 @@ sweep:                     # what `python -m sweeps` runs at this budget
   env: ant
   seeds: 4                   # seeds per Optuna trial; the objective is their mean
   trials: {beta: 30, n: 5}   # Optuna trials per sweep (n: 5 = the whole grid)
+  default_trials: 30       # a sweep with no count above: a grid runs all its points, any other this many

@@ -27,3 +27,4 @@ sweep:                     # what `python -m sweeps` runs at this budget (Optuna
   env: ant
   seeds: 2                   # seeds per Optuna trial; the objective is their mean
   trials: {beta: 3, n: 3}    # Optuna trials per sweep (n: the grid's first three, N = 1, 2, 5; fig3 has N = 10)
+  default_trials: 3        # a sweep with no count above: a grid runs all its points, any other this many

@@ -25,3 +25,4 @@ sweep:                     # what `python -m sweeps` runs at this budget
   env: hopper
   seeds: 1                   # seeds per Optuna trial; the objective is their mean
   trials: {beta: 3, n: 2}    # Optuna trials per sweep
+  default_trials: 2        # a sweep with no count above: a grid runs all its points, any other this many
