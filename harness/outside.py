@@ -29,9 +29,9 @@ How it differs (details in `conf/algo/sb3_td3.yaml`):
   - fp32 only (`precision=bf16` is refused).
 
 Training resets: SB3's vector env resets itself at every episode end; `SeededResets` replaces the seed of each
-reset with our `episode_seed(seed, episode, stream=0)`, so episode k starts in the same state as episode k of our
-trials with that seed. Evaluation is exactly ours: `harness.train.evaluate` on a fresh env, greedy actions from
-`predict(deterministic=True)`, at step 0, every `eval_every` steps and at the last step. To evaluate at exact
+reset with our `episode_seed(seed, episode, TRAIN_STREAM)`, so episode k starts in the same state as episode k of our
+trials with that seed. Evaluation is exactly ours: `harness.trials.evaluation_row` over `harness.episodes`'s
+episodes, greedy actions from `predict(deterministic=True)`, at step 0, every `eval_every` steps and at the last step. To evaluate at exact
 steps SB3's `learn` is called in chunks that end at every evaluation and `log_every` step
 (`reset_num_timesteps=False`: one uninterrupted SB3 run, the same updates as one `learn(total_steps)` call).
 """
@@ -39,6 +39,7 @@ steps SB3's `learn` is called in chunks that end at every evaluation and `log_ev
 from __future__ import annotations
 
 import math
+import sys
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -51,10 +52,11 @@ import torch
 from algorithms.config import ConfigError
 
 from .envs import make_env
+from .episodes import TRAIN_STREAM, episode_seed
 from .io import atomic_write_text
 from .outside_config import MODEL_FILE, OUTSIDE_ALGOS, SCHEMAS, SB3TD3Config, check_config, typed_config  # noqa: F401 (re-exported)
-from .rundir import CHECKPOINT, EVAL_COLUMNS, EVALUATIONS, METRICS, PROGRESS
-from .train import TrialFailed, TrialStopped, episode_seed, evaluate, metric_columns, progress_bar, resolve_device, write_csv
+from .rundir import CHECKPOINT, PROGRESS, SB3_MODEL
+from .trials import TrialFailed, evaluation_row, progress_bar, record_evaluation, resolve_device, torch_settings
 
 # SB3 logger keys -> our metric names
 LOGGED_METRICS = {"train/critic_loss": "critic_loss", "train/actor_loss": "actor_loss"}
@@ -171,7 +173,7 @@ class SeededResets(gym.Wrapper):
         self.reward_abs_max, self._return = 0.0, 0.0
 
     def reset(self, *, seed=None, options=None):
-        episode_start = episode_seed(self.trial_seed, self.resets, stream=0)
+        episode_start = episode_seed(self.trial_seed, self.resets, TRAIN_STREAM)
         self.resets += 1
         self._return = 0.0
         return self.env.reset(seed=episode_start, options=options)
@@ -187,7 +189,8 @@ class SeededResets(gym.Wrapper):
 
 
 class GreedyPolicy:
-    """What `harness.train.evaluate` needs of an agent: `act(obs, explore=False)`, here SB3's deterministic `predict`."""
+    """What an evaluation episode needs of an agent (`harness.episodes.Policy`): `act(obs, explore=False)`, here SB3's
+    deterministic `predict`."""
 
     def __init__(self, model):
         self.model = model
@@ -204,7 +207,7 @@ def _next_multiple(step: int, every: int) -> int:
 
 
 class SB3Trial:
-    """`harness.train.Trial`'s interface for an outside reference: `run()` trains to `total_steps` with SB3.
+    """A trial (`harness.trials.TrialLike`) of an outside reference: `run()` trains to `total_steps` with SB3.
 
     No resume: SB3 cannot continue a run bit-identically, so an interrupted run restarts from step 0 when it is
     run again (its CSVs are rewritten from the start). `checkpoint.pt` is never written; `checkpoint_path` names
@@ -218,9 +221,11 @@ class SB3Trial:
         self.algo = typed_config(cfg["algo"])
         if cfg.get("precision", "fp32") != "fp32":
             raise ConfigError(f"precision={cfg['precision']!r}: algo={cfg['algo']['name']} runs in fp32 only; allowed is fp32")
+        if cfg.get("logger", "none") != "none":
+            print(f"warning: {run_dir}: logger={cfg['logger']} is not written for algo={cfg['algo']['name']} (an outside library's "
+                  "loop); its CSVs are the record", file=sys.stderr, flush=True)
         self.device = resolve_device(cfg["device"])
-        torch.set_num_threads(int(cfg["threads"]))
-        torch.set_flush_denormal(True)  # see harness.train.FLUSH_DENORMAL_NOTE
+        torch_settings(int(cfg["threads"]))
         self.env = SeededResets(make_env(self.env_id), self.seed)
         self.model = build_model(self.algo, self.env, self.seed, int(cfg["start_steps"]), self.device)
         self.step, self.episode, self.wall = 0, 0, 0.0
@@ -260,15 +265,8 @@ class SB3Trial:
         self.env.close()
 
     def record_evaluation(self, bar) -> None:
-        mean, std = evaluate(GreedyPolicy(self.model), self.env_id, self.seed, int(self.cfg["eval_episodes"]))
-        if not math.isfinite(mean):
-            raise TrialFailed(f"non-finite evaluation return at step {self.step}")
-        self.evaluations.append({"step": self.step, "mean_return": mean, "std_return": std})
-        write_csv(self.run_dir / EVALUATIONS, self.evaluations, list(EVAL_COLUMNS))
-        write_csv(self.run_dir / METRICS, self.metrics, metric_columns(self.metrics) or ["step"])
-        bar.set_postfix(eval=f"{mean:.1f}", refresh=False)
-        if self.on_evaluation is not None and self.on_evaluation(self.step, list(self.evaluations)):
-            raise TrialStopped(f"stopped by the evaluation callback at step {self.step}")
+        self.evaluations.append(evaluation_row(GreedyPolicy(self.model), self.cfg, self.step, success=False))
+        record_evaluation(self.run_dir, self.evaluations, self.metrics, False, self.on_evaluation, bar)
 
     def record_metrics(self, elapsed: float) -> None:
         returns = self.env.episode_returns
@@ -285,6 +283,14 @@ class SB3Trial:
 
     def save_model(self) -> Path:
         """SB3's own file of the finished model (policy and optimisers, no replay buffer), `run_dir/sb3_model.zip`."""
-        path = self.run_dir / MODEL_FILE
+        path = self.run_dir / SB3_MODEL
         self.model.save(path)
         return path
+
+    def save_result(self) -> list[str]:
+        """What the run learned, in SB3's own format (not agent.pt): the record's file beside the CSVs."""
+        self.save_model()
+        return [SB3_MODEL]
+
+    def finished_fields(self) -> dict:
+        return {}  # no success fields: SB3 runs its own loop, which counts no successes

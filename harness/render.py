@@ -26,6 +26,8 @@ import numpy as np
 
 from algorithms.config import ConfigError
 
+from .episodes import play
+
 VIDEO_EXTRA = "pip install -e '.[video]' (imageio, imageio-ffmpeg, Pillow)"
 MUJOCO_HELP = ("install Debian's libegl1 libegl-mesa0 libgl1-mesa-dri and set MUJOCO_GL=egl, "
                "or libosmesa6 and MUJOCO_GL=osmesa")
@@ -263,24 +265,20 @@ class Recording:
 
 
 def record(spec: RenderSpec, env, policy, label: str, seed: int, every: int, max_steps: int | None) -> Recording:
-    """Roll `policy` greedily on `env` (fresh, from `spec.open()`) from `reset(seed=seed)`, rendering as it goes; closes `env`."""
+    """Roll `policy` greedily on `env` (fresh, from `spec.open()`) from `reset(seed=seed)`, as an evaluation episode is
+    played (`harness.episodes.play`), rendering the reset and every `every`-th step (and the last); closes `env`."""
+    rec = Recording(label, [], [], [])
+
+    def draw(t: int, total: float, done: bool) -> None:
+        if t % every == 0 or done:
+            rec.frames.append(spec.frame(env))
+            rec.steps.append(t)
+            rec.returns.append(total)
+
     try:
         with _quiet():
-            obs, _ = env.reset(seed=seed)
-        rec = Recording(label, [spec.frame(env)], [0], [0.0])
-        total, t = 0.0, 0
-        while True:
-            obs, reward, terminated, truncated, _ = env.step(policy.act(obs, explore=False))
-            total += float(reward)
-            t += 1
-            done = terminated or truncated or (max_steps is not None and t >= max_steps)
-            if t % every == 0 or done:
-                rec.frames.append(spec.frame(env))
-                rec.steps.append(t)
-                rec.returns.append(total)
-            if done:
-                break
-        rec.episode_return, rec.length = total, t
+            episode = play(env, policy, seed, max_steps, on_step=draw)
+        rec.episode_return, rec.length = episode.ret, episode.steps
         return rec
     finally:
         close_env(env)

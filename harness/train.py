@@ -1,162 +1,81 @@
-"""One trial: a pure function of (config, seed) that leaves a self-describing run directory.
+"""One trial: a pure function of (config, seed) that leaves a self-describing run directory (its files: `harness.rundir`).
 
-Run directory (the unit of truth for every report):
-  config.yaml        fully resolved config
-  evaluations.csv    step,mean_return,std_return (first row at step 0, one row per evaluation); for an env whose config
-                     says `env.success: terminated` (MountainCarContinuous), also success_rate: the fraction of the
-                     evaluation's episodes that terminated (reached the goal) before the time limit
-  metrics.csv        training losses, Q means, penalty, head, episode returns (every `log_every` steps)
-  meta.json          status, git commit, package versions, machine, device, pid and host, wall time (error if failed);
-                     attempts (each process that trained the run: commit, start, end, status, from_step, to_step); for a
-                     success env, first_success_step (the step at which the first training episode reached the goal;
-                     null if none did: censored at total_steps) and train_successes (training episodes that did); once
-                     finished, the manifest: the sha256 of every file above that the run wrote (`harness.rundir`)
-  visits.npz         where the training data lies: a 2D histogram of the replay buffer's observations over their
-                     first two dimensions, on fixed bins over the observation space's bounds (envs whose first two
-                     dimensions are bounded, e.g. MountainCar's position and velocity), at each checkpoint and at the end
-  tb/                with `logger=tensorboard`: the same scalars as TensorBoard events (harness/tblog.py)
-  checkpoint.pt      agent + optimisers + replay buffer + every generator, at episode boundaries, with its
-                     format and the run's config and seed (a checkpoint of another run is refused)
-  agent.pt           once finished: the networks and what rebuilds the agent (`harness.agent_file`)
-  progress           the latest step (every `log_every` steps), for progress bars of other processes
+A trial writes config.yaml; evaluations.csv (step, mean_return, std_return from step 0, one row per evaluation; for an
+env whose config says `env.success: terminated`, also success_rate: the fraction of the evaluation's episodes that
+reached the goal before the time limit); metrics.csv (losses, Q means, penalty, head, episode returns, every
+`log_every` steps); meta.json (status, commit, versions, machine, pid and host, attempts, wall time, the error if any;
+for a success env first_success_step, null if no training episode reached the goal, and train_successes; once
+finished the manifest and the seal); visits.npz (`harness.visits`); tb/ with `logger=tensorboard`; checkpoint.pt at
+episode boundaries (agent, optimisers, replay buffer, generators, and the run it belongs to); agent.pt once finished
+(`harness.agent_file`); progress (the latest step, for other processes' progress bars).
 
-File names, the run's identity and the checks of its files live in `harness.rundir`. Ctrl-C, SIGTERM and a full disk leave
-meta.json `interrupted` and the run resumable; a resume checks the checkpoint's CRCs before it loads it.
+The folder is claimed first (`harness.run_claim`: checked, locked, cleared of a killed writer's temporaries). Ctrl-C,
+SIGTERM and a full disk leave meta.json `interrupted` and the run resumable; a resume reads the checkpoint as
+`harness.agent_file.read_checkpoint` checks it (CRCs, format, the run it belongs to).
 
-Determinism across interruption: a checkpoint is taken only at an episode boundary, and the training
-env is rebuilt right after every checkpoint, in an uninterrupted run as in a resumed one; every episode
-is reset with a seed derived from (seed, episode index), so the env never carries hidden state across a
-checkpoint. Each evaluation builds a fresh env and replays the same seeded episodes (Fujimoto's seed+100
-convention, generalised), so evaluations are comparable along the curve.
+Determinism across interruption: a checkpoint is taken only at an episode boundary, and the training env is rebuilt
+right after every checkpoint, in an uninterrupted run as in a resumed one; every episode is reset with a seed derived
+from (seed, episode index), so the env never carries hidden state across a checkpoint. Each evaluation replays the same
+seeded episodes on a fresh env (`harness.episodes`), so evaluations are comparable along the curve.
 """
 
 from __future__ import annotations
 
 import contextlib
-import csv
 import errno
-import fcntl
-import io
 import math
 import os
-import signal
 import sys
-import threading
 import time
 from collections.abc import Mapping
 from datetime import datetime, timezone
 from pathlib import Path
 
-import numpy as np
-import torch
 import yaml
 from omegaconf import DictConfig, OmegaConf
 
 import algorithms
 
 from . import provenance, rundir
-from .agent_file import CHECKPOINT_FORMAT, atomic_torch_save, load_weights_only, save_agent, tensors_for_weights_only
+from .agent_file import CHECKPOINT_FORMAT, atomic_torch_save, read_checkpoint, save_agent, tensors_for_weights_only
 from .config import ConfigError, validate
 from .envs import make_env
-from .io import atomic_write, atomic_write_json, atomic_write_text, json_text
-from .rundir import AGENT, CHECKPOINT, CONFIG, DIVERGENCE_FACTOR, EVAL_COLUMNS, EVALUATIONS, LOCK, META, METRICS, PROGRESS, VISITS, comparable_config
+from .episodes import TRAIN_STREAM, episode_seed, evaluate, evaluate_episodes
+from .io import atomic_write_json, atomic_write_text, json_text
+from .outside import SB3Trial
+from .outside_config import OUTSIDE_ALGOS
+from .run_claim import check_run_dir, held_run, remove_leftover_temporaries, run_lock
+from .rundir import AGENT, CHECKPOINT, CONFIG, DIVERGENCE_FACTOR, EVAL_COLUMNS, EVALUATIONS, META, METRICS, PROGRESS, VISITS, comparable_config
+from .trials import (
+    SUCCESS_COLUMN,
+    Terminated,
+    TrialFailed,
+    TrialStopped,
+    evaluation_row,
+    progress_bar,
+    record_evaluation,
+    resolve_device,
+    sigterm_interrupts,
+    torch_settings,
+    write_metrics,
+)
+from .visits import visit_bounds, visit_histogram, write_visits
 
-SUCCESS_COLUMN = "success_rate"  # evaluations.csv, only for envs whose config says env.success: terminated
+__all__ = [  # the trial, and names callers import from here that live in harness.episodes, .trials, .visits and .rundir
+    "LOGGERS", "NO_ROOM", "SUCCESS_RULES", "TRIALS", "Trial", "default_run_dir", "run_trial", "success_rule",
+    "EVAL_COLUMNS", "SUCCESS_COLUMN", "Terminated", "TrialFailed", "TrialStopped", "episode_seed", "evaluate", "evaluate_episodes",
+    "resolve_device", "sigterm_interrupts", "visit_histogram",
+]
+
 SUCCESS_RULES = ("terminated",)  # env.success: an episode succeeds if it terminates (reaches the goal) before truncation
 LOGGERS = ("none", "tensorboard")
-VISIT_BINS = 50  # per axis of visits.npz
-
-FLUSH_DENORMAL_NOTE = (
-    "Every trial flushes denormal floats to zero (torch.set_flush_denormal). Adam's second moments and small "
-    "gradients underflow into denormals as training goes on, and x86 CPUs compute those up to 10x slower: "
-    "a DDPG update on Ant went from 7 ms to 67 ms by step 8,000 without it. Values below 1.2e-38 become 0.")
-
-
-class TrialFailed(RuntimeError):
-    """Training diverged (a non-finite loss or return)."""
-
-
-class TrialStopped(Exception):
-    """The `on_evaluation` callback asked to stop (an Optuna pruner, say); the run dir says `stopped`."""
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM while a trial trains: handled as Ctrl-C is (the run dir says `interrupted` and resumes from its checkpoint)."""
-
-
-DISK_FULL = (errno.ENOSPC, errno.EDQUOT)
-
-
-@contextlib.contextmanager
-def sigterm_interrupts():
-    """While inside: SIGTERM raises `Terminated` where the main thread is, so the trial records itself `interrupted` as on
-    Ctrl-C instead of dying with `running` in its meta.json. A second SIGTERM while that is recorded is ignored. Off the main
-    thread (where Python cannot take signals) it does nothing. The previous handler comes back on the way out."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def handler(signum, frame):
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        raise Terminated(f"terminated by {signal.Signals(signum).name}")
-
-    previous = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
-def episode_seed(seed: int, episode: int, stream: int) -> int:
-    """Seed of one env reset: stream 0 trains, stream 1 evaluates."""
-    return int(np.random.SeedSequence([seed, stream, episode]).generate_state(1)[0])
-
-
-def resolve_device(device: str) -> str:
-    """`auto` -> cuda if there is a GPU, else cpu; a CUDA device that is not here (no GPU, or an index past the last) is refused."""
-    if device == "auto":
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    if device.startswith("cuda"):
-        if not torch.cuda.is_available():
-            raise ConfigError(f"device={device!r}: no CUDA device is available here; use device=cpu")
-        try:
-            index = torch.device(device).index
-        except (RuntimeError, ValueError):
-            raise ConfigError(f"device={device!r}: not a device name; allowed is cpu, cuda, cuda:<index> or auto") from None
-        count = torch.cuda.device_count()
-        if index is not None and index >= count:  # worded as harness.config's check of a composed config
-            raise ConfigError(f"device={device!r}: this machine has {count} CUDA device(s); allowed are cpu, cuda, "
-                              + ", ".join(f"cuda:{i}" for i in range(count)))
-    return device
+NO_ROOM = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)  # a full disk, a full quota, the file-size limit: resumable once freed
+TRIALS = dict.fromkeys(OUTSIDE_ALGOS, SB3Trial)  # algo name -> its trial, where it is not ours (`Trial`)
 
 
 def default_run_dir(cfg: Mapping) -> Path:
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
     return Path("runs") / f"{cfg['env']['name']}__{cfg['algo']['name']}__{cfg['seed']}__{stamp}"
-
-
-def evaluate_episodes(agent: algorithms.Agent, env_id: str, seed: int, episodes: int) -> tuple[list[float], list[bool]]:
-    """The greedy policy's return and whether it terminated (rather than hit the time limit), for each of `episodes`
-    seeded episodes on a fresh env. An episode whose last step both terminates and truncates counts as terminated."""
-    env = make_env(env_id)
-    returns, terminations = [], []
-    for ep in range(episodes):
-        obs, _ = env.reset(seed=episode_seed(seed, ep, stream=1))
-        total, done, terminated = 0.0, False, False
-        while not done:
-            obs, reward, terminated, truncated, _ = env.step(agent.act(obs, explore=False))
-            total += float(reward)
-            done = terminated or truncated
-        returns.append(total)
-        terminations.append(bool(terminated))
-    env.close()
-    return returns, terminations
-
-
-def evaluate(agent: algorithms.Agent, env_id: str, seed: int, episodes: int) -> tuple[float, float]:
-    """Mean and std of the greedy policy's return over `episodes` seeded episodes on a fresh env."""
-    returns, _ = evaluate_episodes(agent, env_id, seed, episodes)
-    return float(np.mean(returns)), float(np.std(returns))
 
 
 def success_rule(cfg: Mapping) -> str | None:
@@ -168,42 +87,6 @@ def success_rule(cfg: Mapping) -> str | None:
     return rule
 
 
-def visit_bounds(observation_space) -> tuple[np.ndarray, np.ndarray] | None:
-    """(low, high) of the first two observation dimensions, None unless both are finite (no fixed bins otherwise)."""
-    low, high = np.asarray(observation_space.low, np.float64), np.asarray(observation_space.high, np.float64)
-    if low.shape[0] < 2 or not (np.all(np.isfinite(low[:2])) and np.all(np.isfinite(high[:2]))):
-        return None
-    return low[:2], high[:2]
-
-
-def visit_histogram(obs: np.ndarray, low: np.ndarray, high: np.ndarray, bins: int = VISIT_BINS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(counts [bins, bins], edges of dim 0, edges of dim 1) of `obs[:, :2]` on fixed bins over [low, high] (values
-    outside the bounds fall in the edge bins)."""
-    x_edges, y_edges = np.linspace(low[0], high[0], bins + 1), np.linspace(low[1], high[1], bins + 1)
-    pts = np.clip(np.asarray(obs, np.float64)[:, :2], low, high)
-    counts, _, _ = np.histogram2d(pts[:, 0], pts[:, 1], bins=[x_edges, y_edges])
-    return counts.astype(np.int64), x_edges, y_edges
-
-
-def csv_text(rows: list[dict], columns: list[str]) -> str:
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n", extrasaction="ignore")
-    writer.writeheader()
-    writer.writerows(rows)
-    return buf.getvalue()
-
-
-def write_csv(path: Path, rows: list[dict], columns: list[str]) -> None:
-    atomic_write_text(path, csv_text(rows, columns))
-
-
-def metric_columns(rows: list[dict]) -> list[str]:
-    cols: dict[str, None] = {}
-    for row in rows:
-        cols.update(dict.fromkeys(row))
-    return list(cols)
-
-
 class Trial:
     """The env loop of one run; `run()` trains to `total_steps`, resuming from a checkpoint if one exists."""
 
@@ -212,12 +95,12 @@ class Trial:
         self.on_evaluation = on_evaluation  # (step, evaluations so far) -> True to stop
         self.env_id, self.seed = cfg["env"]["id"], int(cfg["seed"])
         self.device = resolve_device(cfg["device"])
-        torch.set_num_threads(int(cfg["threads"]))
-        torch.set_flush_denormal(True)  # see FLUSH_DENORMAL_NOTE
+        torch_settings(int(cfg["threads"]))
         self.env = make_env(self.env_id)
         self.agent = algorithms.make(cfg["algo"]["name"], self.env.observation_space, self.env.action_space,
                                      cfg["algo"], self.seed, self.device, cfg["precision"])
         self.step, self.episode, self.wall = 0, 0, 0.0
+        self.start_step: int | None = None  # where this process began (meta.json's attempts), once `run` has resumed
         self.evaluations: list[dict] = []
         self.metrics: list[dict] = []
         self.episode_returns: list[float] = []
@@ -256,20 +139,12 @@ class Trial:
 
     def load_checkpoint(self) -> None:
         path = self.checkpoint_path
-        way_out = f"delete it to restart this run from step 0 (rm {path})"
-        rundir.verify_checkpoint(path)  # torch.load checks no CRC: bytes changed on disk would resume into other results
-        state = load_weights_only(path, "checkpoint", way_out, self.device)
-        if state.get("format") != CHECKPOINT_FORMAT:
-            raise ConfigError(f"{path}: checkpoint format {state.get('format')!r}, this harness resumes format {CHECKPOINT_FORMAT}; {way_out}")
-        mine, theirs = self.identity(), state.get("identity") or {}
-        if theirs != mine:
-            diff = sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
-            shown = ", ".join(f"{k}={theirs.get(k)!r} (this run: {mine.get(k)!r})" for k in diff if k != "algo")
-            raise ConfigError(f"{path}: a checkpoint of another run ({shown or 'other algo settings'}); {way_out}")
+        state = read_checkpoint(path, self.identity(), self.device)  # CRCs first: torch.load checks none
         try:
             self.agent.load_state_dict(state["agent"])
         except (KeyError, RuntimeError, ValueError, TypeError) as e:
-            raise ConfigError(f"{path}: does not fit this agent ({type(e).__name__}: {str(e).splitlines()[0][:100]}); {way_out}") from None
+            raise ConfigError(f"{path}: does not fit this agent ({type(e).__name__}: {str(e).splitlines()[0][:100]}); "
+                              f"delete it to restart this run from step 0 (rm {path})") from None
         self.step, self.episode, self.wall = state["step"], state["episode"], state["wall"]
         self.evaluations, self.metrics = state["evaluations"], state["metrics"]
         self.episode_returns = state["episode_returns"]
@@ -278,20 +153,12 @@ class Trial:
         self.last_checkpoint = self.step
 
     def save_visits(self) -> None:
-        """`visits.npz`: the replay buffer's observations, first two dimensions, on fixed bins (see the module docstring)."""
+        """`visits.npz`: the replay buffer's observations, first two dimensions, on fixed bins (`harness.visits`)."""
         if self.visit_bounds is None:
             return
         buffer = self.agent.buffer
         obs = buffer._arrays["obs"][: buffer.size]  # a read of the buffer's storage, no copy of the whole buffer
-        counts, x_edges, y_edges = visit_histogram(obs, *self.visit_bounds)
-        arrays = {"counts": counts, "x_edges": x_edges, "y_edges": y_edges, "dims": np.array([0, 1]), "step": np.array(self.step),
-                  "transitions": np.array(buffer.size), "capacity": np.array(buffer.capacity)}
-
-        def write(tmp: Path) -> None:
-            with open(tmp, "wb") as f:  # a file object: np.savez would append .npz to the temporary's name
-                np.savez_compressed(f, **arrays)
-
-        atomic_write(self.run_dir / VISITS, write)
+        write_visits(self.run_dir / VISITS, obs, self.visit_bounds, self.step, buffer.capacity)
 
     def open_logger(self) -> None:
         """logger=tensorboard: a writer that purges what an interrupted process wrote at or after this step, then the rows at
@@ -315,7 +182,7 @@ class Trial:
         ckpt_every, log_every = int(cfg["checkpoint_every"]), int(cfg["log_every"])
         if self.checkpoint_path.exists():
             self.load_checkpoint()
-        self.start_step = self.step  # where this process began: meta.json's attempts
+        self.start_step = self.step
         self.open_logger()
         try:
             self._loop(total, start_steps, eval_every, ckpt_every, log_every)
@@ -329,61 +196,66 @@ class Trial:
         bar = progress_bar(total, self.step, f"{cfg['algo']['name']} {cfg['env']['name']} s{self.seed}", self.progress)
         t0, obs, ep_return, last_metrics = time.perf_counter() - self.wall, None, 0.0, {}
         while True:
-            due = self.step % eval_every == 0 or self.step == total
-            if due and (not self.evaluations or self.evaluations[-1]["step"] != self.step):
+            if self._evaluation_due(total, eval_every):
                 self.record_evaluation(bar)
             if self.step >= total:
                 break
             if obs is None:  # episode start
-                obs, _ = self.env.reset(seed=episode_seed(self.seed, self.episode, stream=0))
+                obs, _ = self.env.reset(seed=episode_seed(self.seed, self.episode, TRAIN_STREAM))
                 self.agent.begin_episode()
                 ep_return = 0.0
-            action = self.agent.random_action() if self.step < start_steps else self.agent.act(obs, explore=True)
-            next_obs, reward, terminated, truncated, _ = self.env.step(action)
-            self.agent.store(obs, action, float(reward), next_obs, bool(terminated))
-            self.step += 1
-            ep_return += float(reward)
-            self.reward_abs_max = max(self.reward_abs_max, abs(float(reward)))
-            if self.step > start_steps:
-                last_metrics.update(self.agent.update())
+            next_obs, reward, terminated, truncated = self._act_and_learn(obs, start_steps, last_metrics)
+            ep_return += reward
             if self.step % log_every == 0:
                 self.record_metrics(last_metrics, time.perf_counter() - t0)
                 atomic_write_text(self.run_dir / PROGRESS, f"{self.step}\n")  # read by the runner's progress bar
-            if terminated or truncated:
-                obs = None
-                self.episode += 1
-                self.episode_returns.append(ep_return)
-                if self.success and terminated:
-                    self.train_successes += 1
-                    if self.first_success_step is None:
-                        self.first_success_step = self.step
-                if ckpt_every and self.step - self.last_checkpoint >= ckpt_every and self.step < total:
+            obs = None if terminated or truncated else next_obs
+            if obs is None:
+                self._end_episode(ep_return, terminated)
+                if self._checkpoint_due(total, ckpt_every):
                     self.wall = time.perf_counter() - t0
                     self.save_checkpoint()
-            else:
-                obs = next_obs
             bar.update(1)
         self.wall = time.perf_counter() - t0
         bar.close()
         self.env.close()
         self.save_visits()
 
+    def _evaluation_due(self, total: int, eval_every: int) -> bool:
+        """At step 0, every `eval_every` steps and at the last step; once per step (a resume has its evaluation already)."""
+        due = self.step % eval_every == 0 or self.step == total
+        return due and not (self.evaluations and self.evaluations[-1]["step"] == self.step)
+
+    def _checkpoint_due(self, total: int, ckpt_every: int) -> bool:
+        """At an episode's end, `ckpt_every` steps after the last checkpoint (0: never), but not at the end (the run is done)."""
+        return bool(ckpt_every) and self.step - self.last_checkpoint >= ckpt_every and self.step < total
+
+    def _act_and_learn(self, obs, start_steps: int, last_metrics: dict) -> tuple:
+        """One env step (uniform random actions during the warm-up, then the agent's exploring ones), stored; then one
+        update once past the warm-up. Returns (next obs, reward, terminated, truncated)."""
+        action = self.agent.random_action() if self.step < start_steps else self.agent.act(obs, explore=True)
+        next_obs, reward, terminated, truncated, _ = self.env.step(action)
+        self.agent.store(obs, action, float(reward), next_obs, bool(terminated))
+        self.step += 1
+        self.reward_abs_max = max(self.reward_abs_max, abs(float(reward)))
+        if self.step > start_steps:
+            last_metrics.update(self.agent.update())
+        return next_obs, float(reward), terminated, truncated
+
+    def _end_episode(self, ep_return: float, terminated: bool) -> None:
+        self.episode += 1
+        self.episode_returns.append(ep_return)
+        if self.success and terminated:
+            self.train_successes += 1
+            if self.first_success_step is None:
+                self.first_success_step = self.step
+
     def record_evaluation(self, bar) -> None:
-        returns, terminations = evaluate_episodes(self.agent, self.env_id, self.seed, int(self.cfg["eval_episodes"]))
-        mean, std = float(np.mean(returns)), float(np.std(returns))  # exactly `evaluate`'s
-        if not math.isfinite(mean):
-            raise TrialFailed(f"non-finite evaluation return at step {self.step}")
-        row = {"step": self.step, "mean_return": mean, "std_return": std}
-        if self.success:
-            row[SUCCESS_COLUMN] = float(np.mean(terminations))
+        row = evaluation_row(self.agent, self.cfg, self.step, self.success)
         self.evaluations.append(row)
-        write_csv(self.run_dir / EVALUATIONS, self.evaluations, [*EVAL_COLUMNS, *([SUCCESS_COLUMN] if self.success else [])])
         if self.tb is not None:
             self.tb.evaluation(row)
-        write_csv(self.run_dir / METRICS, self.metrics, metric_columns(self.metrics) or ["step"])
-        bar.set_postfix(eval=f"{mean:.1f}", refresh=False)
-        if self.on_evaluation is not None and self.on_evaluation(self.step, list(self.evaluations)):
-            raise TrialStopped(f"stopped by the evaluation callback at step {self.step}")
+        record_evaluation(self.run_dir, self.evaluations, self.metrics, self.success, self.on_evaluation, bar)
 
     def record_metrics(self, last: dict, elapsed: float) -> None:
         row = {"step": self.step, "episodes": self.episode, "time_s": round(elapsed, 3),
@@ -402,12 +274,18 @@ class Trial:
             print(f"warning: {self.run_dir}: diverged at step {self.step}: |q_mean| = {abs(row['q_mean']):.3g} > {bound:.3g} "
                   f"= {DIVERGENCE_FACTOR:g} x max|reward| / (1 - gamma); training goes on, the run is flagged", file=sys.stderr, flush=True)
 
+    # --- the result -------------------------------------------------------------------------------
+    def save_result(self) -> list[str]:
+        """agent.pt (and visits.npz, already written at the end of the loop): the record's files beside the CSVs."""
+        save_agent(self.run_dir / AGENT, self.agent, self.cfg, self.env.observation_space, self.env.action_space)
+        return [AGENT, *([VISITS] if self.visit_bounds is not None else [])]
 
-def progress_bar(total: int, initial: int, desc: str, enabled: bool):
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, initial=initial, desc=desc, unit="step", disable=not enabled, dynamic_ncols=True,
-                smoothing=0.05, mininterval=0.5)
+    def finished_fields(self) -> dict:
+        """A success env's first success (null: no training episode reached the goal, censored at total_steps)."""
+        if not self.success:
+            return {}
+        return {"first_success_step": self.first_success_step, "train_successes": self.train_successes,
+                "success_rule": success_rule(self.cfg)}
 
 
 def run_trial(cfg: DictConfig | Mapping, progress: bool | None = None, on_evaluation=None) -> Path:
@@ -428,108 +306,30 @@ def run_trial(cfg: DictConfig | Mapping, progress: bool | None = None, on_evalua
     success_rule(cfg)
     _check_logger(cfg.get("logger", "none"))
     check_run_dir(run_dir)
-    try:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        lock = open(run_dir / LOCK, "a+")
-    except OSError as e:
-        raise ConfigError(f"run_dir={str(run_dir)!r}: cannot write there ({e.strerror}); choose another run_dir") from None
-    with lock, sigterm_interrupts():  # one writer per run directory: a rerun waits for an orphaned worker
-        _acquire(lock, run_dir)
+    held_run(cfg, run_dir)  # before the lock: a refused folder is left as it was
+    with sigterm_interrupts(), run_lock(run_dir):  # one writer per run directory: a rerun waits for an orphaned worker
         try:
             return _run_trial_locked(cfg, run_dir, progress, on_evaluation)
         except OSError as e:
-            if e.errno not in DISK_FULL:
+            if e.errno not in NO_ROOM:
                 raise
             where = f" writing {e.filename}" if e.filename else ""
-            raise ConfigError(f"run_dir={str(run_dir)!r}: {os.strerror(e.errno).lower()}{where}; free some space and rerun the same "
+            room = "raise the file-size limit (ulimit -f)" if e.errno == errno.EFBIG else "free some space"
+            raise ConfigError(f"run_dir={str(run_dir)!r}: {os.strerror(e.errno).lower()}{where}; {room} and rerun the same "
                               "command: the run resumes from its last checkpoint") from None
 
 
-RUN_MARKERS = (CONFIG, META, CHECKPOINT, LOCK)  # a folder holding one of these is a run directory (perhaps one cut short)
-
-
-def check_run_dir(run_dir: Path) -> None:
-    """Refuse, before anything is created, a run_dir that cannot be one: a file, a symlink to nothing (on the way to it), or a
-    folder with files that no run wrote (training there would mix a run's files into someone else's)."""
-    run_dir = Path(run_dir)
-    for p in (run_dir, *run_dir.parents):
-        if p.is_symlink() and not p.exists():
-            raise ConfigError(f"run_dir={str(run_dir)!r}: {p} is a dangling symlink (to {os.readlink(p)!r}); remove it or point it at a "
-                              "folder")
-    if run_dir.exists() and not run_dir.is_dir():
-        raise ConfigError(f"run_dir={str(run_dir)!r}: is a file, not a folder; choose another run_dir")
-    if not run_dir.is_dir():
-        return
-    try:
-        entries = sorted(p.name for p in run_dir.iterdir())
-    except OSError as e:
-        raise ConfigError(f"run_dir={str(run_dir)!r}: cannot read there ({e.strerror}); choose another run_dir") from None
-    if entries and not any(name in entries for name in RUN_MARKERS):
-        shown = ", ".join(entries[:3]) + (f" and {len(entries) - 3} more" if len(entries) > 3 else "")
-        raise ConfigError(f"run_dir={str(run_dir)!r}: holds files that are not a run's ({shown}); a run_dir is a new or empty folder "
-                          "or one a run wrote; choose another run_dir")
-
-
-def _acquire(lock, run_dir: Path) -> None:
-    """The run dir's lock; says once, naming the holder's pid, when it has to wait for it."""
-    try:
-        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        lock.seek(0)
-        holder = lock.read().strip() or "unknown"
-        print(f"waiting for {run_dir}: pid {holder} is training it (its lock is freed when it ends)", file=sys.stderr, flush=True)
-        fcntl.flock(lock, fcntl.LOCK_EX)
-    lock.seek(0)
-    lock.truncate()
-    lock.write(f"{os.getpid()}\n")
-    lock.flush()
-
-
 def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None, on_evaluation) -> Path:
-    config_text = yaml.safe_dump(cfg, sort_keys=False)
-    existing = run_dir / CONFIG
-    old = rundir.read_config(run_dir)
-    if old is not None:
-        if comparable_config(old) != comparable_config(cfg):
-            raise ConfigError(f"run_dir={str(run_dir)!r}: holds a run with a different config; choose another run_dir or delete it")
-        meta = rundir.read_meta(run_dir)
-        if meta and meta.get("status") == "finished":
-            problem = rundir.finished_files_problem(run_dir, int(cfg["total_steps"])) or next(iter(rundir.verify_manifest(run_dir, meta)), None)
-            if problem is None:
-                return run_dir
-            print(f"warning: {run_dir} says finished but {problem}: training it again from step 0", file=sys.stderr, flush=True)
-    earlier = rundir.earlier_attempts(rundir.read_meta(run_dir) if old is not None else None, run_dir)
-    atomic_write_text(existing, config_text)
-    device = resolve_device(cfg["device"])
-    commit, started = provenance.git_commit(), _now()
-    attempt = {"commit": commit, "started": started, "from_step": None}  # completed when this process ends (see _end_attempt)
-    meta = {"status": "running", "seed": cfg["seed"], "algo": cfg["algo"]["name"], "env": cfg["env"]["id"],
-            "commit": commit, "versions": provenance.versions(), "machine": provenance.machine(device),
-            "threads": cfg["threads"], "flush_denormal": True, "started": started,
-            "pid": os.getpid(), "host": rundir.host_name(), "attempts": [*earlier, attempt]}
-    atomic_write_json(run_dir / META, meta)
+    remove_leftover_temporaries(run_dir)
+    old, meta = held_run(cfg, run_dir)
+    if old is not None and _finished_and_whole(cfg, run_dir, meta):
+        return run_dir
+    meta = _start(cfg, run_dir, rundir.earlier_attempts(meta, run_dir))
     trial = None
     try:
-        from .outside import OUTSIDE_ALGOS, SB3Trial  # lazy: outside imports this module
-
-        trial_class = SB3Trial if cfg["algo"]["name"] in OUTSIDE_ALGOS else Trial
-        if trial_class is SB3Trial and cfg.get("logger", "none") != "none":
-            print(f"warning: {run_dir}: logger={cfg['logger']} is not written for algo={cfg['algo']['name']} (an outside library's "
-                  "loop); its CSVs are the record", file=sys.stderr, flush=True)
-        trial = trial_class(cfg, run_dir, cfg["progress"] if progress is None else progress, on_evaluation)
+        trial = TRIALS.get(cfg["algo"]["name"], Trial)(cfg, run_dir, cfg["progress"] if progress is None else progress, on_evaluation)
         trial.run()
-        write_csv(run_dir / METRICS, trial.metrics, metric_columns(trial.metrics) or ["step"])
-        if isinstance(trial, Trial):
-            save_agent(run_dir / AGENT, trial.agent, cfg, trial.env.observation_space, trial.env.action_space)
-        else:
-            trial.save_model()  # an outside library's agent: its own file format (sb3_model.zip), not agent.pt
-        finished = {"status": "finished", "wall_time_s": round(trial.wall, 3), "steps": trial.step, "episodes": trial.episode,
-                    "diverged": trial.diverged, "finished": _now()}
-        _end_attempt(meta["attempts"], trial, "finished", finished["finished"])
-        if getattr(trial, "success", False):  # null first_success_step: no training episode reached the goal (censored at steps)
-            finished.update(first_success_step=trial.first_success_step, train_successes=trial.train_successes, success_rule=success_rule(cfg))
-        finished["manifest"] = rundir.manifest_of(run_dir, _written_files(trial))  # what a reader checks the run against
-        atomic_write_json(run_dir / META, {**meta, **finished})
+        _finish(trial, run_dir, meta)
     except BaseException as e:
         meta.update(status=_failure_status(e), error=f"{type(e).__name__}: {e}", failed_at_step=trial.step if trial else 0)
         _end_attempt(meta["attempts"], trial, meta["status"], _now())
@@ -539,6 +339,43 @@ def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None, on_evalua
     return run_dir
 
 
+def _finished_and_whole(cfg: dict, run_dir: Path, meta: dict | None) -> bool:
+    """Whether the run is finished with its files whole and as it wrote them (then it is left as it is); a run that says
+    finished but is not is said so, naming every file that is not, and trained again from step 0."""
+    if not meta or meta.get("status") != "finished":
+        return False
+    problems = rundir.verify_manifest(run_dir, meta) or [rundir.finished_files_problem(run_dir, int(cfg["total_steps"]))]
+    if problems == [None]:
+        return True
+    print(f"warning: {run_dir} says finished but {'; '.join(problems)}: training it again from step 0", file=sys.stderr, flush=True)
+    return False
+
+
+def _start(cfg: dict, run_dir: Path, earlier: list[dict]) -> dict:
+    """Write config.yaml and meta.json `running` (this process's attempt after the `earlier` ones); returns the meta."""
+    atomic_write_text(run_dir / CONFIG, yaml.safe_dump(cfg, sort_keys=False))
+    device = resolve_device(cfg["device"])
+    commit, started = provenance.git_commit(), _now()
+    attempt = {"commit": commit, "started": started, "from_step": None}  # completed when this process ends (see _end_attempt)
+    meta = {"status": "running", "seed": cfg["seed"], "algo": cfg["algo"]["name"], "env": cfg["env"]["id"],
+            "commit": commit, "versions": provenance.versions(), "machine": provenance.machine(device),
+            "threads": cfg["threads"], "flush_denormal": True, "started": started,
+            "pid": os.getpid(), "host": rundir.host_name(), "attempts": [*earlier, attempt]}
+    atomic_write_json(run_dir / META, meta)
+    return meta
+
+
+def _finish(trial, run_dir: Path, meta: dict) -> None:
+    """The finished record: metrics.csv, what the run learned, and meta.json with its manifest, sealed."""
+    write_metrics(run_dir, trial.metrics)
+    own = trial.save_result()
+    finished = {"status": "finished", "wall_time_s": round(trial.wall, 3), "steps": trial.step, "episodes": trial.episode,
+                "diverged": trial.diverged, "finished": _now(), **trial.finished_fields()}
+    _end_attempt(meta["attempts"], trial, "finished", finished["finished"])
+    finished["manifest"] = rundir.manifest_of(run_dir, [CONFIG, EVALUATIONS, METRICS, *own])  # what a reader checks the run against
+    atomic_write_json(run_dir / META, rundir.sealed({**meta, **finished}))
+
+
 def _now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
@@ -546,21 +383,14 @@ def _now() -> str:
 def _end_attempt(attempts: list[dict], trial, status: str, ended: str) -> None:
     """Complete this process's entry of meta.json's `attempts`: how it ended, the step it began at and the step it reached.
     A process killed without a word (SIGKILL) leaves its entry without them: unknown, and reported so."""
-    attempts[-1].update(ended=ended, status=status, from_step=getattr(trial, "start_step", None), to_step=trial.step if trial is not None else None)
-
-
-def _written_files(trial) -> list[str]:
-    """The files of the record a finished trial wrote (not a stranger's file that happens to lie in its folder)."""
-    from .outside import MODEL_FILE
-
-    own = [AGENT, *([VISITS] if trial.visit_bounds is not None else [])] if isinstance(trial, Trial) else [MODEL_FILE]
-    return [CONFIG, EVALUATIONS, METRICS, *own]
+    attempts[-1].update(ended=ended, status=status, from_step=trial.start_step if trial is not None else None,
+                        to_step=trial.step if trial is not None else None)
 
 
 def _failure_status(e: BaseException) -> str:
-    """meta.json's status for a run that ended by `e`: Ctrl-C, SIGTERM and a full disk leave it resumable (`interrupted`), a
-    callback's stop is `stopped`, anything else `failed`."""
-    if isinstance(e, KeyboardInterrupt) or (isinstance(e, OSError) and e.errno in DISK_FULL):
+    """meta.json's status for a run that ended by `e`: Ctrl-C, SIGTERM and no room to write (NO_ROOM) leave it resumable
+    (`interrupted`), a callback's stop is `stopped`, anything else `failed`."""
+    if isinstance(e, KeyboardInterrupt) or (isinstance(e, OSError) and e.errno in NO_ROOM):
         return "interrupted"
     return "stopped" if isinstance(e, TrialStopped) else "failed"
 
@@ -573,7 +403,7 @@ def _write_meta_anyway(path: Path, meta: dict) -> None:
         atomic_write_json(path, meta)
         return
     except OSError as e:
-        if e.errno not in DISK_FULL:
+        if e.errno not in NO_ROOM:
             raise
     with contextlib.suppress(OSError):
         with open(path, "w") as f:
@@ -593,6 +423,4 @@ def _check_logger(logger: str) -> None:
             raise ConfigError(f"logger=tensorboard: the tensorboard package is not installed; {INSTALL_HINT}, or logger=none")
 
 
-# Names callers found here before harness.rundir owned them; new code imports them from harness.rundir.
-_comparable = comparable_config
-read_meta, read_config, finished_files_problem = rundir.read_meta, rundir.read_config, rundir.finished_files_problem
+_comparable = comparable_config  # the name an older caller imports

@@ -1,5 +1,6 @@
 """`python -m harness evaluate`: the numbers are the run's own evaluation episodes, every head alone is what a hand
-loop over `actor.act_one(obs)[i]` gives, videos render offscreen (PyBullet and MuJoCo), bad input is one line."""
+loop over `actor.act_one(obs)[i]` gives, videos render offscreen (PyBullet and MuJoCo), bad input is one line, and an
+agent.pt or checkpoint.pt that is not the run's own (foreign, corrupted, missing) is refused before any episode."""
 
 from __future__ import annotations
 
@@ -8,8 +9,10 @@ import math
 import os
 import re
 import shutil
+import struct
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -21,10 +24,12 @@ from algorithms.config import ConfigError
 from harness import config as harness_config
 from harness import evaluate as ev
 from harness import render
+from harness.agent_file import save_agent
 from harness.envs import make_env
-from harness.train import Trial, episode_seed, evaluate, run_trial
+from harness.episodes import episode_seed, evaluate
+from harness.train import Trial, run_trial
 
-from .conftest import make_agent
+from .conftest import ACT_DIM, OBS_DIM, algo_config, box, make_agent
 
 SMOKE = ["algo=multi_td3", "algo.n_heads=3", "budget=smoke", "progress=false", "algo.hidden=[64,64]"]
 
@@ -204,11 +209,14 @@ def test_heads_of_every_algorithm():
 
 
 def test_confidence_interval_is_students_t():
-    assert ev.t975(1) == 12.706205 and ev.t975(9) == 2.262157
-    assert abs(ev.t975(40) - 2.021075390) < 1e-7 and abs(ev.t975(200) - 1.971896224) < 1e-7
+    published = {1: 12.7062047362, 3: 3.1824463053, 9: 2.2621571628, 40: 2.0210753903, 200: 1.9718962236}  # t(0.975, df)
+    for df, quantile in published.items():
+        assert abs(ev.t975(df) - quantile) < 1e-9, df
+    with pytest.raises(ValueError):
+        ev.t975(0)
     x = [1.0, 2.0, 4.0, 7.0]
     s = ev.summarize(x)
-    half = 3.182446 * np.std(x, ddof=1) / 2
+    half = published[3] * np.std(x, ddof=1) / 2
     assert math.isclose(s.ci_low, np.mean(x) - half) and math.isclose(s.ci_high, np.mean(x) + half)
     assert s.std == np.std(x)
     assert math.isnan(ev.summarize([3.0]).ci_low)
@@ -322,23 +330,32 @@ def bad(tmp_path, hopper, mujoco_hopper, monkeypatch, capsys, mujoco_gl):
     return check
 
 
+def _config_only(folder: Path, source: Path) -> Path:
+    """A folder holding `source`'s config.yaml and nothing else (no meta.json, so no manifest to check against)."""
+    folder.mkdir()
+    shutil.copy(source / "config.yaml", folder / "config.yaml")
+    return folder
+
+
 def test_bad_run_dirs(bad, tmp_path, hopper):
     bad([tmp_path / "nowhere"], "no such run directory")
     (tmp_path / "empty").mkdir()
-    bad([tmp_path / "empty"], "neither agent.pt .* nor checkpoint.pt")
-    garbage = tmp_path / "garbage"
-    garbage.mkdir()
+    bad([tmp_path / "empty"], r"empty: no config.yaml, so nothing says which run this is")
+    bad([_config_only(tmp_path / "config_only", hopper)], "neither agent.pt .* nor checkpoint.pt")
+    garbage = _config_only(tmp_path / "garbage", hopper)
     (garbage / "agent.pt").write_bytes(os.urandom(4096))
     bad([garbage], r"garbage/agent.pt: not a readable agent file")
-    truncated = tmp_path / "truncated"
-    truncated.mkdir()
+    truncated = _config_only(tmp_path / "truncated", hopper)
     data = (hopper / "agent.pt").read_bytes()
     (truncated / "agent.pt").write_bytes(data[: len(data) // 2])
     bad([truncated], r"truncated/agent.pt: not a readable agent file")
-    wrong = tmp_path / "wrong"
-    wrong.mkdir()
+    wrong = _config_only(tmp_path / "wrong", hopper)
     torch.save({"format": 1, "kind": "agent", "algorithm": "td3"}, wrong / "agent.pt")
     bad([wrong], r"wrong/agent.pt: not a usable agent file")
+    code = _config_only(tmp_path / "code", hopper)
+    torch.save({"format": 1, "kind": "agent", "payload": Path("x")}, code / "agent.pt")  # loading it would need code
+    bad([code], r"code/agent.pt: not a readable agent file \(UnpicklingError: Unsupported global: GLOBAL pathlib\.\w*Path was not "
+        r"an allowed global by default\)")
 
 
 def test_an_sb3_run_is_named_as_one(bad, tmp_path, in_progress):
@@ -404,4 +421,78 @@ def test_checkpoint_of_another_config_is_refused(bad, in_progress, tmp_path):
     cfg = yaml.safe_load((copy / "config.yaml").read_text())
     cfg["seed"] = 99
     (copy / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
-    bad([copy], r"a checkpoint of another config than config.yaml \(differs in seed\)")
+    bad([copy], r"copy/checkpoint.pt: a checkpoint of another run \(seed=0 \(this run: 99\)\); delete it to restart")
+
+
+# --- what is replayed is the run's own ------------------------------------------------------------------
+def _copy(run: Path, to: Path, drop: str | None = None) -> Path:
+    shutil.copytree(run, to)
+    if drop:
+        (to / drop).unlink()
+    return to
+
+
+def _foreign_agent(path: Path, like: Path) -> None:
+    """An agent.pt of another run: DDPG, seed 5, where `like` is a Multi-TD3 run with seed 0."""
+    cfg = {**yaml.safe_load((like / "config.yaml").read_text()), "seed": 5, "algo": algo_config("ddpg")}
+    save_agent(path, make_agent("ddpg", seed=5), cfg, box(OBS_DIM, -10, 10), box(ACT_DIM, -2, 2))
+
+
+def _flip_a_weight(path: Path) -> None:
+    """Change one byte in the middle of the largest tensor of a torch zip: torch.load reads it back without a word."""
+    with zipfile.ZipFile(path) as zf:
+        entry = max((i for i in zf.infolist() if "/data/" in i.filename), key=lambda i: i.file_size)
+    data = bytearray(path.read_bytes())
+    name_len, extra_len = struct.unpack("<HH", data[entry.header_offset + 26:entry.header_offset + 30])
+    data[entry.header_offset + 30 + name_len + extra_len + entry.file_size // 2] ^= 0x01
+    path.write_bytes(bytes(data))
+    torch.load(path, weights_only=True)  # still loads: only the checks can tell
+
+
+def test_a_foreign_agent_is_refused(bad, tmp_path, hopper):
+    sealed = _copy(hopper, tmp_path / "sealed")  # a finished run: its manifest names the agent.pt it wrote
+    _foreign_agent(sealed / "agent.pt", hopper)
+    bad([sealed], r"sealed: not as the run left it \(agent.pt: sha256 differs from the manifest in meta.json")
+    unsealed = _copy(hopper, tmp_path / "unsealed", drop="meta.json")  # no manifest: its config must still be config.yaml's
+    _foreign_agent(unsealed / "agent.pt", hopper)
+    bad([unsealed], r"unsealed/agent.pt: the agent of another run than the one config.yaml names \(algo.name='ddpg' "
+        r"\(config.yaml: 'multi_td3'\), seed=5 \(config.yaml: 0\)")
+
+
+def test_a_corrupted_agent_is_refused(bad, tmp_path, hopper):
+    sealed = _copy(hopper, tmp_path / "sealed")
+    _flip_a_weight(sealed / "agent.pt")
+    bad([sealed], r"sealed: not as the run left it \(agent.pt: sha256 differs")
+    unsealed = _copy(hopper, tmp_path / "unsealed", drop="meta.json")
+    _flip_a_weight(unsealed / "agent.pt")
+    bad([unsealed], r"unsealed/agent.pt: corrupted \(entry archive/data/\d+ fails its CRC check")
+
+
+def test_a_finished_run_without_its_agent_or_with_an_edited_record_is_refused(bad, tmp_path, hopper):
+    detached = _copy(hopper, tmp_path / "detached", drop="agent.pt")  # as a committed run: the record without its agent
+    bad([detached], r"detached/agent.pt: missing: this finished run's record is kept without its agent")
+    edited = _copy(hopper, tmp_path / "edited")
+    (edited / "evaluations.csv").write_text((edited / "evaluations.csv").read_text().replace(",", ",1", 1))
+    bad([edited], r"edited: not as the run left it \(evaluations.csv: sha256 differs")
+
+
+def test_a_corrupted_checkpoint_is_refused_as_a_resume_refuses_it(bad, tmp_path, in_progress, capsys):
+    copy = _copy(in_progress, tmp_path / "copy")
+    _flip_a_weight(copy / "checkpoint.pt")
+    refused = bad([copy], r"copy/checkpoint.pt: corrupted \(entry archive/data/\d+ fails its CRC check.*rm .*copy/checkpoint.pt")
+    from harness.__main__ import main
+
+    assert main(["train", f"run_dir={copy}", *SMOKE, "env=hopper"]) == 2
+    assert capsys.readouterr().err == refused  # the resume refuses the same file, with the same words
+
+
+def test_a_refused_agent_prints_no_torch_warning(hopper, tmp_path):
+    """A TorchScript archive as agent.pt: torch warns before it refuses to load one weights-only; the command prints its one
+    line and nothing else (a fresh process: pytest would otherwise catch the warning itself)."""
+    folder = _config_only(tmp_path / "script", hopper)
+    torch.jit.save(torch.jit.script(torch.nn.Linear(2, 2)), folder / "agent.pt")
+    proc = subprocess.run([sys.executable, "-m", "harness", "evaluate", str(folder)], capture_output=True, text=True, timeout=120,
+                          cwd=Path(__file__).resolve().parents[1])
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.startswith(f"error: {folder}/agent.pt: not a readable agent file (RuntimeError: Cannot use ``weights_only=True`` "
+                                  "with TorchScript archives") and proc.stderr.count("\n") == 1, proc.stderr

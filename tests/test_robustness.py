@@ -1,9 +1,12 @@
 """What a newcomer runs into: run files that are not this run's, broken or unreadable; divergence with finite
-numbers; a killed launcher; a locked run dir; file modes. Each case behaves as the README says, in one line."""
+numbers; a killed launcher; a locked run dir; file modes; a disk that fills up mid-write; what a killed writer leaves
+behind. Each case behaves as the README says, in one line, and leaves a refused folder as it was."""
 
 from __future__ import annotations
 
+import errno
 import fcntl
+import json
 import os
 import shutil
 import signal
@@ -15,6 +18,7 @@ from pathlib import Path
 
 import pytest
 
+from harness import agent_file
 from harness import config as harness_config
 from harness.__main__ import main
 from harness.config import ConfigError
@@ -224,3 +228,128 @@ def test_check_out_refuses_another_budgets_folder_and_a_file(tmp_path):
     (tmp_path / "f").write_text("")
     with pytest.raises(ConfigError, match="is a file"):
         check_out(tmp_path / "f", "ci")
+
+
+# --- a refused folder is left as it was ----------------------------------------------------------------------------
+def _snapshot(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize("files,message", [
+    ({"config.yaml": "- a list, not a run's config\n", "notes.txt": "mine\n"}, "not a run's config.yaml"),
+    ({"config.yaml": "seed: 7\nalgo: {name: td3}\n"}, "holds a run with a different config"),
+    ({"meta.json": '{"owner": "someone else"}\n', "data.csv": "a,b\n"}, "holds a meta.json but no config.yaml"),
+], ids=["foreign_config", "other_run", "foreign_meta"])
+def test_a_refused_folder_gets_no_lock(tmp_path, capsys, files, message):
+    """A folder that holds a run marker (config.yaml, meta.json) but is not this run's is refused before the lock is taken:
+    no .lock, no file written or changed."""
+    folder = tmp_path / "foreign"
+    folder.mkdir()
+    for name, text in files.items():
+        (folder / name).write_text(text)
+    before = _snapshot(folder)
+    assert message in _one_line_error(capsys, ["train", *SMOKE, f"run_dir={folder}"])
+    assert not (folder / ".lock").exists() and _snapshot(folder) == before
+
+
+# --- a disk that fills up in the middle of a checkpoint ----------------------------------------------------------
+class _FullDisk:
+    """A file on a disk with `room` bytes left: a write past it writes what fits and then fails with ENOSPC, as a buffered
+    file does when the disk fills (the kernel's short write, then the error)."""
+
+    def __init__(self, f, room: int):
+        self.f, self.room = f, room
+
+    def write(self, data) -> int:
+        data = bytes(memoryview(data).cast("B"))
+        if len(data) > self.room:
+            self.f.write(data[: self.room])
+            self.room = 0
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        self.room -= len(data)
+        return self.f.write(data)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.f.close()
+
+    def __getattr__(self, name):
+        return getattr(self.f, name)
+
+
+LONGER = [*SMOKE, "total_steps=1200", "start_steps=100", "eval_every=200", "checkpoint_every=200", "log_every=50"]
+
+
+def test_a_disk_full_in_the_middle_of_a_checkpoint_is_one_line_and_the_run_resumes(tmp_path, capsys, monkeypatch):
+    """The disk fills while the second checkpoint is written, part way into torch's zip (whose writer swallows the error and
+    fails later with its own 'unexpected pos'): one line, meta.json `interrupted`, the first checkpoint kept, and the rerun
+    resumes from it to the same run as one never interrupted."""
+    reference = tmp_path / "reference"
+    assert main(["train", *LONGER, f"run_dir={reference}"]) == 0
+    real_open, checkpoints = open, []
+
+    def disk_filling_open(path, mode="r", *args, **kwargs):
+        f = real_open(path, mode, *args, **kwargs)
+        if Path(path).name.startswith(".checkpoint.pt.") and "w" in mode:
+            checkpoints.append(path)
+            if len(checkpoints) == 2:
+                return _FullDisk(f, room=20_000)
+        return f
+
+    monkeypatch.setattr(agent_file, "open", disk_filling_open, raising=False)
+    run_dir = tmp_path / "run"
+    err = _one_line_error(capsys, ["train", *LONGER, f"run_dir={run_dir}"])
+    assert "no space left on device writing" in err and "checkpoint.pt" in err and "resumes from its last checkpoint" in err
+    meta = json.loads((run_dir / "meta.json").read_text())
+    assert meta["status"] == "interrupted" and meta["error"].startswith("OSError: [Errno 28]"), meta["error"]
+    assert (run_dir / "checkpoint.pt").is_file() and not list(run_dir.glob(".checkpoint.pt.*"))  # the first one, and no temporary
+    monkeypatch.undo()  # room again
+    assert main(["train", *LONGER, f"run_dir={run_dir}"]) == 0
+    meta = json.loads((run_dir / "meta.json").read_text())
+    assert meta["status"] == "finished" and meta["attempts"][-1]["from_step"] == 200
+    assert (run_dir / "evaluations.csv").read_bytes() == (reference / "evaluations.csv").read_bytes()
+
+
+def test_a_short_write_of_the_kernel_is_an_oserror_not_a_torch_runtimeerror(tmp_path):
+    """Under a file-size limit the kernel writes part of a block and then refuses (EFBIG): `atomic_torch_save` raises that
+    OSError, naming the file, and leaves no temporary (a fresh process, so that the limit is its own)."""
+    code = ("import resource, torch; from harness.agent_file import atomic_torch_save\n"
+            "resource.setrlimit(resource.RLIMIT_FSIZE, (50_000, 50_000))\n"
+            f"try: atomic_torch_save({str(tmp_path / 'x.pt')!r}, {{'a': torch.zeros(40_000)}})\n"
+            "except OSError as e: print('OSError', e.errno, e.filename)\n")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.stdout.split() == ["OSError", str(errno.EFBIG), str(tmp_path / "x.pt")], proc.stdout + proc.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+# --- what a killed writer leaves behind --------------------------------------------------------------------------
+def test_a_resume_removes_the_temporaries_a_killed_write_left_and_only_those(tmp_path):
+    run_dir = tmp_path / "run"
+    _stopped_run(run_dir)
+    left = [".checkpoint.pt.k1ll3d_x.tmp", ".meta.json.abcd1234.tmp", ".evaluations.csv.q9w8e7r6.tmp"]  # what a kill mid-write leaves
+    others = [".notes.tmp", ".checkpoint.pt.backup", "my.checkpoint.pt.x.tmp"]  # not the run's temporaries: kept
+    for name in left + others:
+        (run_dir / name).write_bytes(b"partial")
+    run_trial(_cfg(run_dir))  # resumes from the checkpoint and finishes
+    assert json.loads((run_dir / "meta.json").read_text())["status"] == "finished"
+    assert [n for n in left if (run_dir / n).exists()] == [] and all((run_dir / n).read_bytes() == b"partial" for n in others)
+
+
+# --- a trial process ended without its finalizers ----------------------------------------------------------------
+def test_a_trial_worker_ended_without_finalizers_leaks_no_semaphore(tmp_path):
+    """A trial's progress bar in a spawned worker that then ends without running finalizers (as a pool's SIGKILL or
+    `exit_with_parent`'s os._exit ends one): the resource tracker finds no semaphore of it to warn about."""
+    code = ("import multiprocessing as mp, os\n"
+            "def worker():\n"
+            "    from harness.trials import progress_bar\n"
+            "    progress_bar(10, 0, 'trial', False).close()\n"
+            "    os._exit(0)\n"
+            "if __name__ == '__main__':\n"
+            "    p = mp.get_context('spawn').Process(target=worker); p.start(); p.join(); print('exit', p.exitcode)\n")
+    script = tmp_path / "probe.py"  # a file: a spawned child imports its parent's main module
+    script.write_text(code)
+    proc = subprocess.run([sys.executable, str(script)], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.stdout.split() == ["exit", "0"], proc.stdout + proc.stderr
+    assert "leaked semaphore" not in proc.stderr, proc.stderr

@@ -15,7 +15,7 @@ from algorithms.config import ConfigError  # noqa: E402
 from harness import config as harness_config  # noqa: E402
 from harness import outside  # noqa: E402
 from harness.config import _compose  # noqa: E402
-from harness.train import episode_seed  # noqa: E402
+from harness.episodes import episode_seed  # noqa: E402
 
 from .conftest import box  # noqa: E402
 
@@ -166,7 +166,7 @@ def test_sb3_trial_protocol_and_determinism(tmp_path):
 
 
 def test_sb3_trial_stops_and_refuses(tmp_path):
-    from harness.train import TrialStopped
+    from harness.trials import TrialStopped
 
     trial = outside.SB3Trial(_smoke_cfg(tmp_path), tmp_path, progress=False, on_evaluation=lambda s, ev: s >= 100)
     with pytest.raises(TrialStopped):
@@ -177,3 +177,24 @@ def test_sb3_trial_stops_and_refuses(tmp_path):
         outside.SB3Trial({**cfg, "algo": {**cfg["algo"], "bogus": 1}}, tmp_path, progress=False)
     with pytest.raises(ConfigError, match=r"^precision='bf16'"):
         outside.SB3Trial({**cfg, "precision": "bf16"}, tmp_path, progress=False)
+
+
+def test_a_whole_sb3_run_leaves_a_sealed_record_of_its_own_files(tmp_path, capsys):
+    """`run_trial` drives the SB3 trial as it drives ours (the same trial protocol): its record is config.yaml, the CSVs and
+    SB3's own model file, sealed in meta.json; no checkpoint, no agent.pt; a second call leaves the finished run as it is."""
+    import json
+
+    from harness import rundir
+    from harness.train import run_trial
+
+    run_dir = tmp_path / "run"
+    assert run_trial(_smoke_cfg(run_dir, logger="tensorboard")) == run_dir
+    assert "logger=tensorboard is not written for algo=sb3_td3" in capsys.readouterr().err
+    meta = json.loads((run_dir / "meta.json").read_text())
+    assert meta["status"] == "finished" and meta["steps"] == 300 and meta["attempts"][-1]["from_step"] == 0
+    assert sorted(meta["manifest"]) == ["config.yaml", "evaluations.csv", "metrics.csv", "sb3_model.zip"]
+    assert rundir.verify_manifest(run_dir, meta) == []
+    assert not (run_dir / "checkpoint.pt").exists() and not (run_dir / "agent.pt").exists() and not (run_dir / "tb").exists()
+    before = (run_dir / "meta.json").read_bytes()
+    run_trial(_smoke_cfg(run_dir, logger="tensorboard"))
+    assert (run_dir / "meta.json").read_bytes() == before
