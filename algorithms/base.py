@@ -63,12 +63,50 @@ def adam(params, lr: float, l2: float) -> torch.optim.Adam:
     return LeanAdam(params, lr=lr, weight_decay=2.0 * l2, fused=True)
 
 
+def estimate_bytes(obs_dim: int, act_dim: int, hidden: list[int], batch: int, buffer: int, actor_heads: int = 1,
+                   shared_layers: int = 0, masks: int = 1, critic_members: int = 2, extra_activations: int = 0) -> dict[str, float]:
+    """Bytes an agent of this shape allocates, by part (float32 throughout), for a check before any work:
+    - the replay buffer, preallocated as `ReplayBuffer` does: per transition obs, next_obs, action, reward, terminated
+      and `masks` bootstrap-mask values (exact);
+    - the networks: actor (shared layers once, the others per head) and critic ensemble, each with its target copy,
+      gradients and Adam's two moments (5 copies);
+    - one update's activations: the batch through every hidden layer of every actor head and critic member, kept for
+      the backward pass, plus `extra_activations` values of the algorithm's own."""
+    def mlp(widths: list[int], copies: int, shared: int = 0) -> int:
+        return sum((w_in * w_out + w_out) * (1 if i < shared else copies) for i, (w_in, w_out) in enumerate(zip(widths, widths[1:])))
+
+    actor = mlp([obs_dim, *hidden, act_dim], actor_heads, shared_layers)
+    critic = mlp([obs_dim + act_dim, *hidden, 1], critic_members)
+    activations = 3 * batch * sum(hidden) * (actor_heads + critic_members) + extra_activations
+    return {"replay buffer": 4.0 * buffer * (2 * obs_dim + act_dim + 2 + masks), "networks": 4.0 * 5 * (actor + critic),
+            "one update's activations": 4.0 * activations}
+
+
 class Agent:
     """Interface: `begin_episode`, `act`, `store`, `update`, `state_dict` / `load_state_dict`."""
 
     name: ClassVar[str]
     Config: ClassVar[type]
     bootstrapped: ClassVar[bool] = False  # heads train on Bernoulli(mask_prob) subsets (config: n_heads, mask_prob)
+
+    @staticmethod
+    def critic_members(config) -> int:
+        """Critics in the ensemble (the TD3 family's twin critics by default)."""
+        return 2
+
+    @classmethod
+    def extra_activations(cls, config) -> int:
+        """Values an update keeps beyond the hidden layers' activations (none by default)."""
+        return 0
+
+    @classmethod
+    def memory_bytes(cls, config, obs_dim: int, act_dim: int) -> dict[str, float]:
+        """What a trial of this algorithm with `config` (its typed config) allocates, by part (`estimate_bytes`): for the
+        harness's memory check before any work; never used in training."""
+        heads, shared = cls.actor_layout(config)
+        return estimate_bytes(obs_dim, act_dim, [int(h) for h in config.hidden], int(config.batch_size), int(config.buffer_size),
+                              heads, shared, config.n_heads if cls.bootstrapped else 1, cls.critic_members(config),
+                              cls.extra_activations(config))
 
     def __init__(self, obs_dim: int, act_dim: int, action_low: np.ndarray, action_high: np.ndarray,
                  config: Any, seed: int, device: str | torch.device = "cpu"):

@@ -37,6 +37,11 @@ class DDPG(Agent):
     def actor_layout(config) -> tuple[int, int]:
         return 1, 0
 
+    @classmethod
+    def critic_members(cls, config) -> int:
+        """One critic per actor head (DDPG: one)."""
+        return cls.actor_layout(config)[0]
+
     def networks(self):
         return {"actor": self.actor, "critic": self.critic, "actor_target": self.actor_target, "critic_target": self.critic_target}
 

@@ -44,6 +44,11 @@ class MultiTD3(TD3):
     def actor_layout(config):
         return config.n_heads, config.shared_layers
 
+    @classmethod
+    def extra_activations(cls, config) -> int:
+        """The potential penalty's N x N pairwise head distances for every sample of the batch."""
+        return int(config.batch_size) * config.n_heads * config.n_heads
+
     def begin_episode(self):
         """Thompson sampling: one head, drawn uniformly, acts for the whole episode."""
         self.thompson_head = int(self.rng.integers(self.cfg.n_heads))

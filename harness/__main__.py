@@ -12,24 +12,27 @@ from .cli import OneLineParser
 
 TRAIN_HELP = """\
 Train one trial. Arguments are Hydra overrides (key=value):
-  algo=<ddpg|td3|dbddpg|multi_td3>   env=<alias or Gymnasium id>   budget=<smoke|ci|reduced|paper>
+  algo=<{algos}>   env=<alias or Gymnasium id>   budget=<{budgets}>
   seed=<int>   run_dir=<path>   total_steps=  start_steps=  eval_every=  eval_episodes=
-  device=<cpu|cuda|auto>   threads=<int>   and any algo key, e.g. algo.n_heads=5 algo.beta=1e-6
-Env aliases: halfcheetah ant walker2d hopper (PyBullet *BulletEnv-v0), mujoco_<name> (MuJoCo -v5), pendulum.
-Example: python -m harness train algo=multi_td3 env=ant seed=0 budget=ci run_dir=runs/demo
+  device=<cpu|cuda|auto>   threads=<int>   and any key of the algorithm (harness/conf/algo/<name>.yaml), e.g. algo.batch_size=128
+Env aliases: {envs} (harness/conf/env), or any registered Gymnasium id.
+Example: python -m harness train algo={example} env=pendulum seed=0 budget=ci run_dir=runs/demo
 Show the resolved config without training: python -m harness train --cfg ...
 """
 
 
 def cmd_train(argv: list[str]) -> int:
-    parser = OneLineParser(prog="python -m harness train", description=TRAIN_HELP,
+    from . import config
+
+    algos = config.group_options("algo")
+    description = TRAIN_HELP.format(algos="|".join(algos), budgets="|".join(config.group_options("budget")), example=algos[0],
+                                    envs=" ".join(e for e in config.group_options("env") if e != "gym"))
+    parser = OneLineParser(prog="python -m harness train", description=description,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--cfg", action="store_true", help="print the resolved config and exit")
     parser.add_argument("overrides", nargs="*", help="key=value overrides")
     args = parser.parse_args(argv)
     from omegaconf import OmegaConf
-
-    from . import config
 
     cfg = config.load(args.overrides)
     if args.cfg:
@@ -47,23 +50,22 @@ def cmd_train(argv: list[str]) -> int:
 
 
 REPRODUCE_HELP = """\
-Regenerate the paper's figures and table as reports/<name>.md with PNG figures.
-  fig2    return curves of DDPG, TD3, DBDDPG, Multi-TD3 (docs/method.md#fig-2)
-  fig3    Multi-TD3's N ablation and beta curve on Ant
-  table1  training and inference time, normalised by Multi-TD3 N=5
-  all     all of the above
-  explore deep exploration on MountainCarContinuous: success rates, first success, visited states (not in all)
+Regenerate a report of an experiment (harness/conf/experiment/<name>.yaml) as <out>/<output>.md with PNG figures.
+Experiments (each yaml found by its name; `all` runs those marked in_all):
+{experiments}
 Trials run one process each (joblib); rerunning the same command skips finished trials and resumes
-unfinished ones from their last checkpoint. Budgets: smoke, ci (default), reduced, paper.
+unfinished ones from their last checkpoint. Budgets: {budgets}.
 """
 
 
 def cmd_reproduce(argv: list[str]) -> int:
-    parser = OneLineParser(prog="python -m harness reproduce", description=REPRODUCE_HELP,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("target", choices=["fig2", "fig3", "table1", "all", "precision", "explore"],
-                        help="all = fig2 + fig3 + table1; precision = bf16 against fp32 returns, explore = deep exploration (neither in all)")
-    parser.add_argument("--budget", default="ci", help="smoke | ci | reduced | evidence | long | paper (default: ci)")
+    from . import config, experiment
+
+    description = REPRODUCE_HELP.format(experiments="\n".join(experiment.help_lines()), budgets=", ".join(config.group_options("budget")))
+    parser = OneLineParser(prog="python -m harness reproduce", description=description,
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("target", choices=experiment.targets(), help="an experiment (listed above), or all")
+    parser.add_argument("--budget", default="ci", help=f"{' | '.join(config.group_options('budget'))} (default: ci)")
     parser.add_argument("--jobs", type=int, default=None, help="parallel trials (default: number of cores)")
     parser.add_argument("--out", default=None, help="output folder for reports, figures and runs/ (default: results/<budget>, "
                         "git-ignored; the committed results are reports/<budget>, written only when named here)")
@@ -88,7 +90,7 @@ def cmd_profile(argv: list[str]) -> int:
                                                  "(env step + update) and per greedy action, mean / std / median.")
     parser.add_argument("--iterations", type=int, default=10000, help="timed training iterations (paper: 10,000)")
     parser.add_argument("--actions", type=int, default=10000, help="timed greedy actions on random states (paper: 10,000)")
-    parser.add_argument("overrides", nargs="*", help="key=value overrides, e.g. algo=multi_td3 algo.n_heads=5 env=halfcheetah")
+    parser.add_argument("overrides", nargs="*", help="key=value overrides, e.g. algo=<name> algo.batch_size=128 env=halfcheetah")
     args = parser.parse_intermixed_args(argv)
     for option, value in (("--iterations", args.iterations), ("--actions", args.actions)):
         if not 1 <= value <= 10_000_000:  # the paper's protocol is 10,000 of each

@@ -115,7 +115,7 @@ def _split(overrides: list[str]) -> tuple[list[str], list[str]]:
     groups, values = [], []
     for o in overrides:
         if "=" not in o:
-            raise ConfigError(f"{o!r}: expected key=value (e.g. algo=multi_td3, algo.beta=1e-6)")
+            raise ConfigError(f"{o!r}: expected key=value (e.g. seed=1, algo.batch_size=128)")
         key, value = o.split("=", 1)
         if key.lstrip("+~") in GROUPS:
             if key == "env":
@@ -220,31 +220,17 @@ _REFERENCE = {"buffer_size": 1_000_000, "n_heads": 1, "hidden": [256, 256], "bat
 
 
 def memory_need(algo: dict, obs_dim: int, act_dim: int) -> dict[str, float]:
-    """Bytes a trial allocates, by part (float32 throughout):
-    - the replay buffer, preallocated as `algorithms.buffer.ReplayBuffer` does: per transition obs, next_obs, action,
-      reward, terminated and one bootstrap-mask value per head;
-    - the networks: actor (shared layers once, the others per head) and critic (twin critics for the TD3 family, one
-      per head for DBDDPG), each with its target copy, gradients and Adam's two moments (5 copies);
-    - one update's activations: the batch through every hidden layer of every actor head and critic member, kept for
-      the backward pass (and Multi-TD3's N x N pairwise head distances).
-    An estimate that errs high on small parts and is exact for the buffer, which dominates every shipped config."""
-    name = algo["name"]
-    heads = int(algo.get("n_heads", 1) or 1)
-    hidden = [int(h) for h in algo["hidden"]]
-    batch, size = int(algo["batch_size"]), int(algo["buffer_size"])
-    masks = heads if name in ("multi_td3", "dbddpg") else 1
-    shared = int(algo.get("shared_layers", 0) or 0) if name in ("multi_td3", "dbddpg") else 0
+    """Bytes a trial allocates, by part: the algorithm's own estimate (`Agent.memory_bytes`, from its shape: actor heads,
+    critic members, bootstrap masks), exact for the replay buffer, which dominates every shipped config. An algorithm of
+    an outside library (not in `algorithms.REGISTRY`) is estimated as one actor on twin critics."""
+    from types import SimpleNamespace
 
-    def mlp(widths: list[int], copies: int, shared_layers: int = 0) -> int:
-        return sum((w_in * w_out + w_out) * (1 if i < shared_layers else copies) for i, (w_in, w_out) in enumerate(zip(widths, widths[1:])))
+    from algorithms.base import estimate_bytes
 
-    actor = mlp([obs_dim, *hidden, act_dim], heads if name in ("multi_td3", "dbddpg") else 1, shared)
-    members = {"dbddpg": heads, "ddpg": 1}.get(name, 2)
-    critic = mlp([obs_dim + act_dim, *hidden, 1], members)
-    act_heads = heads if name in ("multi_td3", "dbddpg") else 1
-    activations = 3 * batch * sum(hidden) * (act_heads + members) + (batch * heads * heads if name == "multi_td3" else 0)
-    return {"replay buffer": 4.0 * size * (2 * obs_dim + act_dim + 2 + masks), "networks": 4.0 * 5 * (actor + critic),
-            "one update's activations": 4.0 * activations}
+    registry = algorithms.REGISTRY
+    if algo["name"] in registry:
+        return registry[algo["name"]].memory_bytes(SimpleNamespace(**algo), obs_dim, act_dim)
+    return estimate_bytes(obs_dim, act_dim, [int(h) for h in algo["hidden"]], int(algo["batch_size"]), int(algo["buffer_size"]))
 
 
 def _gb(n: float) -> str:

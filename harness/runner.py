@@ -18,14 +18,10 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from omegaconf import DictConfig, OmegaConf
-
 from . import config as harness_config
+from . import experiment
 from .config import ConfigError
 from .rundir import CHECKPOINT, PROGRESS, comparable_config, copy_run, effective_status, finished_files_problem, read_config, read_meta, verify_manifest
-
-EXPERIMENTS = ("fig2", "fig3_n", "fig3_beta")
-TARGETS = {"fig2": ("fig2",), "fig3": ("fig3_n", "fig3_beta"), "table1": (), "all": EXPERIMENTS, "precision": ("precision",), "explore": ("explore",)}
 
 
 @dataclass
@@ -48,51 +44,72 @@ def slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9.]+", "_", text).strip("_").lower()
 
 
-def load_experiment(name: str, budget: str) -> DictConfig:
-    """`conf/experiment/<name>.yaml` resolved against `conf/budget/<budget>.yaml`."""
-    exp = OmegaConf.load(harness_config.CONF_DIR / "experiment" / f"{name}.yaml")
-    bud = OmegaConf.load(harness_config.CONF_DIR / "budget" / f"{budget}.yaml")
-    merged = OmegaConf.merge({"budget": bud}, {"experiment": exp})
-    exp = merged.experiment
-    OmegaConf.resolve(merged)
-    if exp.get("outside"):  # outside references of this budget (SB3's TD3), drawn beside ours
-        exp.variants = {**exp.variants, **exp.outside}
-    if "beta_grid" in exp:  # one variant per grid point
-        exp.variants = {f"beta={b:g}": [*exp.base, f"algo.beta={b}"] for b in exp.beta_grid}
-        if not exp.get("run_first"):  # the grid's two ends first: an interior optimum needs both ends, a sitting cut short keeps them
-            exp.run_first = [f"beta={b:g}" for b in (min(exp.beta_grid), max(exp.beta_grid))]
-    return exp
+def _priority(exp) -> dict[str, int]:
+    """variant -> its place in the experiment's `run_first` (the rest after them); a budget may leave some out (SB3 TD3)."""
+    first = [v for v in exp.get("run_first") or [] if v in exp.variants]
+    return {v: first.index(v) if v in first else len(first) for v in exp.variants}
 
 
-def expand(targets: list[str], budget: str, out: Path, seeds: int | None = None, extra: list[str] = ()) -> list[TrialSpec]:
-    """Every trial of the experiments behind `targets`, with its fully composed and validated config."""
-    harness_config.check_budget(budget)
-    specs: list[TrialSpec] = []
-    for target in targets:
-        for name in TARGETS[target]:
-            exp = load_experiment(name, budget)
-            first = [v for v in exp.get("run_first") or [] if v in exp.variants]  # a budget may leave some out (SB3 TD3)
-            n_seeds = seeds or int(exp.get("seeds") or OmegaConf.load(harness_config.CONF_DIR / "budget" / f"{budget}.yaml").reproduce.trials)
-            only = exp.get("variants_on") or {}
-            for env_name, labels in only.items():
-                bad = [v for v in labels if v not in exp.variants]
-                if bad:
-                    raise ConfigError(f"experiment {name}: variants_on.{env_name}={bad[0]!r}: not a variant; variants are {', '.join(exp.variants)}")
-            for env in exp.envs:
-                for variant, overrides in exp.variants.items():
-                    if env in only and variant not in only[env]:
-                        continue
-                    for seed in range(n_seeds):
-                        trial_id = f"{name}/{env}/{slug(variant)}/seed{seed}"
-                        cfg = harness_config.load([*overrides, f"env={env}", f"budget={budget}", f"seed={seed}",
-                                                   f"run_dir={out / 'runs' / trial_id}", "progress=false", "threads=1", *extra])
-                        specs.append(TrialSpec(trial_id, name, variant, env, seed, harness_config.to_container(cfg),
-                                               first.index(variant) if variant in first else len(first)))
+def cells(name: str, exp) -> list[tuple[str, str, list[str]]]:
+    """(env, variant, overrides) of every trial cell of an experiment, env by env: `variants_on` keeps an env's listed ones."""
+    only = exp.get("variants_on") or {}
+    for env_name, labels in only.items():
+        bad = [v for v in labels if v not in exp.variants]
+        if bad:
+            raise ConfigError(f"experiment {name}: variants_on.{env_name}={bad[0]!r}: not a variant; variants are {', '.join(exp.variants)}")
+    return [(env, variant, list(overrides)) for env in exp.envs for variant, overrides in exp.variants.items()
+            if env not in only or variant in only[env]]
+
+
+def compose(name: str, env: str, variant: str, overrides: list[str], seed: int, budget: str, out: Path, extra: list[str] = (),
+            priority: int = 0) -> TrialSpec:
+    """One trial, its config composed and validated; a refusal names the trial."""
+    trial_id = f"{name}/{env}/{slug(variant)}/seed{seed}"
+    try:
+        cfg = harness_config.load([*overrides, f"env={env}", f"budget={budget}", f"seed={seed}", f"run_dir={out / 'runs' / trial_id}",
+                                   "progress=false", "threads=1", *extra])
+    except ConfigError as e:
+        raise ConfigError(f"{trial_id} (variant {variant!r} of experiment {name}): {e}") from None
+    return TrialSpec(trial_id, name, variant, env, seed, harness_config.to_container(cfg), priority)
+
+
+def trials_of(name: str, budget: str, out: Path, seeds: int | None = None, extra: list[str] = (), strict: bool = True) -> list[TrialSpec]:
+    """Every trial of one experiment. `strict=False`: a trial whose config the extra overrides do not fit (another
+    algorithm's key) is left out instead of refused: what another experiment's runs are, to copy from."""
+    exp = experiment.load(name, budget)
+    n_seeds, priority = seeds or experiment.seeds(exp, budget), _priority(exp)
+    specs = []
+    for env, variant, overrides in cells(name, exp):
+        for seed in range(n_seeds):
+            try:
+                specs.append(compose(name, env, variant, overrides, seed, budget, out, extra, priority[variant]))
+            except ConfigError:
+                if strict:
+                    raise
     return specs
 
 
+def trial_count(name: str, budget: str, seeds: int | None = None) -> int:
+    """How many trials `trials_of` will compose (without composing them)."""
+    exp = experiment.load(name, budget)
+    return len(cells(name, exp)) * (seeds or experiment.seeds(exp, budget))
+
+
+def expand(targets: list[str], budget: str, out: Path, seeds: int | None = None, extra: list[str] = ()) -> list[TrialSpec]:
+    """Every trial of the experiments behind `targets` (each a `reproduce` target), with its fully composed and validated config."""
+    harness_config.check_budget(budget)
+    return [s for target in targets for name in experiment.experiments_of(target) if not _profiled(name)
+            for s in trials_of(name, budget, out, seeds, extra)]
+
+
+def _profiled(name: str) -> bool:
+    """An experiment whose records are profiles, not trained trials (a runtime report's: `harness.timing`)."""
+    return experiment.catalogue()[name].kind == "runtime"
+
+
 def _run_one(spec: TrialSpec) -> dict:
-    """Worker body: one trial in its own process, one torch thread; never raises."""
+    """Worker body: one trial in its own process, one torch thread; never raises. The row says whether this process
+    trained the run (`trained`: meta.json's pid is its own), so a command is credited only with what it trained."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     from .isolate import exit_with_parent
     from .train import run_trial
@@ -106,7 +123,8 @@ def _run_one(spec: TrialSpec) -> dict:
         status, error = "failed", f"{type(e).__name__}: {e}"
     meta = read_meta(spec.run_dir) or {}
     return {"trial_id": spec.trial_id, "status": meta.get("status", status), "error": meta.get("error", error),
-            "seconds": round(time.perf_counter() - t0, 1)}
+            "seconds": round(time.perf_counter() - t0, 1),
+            "trained": meta.get("pid") == os.getpid()}  # this process trained it (not: found it trained by another, after waiting)
 
 
 def status_of(spec: TrialSpec) -> str:
@@ -171,6 +189,53 @@ def run_order(specs: list[TrialSpec]) -> list[TrialSpec]:
     return sorted(specs, key=lambda s: (env_rank[s.env], s.priority))
 
 
+class _Progress:
+    """One progress bar over every running trial's steps, read from their `progress` files every 2 s (any backend that
+    shares the disk)."""
+
+    def __init__(self, todo: list[TrialSpec], show: bool):
+        from tqdm.auto import tqdm
+
+        self.todo, self.done = todo, set()
+        self.steps = {s.trial_id: int(s.config["total_steps"]) for s in todo}
+        self.lock, self.stop = threading.Lock(), threading.Event()
+        self.bar = tqdm(total=sum(self.steps.values()), unit="step", desc=f"{len(todo)} trials", disable=not show,
+                        dynamic_ncols=True, smoothing=0.05)
+        self.thread = threading.Thread(target=self._poll_loop, daemon=True)
+
+    def poll(self) -> None:
+        with self.lock:
+            self.bar.n = sum(self.steps[t] if t in self.done else min(_progress(s.run_dir), self.steps[t])
+                             for s in self.todo for t in (s.trial_id,))
+            self.bar.refresh()
+
+    def _poll_loop(self) -> None:
+        while not self.stop.wait(2.0):
+            self.poll()
+
+    def finished(self, row: dict) -> None:
+        self.done.add(row["trial_id"])
+        with self.lock:
+            self.bar.set_postfix(last=row["trial_id"], status=row["status"], refresh=False)
+        self.poll()
+
+    def __enter__(self) -> _Progress:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop.set()
+        self.thread.join()
+        self.bar.close()
+
+
+def _copy_finished_twins(row: dict, twins: dict) -> list[dict]:
+    """The twins of a trial that just finished, copied from it (`_copy_twin`), each removed from `twins`."""
+    if row["status"] != "finished":
+        return []
+    return [_copy_twin(*twins.pop(t)) for t in [t for t in twins if twins[t][0].trial_id == row["trial_id"]]]
+
+
 def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", scheduler: str | None = None, progress: bool = True,
                sources: list[TrialSpec] = ()) -> list[dict]:
     """Run every trial that is not finished; returns one result row per trial (finished ones included).
@@ -178,7 +243,6 @@ def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", schedul
     `sources`: other trials of the same output folder (fig2's, for a `reproduce fig3`): a trial whose config equals
     a finished one of theirs is copied from it instead of trained again."""
     from joblib import Parallel, delayed
-    from tqdm.auto import tqdm
 
     from .isolate import in_fresh_process
 
@@ -192,40 +256,13 @@ def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", schedul
         results.append(_copy_twin(*twins.pop(s)))
     if not todo:
         return results
-    steps = {s.trial_id: int(s.config["total_steps"]) for s in todo}
-    done: set[str] = set()
-    lock, stop = threading.Lock(), threading.Event()
-
-    def poll() -> None:  # steps of running trials, from their `progress` files (works for any backend sharing the disk)
-        with lock:
-            bar.n = sum(steps[s.trial_id] if s.trial_id in done else min(_progress(s.run_dir), steps[s.trial_id]) for s in todo)
-            bar.refresh()
-
-    def poller() -> None:
-        while not stop.wait(2.0):
-            poll()
-
-    with tqdm(total=sum(steps.values()), unit="step", desc=f"{len(todo)} trials", disable=not progress, dynamic_ncols=True,
-              smoothing=0.05) as bar:
-        thread = threading.Thread(target=poller, daemon=True)
-        thread.start()
-        try:
-            with backend_context(backend, jobs, scheduler):
-                one = _run_one
-                if backend == "loky" and jobs == 1:  # joblib would run n_jobs=1 in this process: still one process per trial
-                    one = functools.partial(in_fresh_process, _run_one)
-                for row in Parallel(return_as="generator_unordered")(delayed(one)(s) for s in todo):
-                    results.append(row)
-                    done.add(row["trial_id"])
-                    for t in [t for t in twins if twins[t][0].trial_id == row["trial_id"]]:
-                        if row["status"] == "finished":
-                            results.append(_copy_twin(*twins.pop(t)))
-                    with lock:
-                        bar.set_postfix(last=row["trial_id"], status=row["status"], refresh=False)
-                    poll()
-        finally:
-            stop.set()
-            thread.join()
+    one = _run_one
+    if backend == "loky" and jobs == 1:  # joblib would run n_jobs=1 in this process: still one process per trial
+        one = functools.partial(in_fresh_process, _run_one)
+    with _Progress(todo, progress) as bar, backend_context(backend, jobs, scheduler):
+        for row in Parallel(return_as="generator_unordered")(delayed(one)(s) for s in todo):
+            results += [row, *_copy_finished_twins(row, twins)]
+            bar.finished(row)
     return results
 
 
@@ -253,9 +290,6 @@ def dedupe(todo: list[TrialSpec], candidates: list[TrialSpec]) -> tuple[list[Tri
         else:
             twins[s.trial_id] = (source, s)
     return run, twins
-
-
-_dedupe = dedupe  # the old private name (harness.reproduce still uses it)
 
 
 def _copy_twin(source: TrialSpec, twin: TrialSpec) -> dict:

@@ -21,12 +21,13 @@ T = "{tmp}"  # placeholder for the test's own folder
 SMOKE = ["budget=smoke", "progress=false", f"run_dir={T}/run"]
 
 BUDGETS = ", ".join(harness_config.group_options("budget"))
+ALGOS = ", ".join(harness_config.group_options("algo"))
 # a CUDA index no machine has: refused on a CPU host (no CUDA) and on a GPU host (no such index) alike
 CUDA_99 = ("device='cuda:99': this machine has" if torch.cuda.is_available() else "device='cuda:99': no CUDA device is available here; use device=cpu")
 
 CASES = [  # (command, argv, the message: the key or option, its value, and what is allowed or what to do)
     # train: config values, keys, envs, devices, paths
-    ("train", ["algo=td4", *SMOKE], "algo='td4': unknown algo; known are dbddpg, ddpg, multi_td3, sb3_td3, td3"),
+    ("train", ["algo=td4", *SMOKE], f"algo='td4': unknown algo; known are {ALGOS}"),
     ("train", ["env=CartPole-v1", *SMOKE], "env='CartPole-v1': its action space is Discrete(2); allowed are envs with a flat Box action space"),
     ("train", ["env=NoSuchEnv-v0", *SMOKE], "env='NoSuchEnv-v0': not a registered Gymnasium id; use an alias (halfcheetah"),
     ("train", ["device=cuda:99", *SMOKE], CUDA_99),
@@ -54,7 +55,7 @@ CASES = [  # (command, argv, the message: the key or option, its value, and what
     ("train", ["algo.nosuchkey=1", *SMOKE], "algo.nosuchkey: unknown key; allowed here are actor_lr, batch_size, buffer_size,"),
     ("train", ["nosuchkey=1", *SMOKE], "nosuchkey: unknown key; allowed here are algo, budget, checkpoint_every,"),
     ("train", ["budget=huge", *SMOKE], f"budget='huge': unknown budget; known are {BUDGETS}"),
-    ("train", ["notakeyvalue", *SMOKE], "'notakeyvalue': expected key=value (e.g. algo=multi_td3, algo.beta=1e-6)"),
+    ("train", ["notakeyvalue", *SMOKE], "'notakeyvalue': expected key=value (e.g. seed=1, algo.batch_size=128)"),
     ("train", ["budget=smoke", "progress=false", f"run_dir={T}/a_file"], f"run_dir='{T}/a_file': is a file, not a folder; choose another run_dir"),
     ("train", ["budget=smoke", "progress=false", "run_dir=/proc/harness-bad-input/run"],
      "run_dir='/proc/harness-bad-input/run': cannot write there (No such file or directory); choose another run_dir"),
@@ -75,14 +76,14 @@ CASES = [  # (command, argv, the message: the key or option, its value, and what
     ("reproduce", ["fig2", "--budget", "smoke", "--out", f"{T}/out", "--frobnicate"], "unrecognized arguments: --frobnicate"),
     # evaluate
     ("evaluate", [f"{T}/no_such_run"], f"{T}/no_such_run: no such run directory"),
-    ("evaluate", [f"{T}/empty_run"], f"{T}/empty_run: neither agent.pt (a finished run) nor checkpoint.pt"),
-    ("evaluate", [f"{T}/garbage_agent"], f"{T}/garbage_agent/agent.pt: not a readable agent file"),
+    ("evaluate", [f"{T}/empty_run"], f"{T}/empty_run: no config.yaml, so nothing says which run this is"),
+    ("evaluate", [f"{T}/garbage_agent"], f"{T}/garbage_agent: no config.yaml, so nothing says which run this is"),  # a corrupted agent.pt of a real run: tests/test_evaluate.py
     ("evaluate", [f"{T}/garbage_agent", "--episodes", "0"], "--episodes 0: must be a whole number >= 1"),
     ("evaluate", [f"{T}/garbage_agent", "--video", f"{T}/x.avi"], f"--video {T}/x.avi: cannot write .avi; use FILE.gif (Pillow) or FILE.mp4"),
     ("evaluate", [], "the following arguments are required: RUN_DIR"),
     # profile, bench
     ("profile", ["--iterations", "0", "budget=smoke"], "--iterations=0: allowed is a whole number from 1 to 10000000"),
-    ("profile", ["algo=td4"], "algo='td4': unknown algo; known are dbddpg, ddpg, multi_td3, sb3_td3, td3"),
+    ("profile", ["algo=td4"], f"algo='td4': unknown algo; known are {ALGOS}"),
     ("bench", ["--n", "0,2", "--out", f"{T}/bench"], "--n='0,2': allowed is a comma-separated list of whole numbers >= 1"),
     ("bench", ["--precision", "fp16", "--out", f"{T}/bench"], "--precision='fp16': allowed are fp32, bf16 or fp32,bf16"),
     ("bench", ["--device", "cuda:99", "--out", f"{T}/bench"], CUDA_99),

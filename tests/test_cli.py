@@ -10,6 +10,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+import algorithms
+from harness import config as harness_config
 from harness.__main__ import main
 
 CONF = Path(__file__).resolve().parent.parent / "harness" / "conf"
@@ -23,7 +25,7 @@ def train(tmp_path: Path, name: str, *extra: str) -> Path:
     return run_dir
 
 
-@pytest.mark.parametrize("algo", ["ddpg", "td3", "dbddpg", "multi_td3"])
+@pytest.mark.parametrize("algo", list(algorithms.REGISTRY))
 def test_same_seed_same_bytes_other_seed_differs(tmp_path, algo):
     a = train(tmp_path, "a", f"algo={algo}", "seed=1")
     b = train(tmp_path, "b", f"algo={algo}", "seed=1")
@@ -72,7 +74,7 @@ BAD = [
     (["algo=multi_td3", "algo.betta=1"], "algo.betta: unknown key; did you mean algo.beta?"),
     (["total_stpes=10"], "total_stpes: unknown key; did you mean total_steps?"),
     (["total_steps=ten"], "total_steps='ten': expected a whole number"),
-    (["algo=td4"], "algo='td4': unknown algo; known are dbddpg, ddpg, multi_td3, sb3_td3, td3"),
+    (["algo=td4"], f"algo='td4': unknown algo; known are {', '.join(harness_config.group_options('algo'))}"),
     (["env=NoSuchEnv-v9"], "env='NoSuchEnv-v9': not a registered Gymnasium id"),
     (["budget=huge"], "budget='huge': unknown budget; known are " + ", ".join(p.stem for p in sorted((CONF / "budget").glob("*.yaml")))),
     (["device=gpu"], "device='gpu': allowed is cpu, cuda, cuda:<index> or auto"),

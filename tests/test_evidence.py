@@ -9,8 +9,9 @@ import pandas as pd
 import pytest
 import yaml
 
-from harness import report
+from harness import experiment, report
 from harness.report import evidence
+from harness.rundir import backfill_manifest
 from harness.runner import expand
 
 
@@ -26,6 +27,7 @@ def _write_runs(tmp_path, level: dict[str, float], spread: float = 10.0, seeds: 
         (s.run_dir / "metrics.csv").write_text("step\n")
         (s.run_dir / "config.yaml").write_text(yaml.safe_dump(s.config))
         (s.run_dir / "meta.json").write_text(json.dumps({"status": "finished", "commit": "abc", "wall_time_s": 1.0}))
+        backfill_manifest(s.run_dir)  # the manifest (and seal) a finished run records
     return specs
 
 
@@ -60,7 +62,8 @@ def test_fig2_scores_csv_holds_the_normalised_scores_in_the_crosschecks_format(t
     csv = pd.read_csv(tmp_path / "fig2_scores.csv")
     assert list(csv.columns[:4]) == ["algorithm", "task", "run", "score"] and len(csv) == len(specs)
     row = csv[(csv.algorithm == "TD3") & (csv.run == 0)].iloc[0]
-    norm = (row.raw_score - csv[csv.task == row.task].step0.mean()) / (evidence.RL_ZOO["TD3"][row.task] - csv[csv.task == row.task].step0.mean())
+    high = experiment.reference("rl_zoo_pybullet").high[row.task]  # fig2's normalisation reference
+    norm = (row.raw_score - csv[csv.task == row.task].step0.mean()) / (high - csv[csv.task == row.task].step0.mean())
     assert row.score == pytest.approx(norm)
     extra = csv[csv.algorithm == "TD3"].assign(task="ant")  # TD3 on a second env: the all-tasks set holds TD3 only
     both = tmp_path / "both.csv"
@@ -86,11 +89,13 @@ def test_overlapping_runs_are_undecided_and_few_runs_decide_nothing(tmp_path):
     assert claims["(1)"] == "undecided"
 
 
-def test_normalisation_uses_step0_and_rl_zoo(tmp_path):
-    scores = pd.DataFrame({"env": ["hopper"] * 2, "variant": ["TD3", "TD3"], "seed": [0, 1], "step0": [10.0, 30.0],
-                           "score": [20.0 + 2662.0, 20.0], "final_step": [300, 300]})
-    norm = evidence.normalised(scores)
-    assert norm.norm.tolist() == pytest.approx([1.0, 0.0])  # low = mean step-0 (20), high = RL Zoo TD3 on Hopper (2682)
+def test_normalisation_uses_step0_and_the_reference_and_keeps_raw_scores_where_it_has_none():
+    scores = pd.DataFrame({"env": ["hopper"] * 2 + ["InvertedPendulum-v5"] * 2, "variant": ["TD3"] * 4, "seed": [0, 1, 0, 1],
+                           "step0": [10.0, 30.0, 5.0, 7.0], "score": [20.0 + 2662.0, 20.0, 900.0, 1000.0], "final_step": [300] * 4})
+    norm = evidence.normalised(scores, experiment.reference("rl_zoo_pybullet").high)
+    assert norm.norm.tolist()[:2] == pytest.approx([1.0, 0.0])  # low = mean step-0 (20), high = RL Zoo TD3 on Hopper (2682)
+    assert norm.norm.tolist()[2:] == [900.0, 1000.0] and norm.high.isna().tolist()[2:] == [True, True]  # no reference: raw
+    assert evidence.normalised(scores).norm.tolist() == scores.score.tolist()  # no reference at all: every score raw
 
 
 def test_run_score_is_the_mean_of_the_last_evaluations():
@@ -101,11 +106,13 @@ def test_run_score_is_the_mean_of_the_last_evaluations():
 
 
 def test_a_claim_without_a_seed_common_to_every_env_is_undecided_not_a_crash():
-    from harness.report import _claims_section
+    from harness.report import returns
 
     rows = [{"env": env, "variant": v, "seed": seed, "step0": 0.0, "score": 100.0 + seed, "final_step": 300}
             for v in ("Multi-TD3 (N=10)", "TD3") for env, seeds in (("hopper", range(0, 5)), ("ant", range(5, 10))) for seed in seeds]
-    lines = _claims_section(pd.DataFrame(rows), ["Multi-TD3 (N=10)", "TD3"], ["hopper", "ant"], {}, "smoke")
+    norm = evidence.normalised(pd.DataFrame(rows), experiment.reference("rl_zoo_pybullet").high)
+    data = returns.Data(norm, ["Multi-TD3 (N=10)", "TD3"], ["hopper", "ant"], True)
+    lines = returns.claims_section(experiment.load("fig2", "smoke"), data, {}, "smoke", "")
     (line,) = [x for x in lines if x.startswith("- (1)")]
     assert line == "- (1) Multi-TD3 beats TD3: undecided (no seed of both finished on every one of hopper, ant)"
     assert not any("Holm" in x for x in lines)  # nothing was tested, so there is no family to correct

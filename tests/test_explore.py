@@ -16,9 +16,12 @@ import yaml
 
 from harness import config as harness_config
 from harness.__main__ import main
-from harness.report.explore import explore_report, load_explore, summarise_success
+from harness.experiment import load as load_experiment
+from harness.report import explore_report
+from harness.report.explore_data import load_explore, summarise_success
 from harness.report.stats import fisher_verdict, kaplan_meier, km_median, smallest_decisive_count, wilson_interval
-from harness.runner import expand, load_experiment
+from harness.rundir import backfill_manifest
+from harness.runner import expand
 from harness.train import EVAL_COLUMNS, Trial, episode_seed, evaluate_episodes, visit_histogram
 
 MC = "MountainCarContinuous-v0"
@@ -205,7 +208,15 @@ def _synthetic(tmp_path, outcome):
         (s.run_dir / "config.yaml").write_text(yaml.safe_dump(s.config))
         (s.run_dir / "meta.json").write_text(json.dumps({"status": "finished", "wall_time_s": 1.0, "commit": "abc",
                                                          "first_success_step": first, "train_successes": 0 if first is None else 1}))
+        backfill_manifest(s.run_dir)  # the manifest (and seal) a finished run records
     return specs
+
+
+def reseal(run_dir: Path) -> None:
+    """A synthetic run's files changed after it was written: record its manifest (and seal) afresh."""
+    meta = json.loads((run_dir / "meta.json").read_text())
+    (run_dir / "meta.json").write_text(json.dumps({k: v for k, v in meta.items() if k not in ("manifest", "seal")}))
+    backfill_manifest(run_dir)
 
 
 def test_report_counts_successes_censors_and_judges_the_claims(tmp_path):
@@ -283,6 +294,7 @@ def test_outside_reference_counts_runs_at_gymnasiums_solved_threshold(tmp_path):
         if (s.variant, s.seed) in last3:
             pd.DataFrame({"step": range(0, 400, 100), "mean_return": [-1.0, *last3[s.variant, s.seed]], "std_return": 0.0,
                           "success_rate": [0.0, 1.0, 1.0, 1.0]}).to_csv(s.run_dir / "evaluations.csv", index=False)
+            reseal(s.run_dir)
     lines = explore_report(specs, "smoke", tmp_path, {"jobs": 1, "wall_time_s": 1.0}).read_text().splitlines()
     start = lines.index("## Outside reference")
     section = lines[start:next(i for i in range(start + 1, len(lines)) if lines[i].startswith("## "))]
@@ -312,6 +324,7 @@ def test_claims_say_when_no_seed_reached_the_goal_and_what_these_seeds_could_det
     meta = json.loads((old.run_dir / "meta.json").read_text())
     del meta["first_success_step"]
     (old.run_dir / "meta.json").write_text(json.dumps(meta))
+    reseal(old.run_dir)  # a run from before the field, sealed as it was written
     lines = explore_report(specs, "smoke", tmp_path, {"jobs": 1, "wall_time_s": 1.0}).read_text().splitlines()
     final = next(x for x in lines if x.startswith("- **Multi-TD3 reaches the goal in more seeds than TD3** (final policy"))
     assert "**undecided at this budget**" in final and "p = 1.000" in final
@@ -327,7 +340,8 @@ def test_exploration_numbers_read_coverage_farthest_position_and_head_spread_fro
     """Seed s of the synthetic runs visits one bin, position bin 10 + s of 50 over [-1.2, 0.6]: coverage 1/2500 and
     farthest position = that bin's upper edge, -1.2 + (11 + s) x 0.036; head_spread logged as 0.3, 0.2, 0.1: mean 0.2.
     A seed given a wider histogram scores higher, and the claim pair's P(A > B) follows."""
-    from harness.report.explore import exploration_numbers, exploration_per_run
+    from harness.report.explore import exploration_numbers
+    from harness.report.explore_data import exploration_per_run
 
     outcome = {v: [(0.0, None)] * 5 for v in ("Multi-TD3 (N=5, beta=1e-6)", "Multi-TD3 (N=5, beta=0)", "TD3", "DDPG", "DBDDPG (K=5)")}
     specs = _synthetic(tmp_path, outcome)
@@ -337,6 +351,7 @@ def test_exploration_numbers_read_coverage_farthest_position_and_head_spread_fro
                 counts, xe, ye = z["counts"].copy(), z["x_edges"], z["y_edges"]
             counts[45, 20] = 7
             np.savez_compressed(s.run_dir / "visits.npz", counts=counts, x_edges=xe, y_edges=ye)
+            reseal(s.run_dir)
     _, trials = load_explore(specs)
     runs = exploration_per_run(trials).set_index(["variant", "seed"])
     for seed in range(5):
@@ -353,12 +368,13 @@ def test_exploration_numbers_read_coverage_farthest_position_and_head_spread_fro
 
 
 def test_the_reports_statistics_are_stats_own():
-    """explore.py keeps no copy of a statistic: its Wilson, Fisher, Kaplan-Meier and decisive-count functions are stats.py's
-    (checked against rliable and scipy there), and its verdicts use stats' alpha."""
-    from harness.report import explore, stats
+    """The explore report keeps no copy of a statistic: its Wilson, Fisher, Kaplan-Meier and decisive-count functions are
+    stats.py's (checked against rliable and scipy there), and its verdicts use stats' alpha."""
+    from harness.report import explore, explore_data, explore_figures, stats
 
     for name in ("wilson_interval", "fisher_verdict", "kaplan_meier", "km_median", "smallest_decisive_count"):
-        assert getattr(explore, name) is getattr(stats, name), name
+        found = [getattr(m, name) for m in (explore, explore_data, explore_figures) if hasattr(m, name)]
+        assert found and all(f is getattr(stats, name) for f in found), name
     assert explore.ALPHA == stats.ALPHA
 
 
@@ -389,7 +405,7 @@ def test_env_facts_the_report_quotes_are_gymnasiums():
 RENDER_EXPLORE = textwrap.dedent("""
     import json, sys
     from pathlib import Path
-    from harness.report.explore import explore_report
+    from harness.report import explore_report
     from harness.runner import TrialSpec
     out = Path(sys.argv[1])
     specs = [TrialSpec(**d) for d in json.loads((out / "specs.json").read_text())]

@@ -14,6 +14,7 @@ from pathlib import Path
 import gymnasium as gym
 import pytest
 
+import algorithms
 from harness import config as harness_config
 from harness.__main__ import main as harness_main
 from sweeps.__main__ import main as sweeps_main
@@ -79,7 +80,7 @@ def test_an_override_of_a_key_the_command_sets_is_refused(tmp_path, capsys, comm
 
 
 def test_the_value_a_command_sets_anyway_and_run_keys_stay_allowed():
-    from harness.reproduce import owned_keys
+    from harness.plan import owned_keys
     from sweeps.__main__ import owned_keys as sweep_owned
     from sweeps.spaces import get_space
 
@@ -173,12 +174,27 @@ def test_the_shipped_configs_fit_and_the_buffer_estimate_is_what_the_buffer_allo
     from algorithms.buffer import ReplayBuffer
 
     monkeypatch.setattr(harness_config, "available_memory", lambda: 8e9)
-    for algo in ("td3", "ddpg", "multi_td3", "dbddpg"):
+    for algo in algorithms.REGISTRY:
         harness_config.load([f"algo={algo}", "env=halfcheetah"])  # 1M transitions and the paper's networks fit in 8 GB
     algo = harness_config.to_container(harness_config.load(["algo=multi_td3", "algo.n_heads=3", "algo.buffer_size=1000", "env=pendulum"]))["algo"]
     buffer = ReplayBuffer(1000, 3, 1, 3, "cpu")
     allocated = sum(a.nbytes for a in buffer._arrays.values())
     assert harness_config.memory_need(algo, 3, 1)["replay buffer"] == allocated
+
+
+def test_the_memory_estimate_is_the_algorithms_own(monkeypatch):
+    """harness.config asks the registered class for its bytes (`memory_bytes`), whatever its name; it knows no algorithm."""
+    seen = []
+
+    class Toy:
+        @classmethod
+        def memory_bytes(cls, config, obs_dim, act_dim):
+            seen.append((config.batch_size, obs_dim, act_dim))
+            return {"replay buffer": 1.0, "networks": 2.0}
+
+    monkeypatch.setitem(algorithms.REGISTRY, "toy", Toy)
+    assert harness_config.memory_need({"name": "toy", "batch_size": 7, "hidden": [4], "buffer_size": 10}, 3, 2) == {"replay buffer": 1.0, "networks": 2.0}
+    assert seen == [(7, 3, 2)]
 
 
 def test_parallel_trials_and_sweep_workers_are_checked_together(tmp_path, capsys, monkeypatch):
@@ -240,7 +256,7 @@ def test_a_broken_reproduce_json_is_one_line_with_the_way_out_before_any_trainin
 
 
 def test_a_training_command_is_recorded_when_it_starts_and_when_it_ends(tmp_path):
-    from harness.reproduce import Sitting, read_run_info
+    from harness.history import Sitting, read_run_info
 
     out = _stamped(tmp_path, "o")
     (out / "reproduce.json").write_text(json.dumps({"budget": "smoke", "history": [{"command": "old", "target": "fig2", "wall_time_s": 60.0}]}))
@@ -249,21 +265,22 @@ def test_a_training_command_is_recorded_when_it_starts_and_when_it_ends(tmp_path
     assert first[0] == {"command": "old", "target": "fig2", "wall_time_s": 60.0}
     assert {k: first[1][k] for k in ("status", "pid", "target", "finished")} == {"status": "running", "pid": os.getpid(), "target": "fig2",
                                                                                   "finished": None}
-    history = sitting.end("finished", 3, 0, {"budget": "smoke", "wall_time_s": 1.0})
+    history = sitting.end("finished", ["fig2/a/seed0", "fig2/b/seed0", "fig2/c/seed0"], 0, {"budget": "smoke", "wall_time_s": 1.0})
     assert len(history) == 2 and history[1]["status"] == "finished" and history[1]["trials_trained"] == 3 and history[1]["finished"]
+    assert history[1]["trials"] == ["fig2/a/seed0", "fig2/b/seed0", "fig2/c/seed0"]  # what it trained, by id
     assert read_run_info(out / "reproduce.json")["history"] == history
 
 
 @pytest.mark.parametrize("stop,code", [("KeyboardInterrupt", 130), ("Terminated", 143)])
 def test_an_interrupted_sitting_is_recorded_as_interrupted_with_its_wall_time(tmp_path, capsys, monkeypatch, stop, code):
-    import harness.reproduce as reproduce_module
+    import harness.runner as runner_module
     from harness.train import Terminated
 
     def interrupted(*args, **kwargs):
         time.sleep(0.2)
         raise {"KeyboardInterrupt": KeyboardInterrupt, "Terminated": Terminated}[stop]()
 
-    monkeypatch.setattr(reproduce_module, "run_trials", interrupted)
+    monkeypatch.setattr(runner_module, "run_trials", interrupted)
     out = tmp_path / "o"
     assert harness_main(["reproduce", "fig2", *SMOKE, "--out", str(out), "--jobs", "1", *SMALL]) == code
     assert "interrupted:" in capsys.readouterr().err
@@ -272,7 +289,7 @@ def test_an_interrupted_sitting_is_recorded_as_interrupted_with_its_wall_time(tm
 
 
 def test_the_committed_reproduce_json_reads_as_before():
-    from harness.reproduce import command_history, read_run_info
+    from harness.history import command_history, read_run_info
 
     path = REPO / "reports" / "evidence" / "reproduce.json"
     raw = json.loads(path.read_text())

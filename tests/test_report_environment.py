@@ -1,11 +1,15 @@
 """A report names the versions and CPU its runs recorded, not the renderer's: a report re-rendered on another machine,
-or after an upgrade, says both when they differ (harness.report._environment_lines)."""
+or after an upgrade, says both when they differ (harness.report.header.environment_lines)."""
 from harness import provenance, report
-from harness.report import _environment_lines
+from harness.report import header
 
 HERE = {k: v for k, v in provenance.versions().items() if v != "not installed"}
 CPU = provenance.cpu_model()
 INFO = {"device": "cpu", "jobs": 2}
+
+
+def _environment_lines(metas, info, concurrency):
+    return header.environment_lines(metas, header.gather(info), concurrency)
 
 
 def _meta(cpu: str = CPU, **versions) -> dict:

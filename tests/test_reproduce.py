@@ -174,11 +174,11 @@ def _finish_synthetic(spec: TrialSpec) -> None:
     """A synthetic run's config.yaml (its trial's) and a finished meta.json with the manifest a finished run records."""
     import yaml
 
-    from harness.rundir import manifest_of
+    from harness.rundir import backfill_manifest
 
     (spec.run_dir / "config.yaml").write_text(yaml.safe_dump(spec.config, sort_keys=False))
-    meta = {"status": "finished", "wall_time_s": 1.0, "commit": "abc", "manifest": manifest_of(spec.run_dir)}
-    (spec.run_dir / "meta.json").write_text(json.dumps(meta))
+    (spec.run_dir / "meta.json").write_text(json.dumps({"status": "finished", "wall_time_s": 1.0, "commit": "abc"}))
+    backfill_manifest(spec.run_dir)  # the manifest (and seal) a finished run records
 
 
 def test_report_numbers_equal_an_independent_computation(tmp_path):
@@ -345,10 +345,13 @@ def test_table1_claim_needs_the_same_order_in_every_round():
     in two rounds of three is not (the machine drifted), even though the mean says so by far more than 4 SE."""
     from omegaconf import OmegaConf
 
-    from harness.reproduce import merge_rounds
+    from harness.report.runtime import claims_section
+    from harness.timing import merge_rounds
 
     exp = OmegaConf.create({"iterations": 3000, "actions": 3000, "paper": {
-        "training": {"TD3": 0.5, "Multi-TD3 (N=5)": 1.0, "Multi-TD3 (N=10)": 2.0}, "inference": {"TD3": 0.5, "Multi-TD3 (N=5)": 1.0}}})
+        "training": {"TD3": 0.5, "Multi-TD3 (N=5)": 1.0, "Multi-TD3 (N=10)": 2.0}, "inference": {"TD3": 0.5, "Multi-TD3 (N=5)": 1.0}},
+        "claims": [{"id": "6", "text": "training order of Table 1", "test": "runtime_order", "metric": "training_ms", "order": "paper.training"},
+                   {"id": "6", "text": "inference order of Table 1", "test": "runtime_order", "metric": "inference_ms", "order": "paper.inference"}]})
 
     def rounds(*train):
         return merge_rounds([{"training_ms": {"mean": m, "std": 0.1, "median": m}, "inference_ms": {"mean": m, "std": 0.1, "median": m}}
@@ -356,14 +359,14 @@ def test_table1_claim_needs_the_same_order_in_every_round():
 
     results = {"TD3": rounds(1.0, 1.0, 1.0), "Multi-TD3 (N=5)": rounds(2.0, 2.0, 9.0), "Multi-TD3 (N=10)": rounds(3.0, 3.0, 4.0)}
     assert results["Multi-TD3 (N=5)"]["training_ms"]["mean"] == pytest.approx(13 / 3)
-    lines = report._table1_claim(results, exp)
+    lines = claims_section(results, exp)
     training = next(x for x in lines if x.startswith("- (6) training"))
     assert "**undecided**" in training and "too close to order: Multi-TD3 (N=5) ~ Multi-TD3 (N=10)" in training
     assert "TD3 (1.000 ms) < Multi-TD3 (N=5) (4.333 ms) ~ Multi-TD3 (N=10) (3.333 ms)" in training  # the measured relations
     inference = next(x for x in lines if x.startswith("- (6) inference"))
     assert "**supported**" in inference  # TD3 below Multi-TD3 (N=5) in every round
     results["Multi-TD3 (N=5)"] = rounds(2.0, 2.0, 2.5)  # now ordered in every round as well
-    assert "**supported**" in next(x for x in report._table1_claim(results, exp) if x.startswith("- (6) training"))
+    assert "**supported**" in next(x for x in claims_section(results, exp) if x.startswith("- (6) training"))
 
 
 @pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
@@ -412,12 +415,12 @@ def test_dry_run_counts_only_the_steps_left_to_train(tmp_path, capsys, monkeypat
     import torch
     import yaml
 
-    import harness.reproduce as reproduce
+    import harness.estimate as estimate
     from harness.__main__ import main
 
     out = tmp_path / "out"
     specs = [s for s in expand(["fig2"], "smoke", out, 2, extra=SMALL) if s.variant == "TD3"][:2]
-    monkeypatch.setattr(reproduce, "estimate_seconds", lambda specs: {(s.variant, s.env): 1.0 for s in specs})
+    monkeypatch.setattr(estimate, "estimate_seconds", lambda specs: {(s.variant, s.env): 1.0 for s in specs})
     new, resumable = specs
     total, warm = int(new.config["total_steps"]), int(new.config["start_steps"])
     resumable.run_dir.mkdir(parents=True)

@@ -54,21 +54,26 @@ def test_not_separated_when_the_last_step_is_not_significant(tmp_path):
     table = separation.per_step(c, "X", "Y", "e", reps=200)
     assert separation.separated_from(table) == (None, None)
     assert separation.significant_steps(table) == [(20_000, "X higher", pytest.approx(2 / 252)), (25_000, "X higher", pytest.approx(2 / 252))]
-    lines = separation.section(c, [("(1) X beats Y", "X", "Y")], ["e"], tmp_path, "fig2")
+    lines = separation.section(c, [("(1) X beats Y", "X", "Y")], ["e"], "fig2")[0]
     assert ("**not separated at the last evaluation (p <= 0.05 at steps 20,000 (X higher, p = 0.0079) and 25,000 (X higher, "
             f"p = 0.0079), uncorrected over {len(STEPS)} steps)**") in "\n".join(lines)
-    lines = separation.section(curves(gap_at=set()), [("(1) X beats Y", "X", "Y")], ["e"], tmp_path, "fig2")
+    lines = separation.section(curves(gap_at=set()), [("(1) X beats Y", "X", "Y")], ["e"], "fig2")[0]
     assert "**not separated at the last evaluation (no step with p <= 0.05)**" in "\n".join(lines)
 
 
-def test_section_writes_one_figure_per_pair_and_names_a_pair_not_run(tmp_path):
+def test_section_draws_one_figure_per_pair_and_names_a_pair_not_run(tmp_path):
+    """The section returns its figures unsaved (the report writer saves them), one per pair that ran, each linked."""
+    from harness.report.figures import save
+
     c = curves(gap_at=set(range(40_000, 55_000, 5_000)))
-    lines = separation.section(c, [("(1) X beats Y", "X", "Y"), ("(2) Z beats Y", "Z", "Y")], ["e"], tmp_path, "fig2")
+    lines, files = separation.section(c, [("(1) X beats Y", "X", "Y"), ("(2) Z beats Y", "Z", "Y")], ["e"], "fig2")
     text = "\n".join(lines)
     assert "**separated from step 40,000 on (X higher)**" in text
     assert "(2) Z beats Y: not run" in text and lines[-1] == ""  # the list ends: the report's next paragraph is not its last item
-    figs = list((tmp_path / "figures").glob("fig2_separation_e_*.png"))
-    assert len(figs) == 1 and figs[0].stat().st_size > 1000
+    (path,) = files
+    assert path.startswith("figures/fig2_separation_e_") and f"]({path})" in text
+    assert not (tmp_path / "figures").exists()  # drawn, not written
+    assert save(files[path], tmp_path / path).stat().st_size > 1000
 
 
 def test_holm_over_one_claim_says_claim_and_is_its_own_p():

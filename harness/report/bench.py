@@ -1,4 +1,5 @@
-"""`reports/bench.md` and `figures/bench_scaling.png` from one `python -m harness bench` result."""
+"""`reports/bench.md` and `figures/bench_scaling.png` from one `python -m harness bench` result: `render(result)` draws and
+formats (no file I/O), `bench_report` writes what it returned with the reports' one writer."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io import atomic_write_text
+from .spec import Rendered
 
 # (description, numerator case, denominator case or None for an absolute ms bound, bound, which time)
 GOALS = [
@@ -75,39 +76,43 @@ def scaling_lines(result: dict) -> list[str]:
             "| N^2 term at the largest N | reading |", "|---|---|---|---|---|---|---|---|", *lines]
 
 
+def _floor_rates(floored: list[dict]) -> tuple[str, float]:
+    """(the matmul rates the floors assume, per precision; the env step alone in ms)."""
+    f32 = [r["floor"] for r in floored if not r["case"].endswith("bf16")]
+    f16 = [r["floor"] for r in floored if r["case"].endswith("bf16")]
+    rates = ", ".join(f"{name} {np.median([f['gemm_gflops'] for f in fs]):.0f} GFLOP/s" for name, fs in (("fp32", f32), ("bf16", f16)) if fs)
+    return rates, float(np.median([f["env_step_ms"] for f in (f32 or f16)]))
+
+
+def _floor_row(r: dict) -> str:
+    f, t, i = r["floor"], r["training_ms"]["median"], r["inference_ms"]["median"]
+    return (f"| {r['case']} | {f['update_gflop']:.3f} | {f['training_ms']:.3f} | {t:.3f} | {t / f['training_ms']:.2f} | "
+            f"{f['action_weight_mb']:.3f} | {f['read_gbps']:.0f} | {f['inference_ms']:.4f} | {i:.4f} | "
+            f"{i / f['inference_ms']:.1f} | {f['env_step_in_loop_ms']:.3f} |")
+
+
 def floor_lines(result: dict) -> list[str]:
     """How far each case is from what this machine cannot go below (`harness.bench.floor_of`)."""
     floored = [r for r in result["rows"] if r.get("floor")]
     if not floored:
         return []
-    f32 = [r["floor"] for r in floored if not r["case"].endswith("bf16")]
-    f16 = [r["floor"] for r in floored if r["case"].endswith("bf16")]
-    rates = f"fp32 {np.median([f['gemm_gflops'] for f in f32]):.0f} GFLOP/s" if f32 else ""
-    if f16:
-        rates += f"{', ' if rates else ''}bf16 {np.median([f['gemm_gflops'] for f in f16]):.0f} GFLOP/s"
-    env_alone = np.median([f["env_step_ms"] for f in (f32 or f16)])
-    lines = ["", "## How close to this machine's limit", "",
-             "An estimate of the floor no implementation could go much below on this core, from what each case asks of it, "
-             "measured in the case's own process (round 1). Training floor = the env step alone + the update's matmul FLOPs (torch.profiler's count, "
-             f"forward and backward) at the best rate this core reaches on a 256 x 256 x 256 matmul ({rates}). Inference "
-             "floor = the bytes of every weight matrix a greedy action multiplies by, read at the rate this core streams a "
-             "buffer that size (from L2 when it fits, else L3). Elementwise work, autograd, the optimiser and Python are left "
-             f"out, so the floors are lower bounds in practice, not targets. The env step alone takes {env_alone:.3f} ms; inside the "
-             "training loop, after each update has evicted the simulator's data, it takes longer (last column). The matmul FLOPs "
-             "are the update's alone (not the iteration's action).", "",
-             "| case | matmul GFLOP / update | training floor ms | measured | x floor | weights read / action (MB) | read GB/s "
-             "| inference floor ms | measured | x floor | env step in the loop ms |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in floored:
-        f, t, i = r["floor"], r["training_ms"]["median"], r["inference_ms"]["median"]
-        lines.append(f"| {r['case']} | {f['update_gflop']:.3f} | {f['training_ms']:.3f} | {t:.3f} | {t / f['training_ms']:.2f} | "
-                     f"{f['action_weight_mb']:.3f} | {f['read_gbps']:.0f} | {f['inference_ms']:.4f} | {i:.4f} | "
-                     f"{i / f['inference_ms']:.1f} | {f['env_step_in_loop_ms']:.3f} |")
-    return lines
+    rates, env_alone = _floor_rates(floored)
+    return ["", "## How close to this machine's limit", "",
+            "An estimate of the floor no implementation could go much below on this core, from what each case asks of it, "
+            "measured in the case's own process (round 1). Training floor = the env step alone + the update's matmul FLOPs (torch.profiler's count, "
+            f"forward and backward) at the best rate this core reaches on a 256 x 256 x 256 matmul ({rates}). Inference "
+            "floor = the bytes of every weight matrix a greedy action multiplies by, read at the rate this core streams a "
+            "buffer that size (from L2 when it fits, else L3). Elementwise work, autograd, the optimiser and Python are left "
+            f"out, so the floors are lower bounds in practice, not targets. The env step alone takes {env_alone:.3f} ms; inside the "
+            "training loop, after each update has evicted the simulator's data, it takes longer (last column). The matmul FLOPs "
+            "are the update's alone (not the iteration's action).", "",
+            "| case | matmul GFLOP / update | training floor ms | measured | x floor | weights read / action (MB) | read GB/s "
+            "| inference floor ms | measured | x floor | env step in the loop ms |",
+            "|---|---|---|---|---|---|---|---|---|---|---|", *[_floor_row(r) for r in floored]]
 
 
-def figure(result: dict, path: Path) -> Path:
-    from .figures import plt, save
+def figure(result: dict):
+    from .figures import plt
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     for ax, key, title in ((axes[0], "training_ms", "training: ms per iteration"), (axes[1], "inference_ms", "inference: ms per action")):
@@ -123,27 +128,27 @@ def figure(result: dict, path: Path) -> Path:
         ax.set_title(title, fontsize=9)
         ax.legend(fontsize=7)
     fig.suptitle(f"{result['env']}, {result['threads']} thread(s), {result['device']}: median of {result['repeats']} blocks", fontsize=9)
-    return save(fig, path)
+    return fig
 
 
-def bench_report(result: dict, out: Path) -> Path:
-    out = Path(out)
-    fig = figure(result, out / "figures" / "bench_scaling.png")
+def _header(result: dict) -> list[str]:
     v = result["versions"]
-    rows = _by_case(result)
-    sb3_td3 = rows.get("SB3 TD3", {}).get("training_ms", {}).get("median")
-    lines = ["# Speed: training and inference cost per algorithm, beside Stable-Baselines3", "",
-             f"- command: `python -m harness bench` ({result['iterations']} iterations and {result['actions']} actions per block; "
-             f"{result['repeats']} rounds, each measuring every case once in its own process, one process at a time)",
-             f"- env `{result['env']}`; {result['threads']} torch thread(s); device `{result['device']}`",
-             f"- machine: {result['cpu']}, {result['machine']['cores']} cores",
-             f"- commit `{result['commit']}`; torch {v.get('torch')}, numpy {v.get('numpy')}; stable-baselines3 {result['sb3'] or 'not installed'}",
-             f"- bench wall time: {result['wall_time_s'] / 60:.1f} min", "",
-             "Training = one env step + one update (the Table 1 protocol); inference = one greedy action for one state "
-             "(Multi-TD3: Eq. 4 over all heads; DBDDPG: the K x K selection). Figures are the median of the block means; "
-             "the range is the min and max block mean. The machine is shared, so compare ratios within this run only; "
-             "the rounds spread a burst of outside load over many cases instead of all blocks of one.", "",
-             "| case | training ms/iter | range | x SB3 TD3 | inference ms/action | range |", "|---|---|---|---|---|---|"]
+    return ["# Speed: training and inference cost per algorithm, beside Stable-Baselines3", "",
+            f"- command: `python -m harness bench` ({result['iterations']} iterations and {result['actions']} actions per block; "
+            f"{result['repeats']} rounds, each measuring every case once in its own process, one process at a time)",
+            f"- env `{result['env']}`; {result['threads']} torch thread(s); device `{result['device']}`",
+            f"- machine: {result['cpu']}, {result['machine']['cores']} cores",
+            f"- commit `{result['commit']}`; torch {v.get('torch')}, numpy {v.get('numpy')}; stable-baselines3 {result['sb3'] or 'not installed'}",
+            f"- bench wall time: {result['wall_time_s'] / 60:.1f} min", "",
+            "Training = one env step + one update (the Table 1 protocol); inference = one greedy action for one state "
+            "(Multi-TD3: Eq. 4 over all heads; DBDDPG: the K x K selection). Figures are the median of the block means; "
+            "the range is the min and max block mean. The machine is shared, so compare ratios within this run only; "
+            "the rounds spread a burst of outside load over many cases instead of all blocks of one.", ""]
+
+
+def _cases(result: dict) -> list[str]:
+    sb3_td3 = _by_case(result).get("SB3 TD3", {}).get("training_ms", {}).get("median")
+    lines = ["| case | training ms/iter | range | x SB3 TD3 | inference ms/action | range |", "|---|---|---|---|---|---|"]
     for r in result["rows"]:
         t, i = r["training_ms"], r["inference_ms"]
         ratio = f"{t['median'] / sb3_td3:.2f}" if sb3_td3 else "n/a"
@@ -151,33 +156,59 @@ def bench_report(result: dict, out: Path) -> Path:
     lines += ["", "## Goals (ratios from this run)", "", "| goal | measured | bound | verdict |", "|---|---|---|---|"]
     for desc, value, bound, verdict in goal_rows(result):
         lines.append(f"| {desc} | {'n/a' if not np.isfinite(value) else f'{value:.3f}'} | {bound:g} | {verdict} |")
-    lines += floor_lines(result)
+    return lines
+
+
+def _bf16(result: dict) -> list[str]:
+    rows = _by_case(result)
     bf = [(c, f"{c} bf16") for c in ("TD3", "Multi-TD3 N=10", "DBDDPG K=5") if c in rows and f"{c} bf16" in rows]
-    if bf:
-        lines += ["", "## bf16 autocast speed-up (training)", "", "| case | fp32 ms | bf16 ms | speed-up |", "|---|---|---|---|"]
-        for a, b in bf:
-            fa, fb = rows[a]["training_ms"]["median"], rows[b]["training_ms"]["median"]
-            lines.append(f"| {a} | {fa:.3f} | {fb:.3f} | {fa / fb:.2f}x |")
+    if not bf:
+        return []
+    lines = ["", "## bf16 autocast speed-up (training)", "", "| case | fp32 ms | bf16 ms | speed-up |", "|---|---|---|---|"]
+    for a, b in bf:
+        fa, fb = rows[a]["training_ms"]["median"], rows[b]["training_ms"]["median"]
+        lines.append(f"| {a} | {fa:.3f} | {fb:.3f} | {fa / fb:.2f}x |")
+    return lines
+
+
+def _scaling(result: dict) -> list[str]:
     scale = scaling_lines(result)
-    if scale:
-        lines += ["", "## Scaling with the number of heads", "",
-                  "Multi-TD3 should grow linearly in N (training and inference); DBDDPG's inference scores K x K "
-                  "(proposal, critic head) pairs, so its multiply-adds grow quadratically in K. The last columns say how "
-                  "much of the fitted cost at the largest N the N^2 term carries (under 10%: linear in this range). For one "
-                  "state, reading the K heads' weights (linear in K) can outweigh the K x K arithmetic on a CPU.", "", *scale]
+    if not scale:
+        return []
+    return ["", "## Scaling with the number of heads", "",
+            "Multi-TD3 should grow linearly in N (training and inference); DBDDPG's inference scores K x K "
+            "(proposal, critic head) pairs, so its multiply-adds grow quadratically in K. The last columns say how "
+            "much of the fitted cost at the largest N the N^2 term carries (under 10%: linear in this range). For one "
+            "state, reading the K heads' weights (linear in K) can outweigh the K x K arithmetic on a CPU.", "", *scale]
+
+
+def _ops(result: dict) -> list[str]:
     profiled = [r for r in result["rows"] if r.get("ops")]
-    if profiled:
-        lines += ["", "## Where the time goes (`--ops`)", "",
-                  "The costliest aten operators per update and per action under torch.profiler, run after the timed blocks "
-                  "(self CPU time; the profiler's own overhead inflates the small operators).", ""]
-        for r in profiled:
-            for what, ops in r["ops"].items():
-                cells = ", ".join(f"{o['op'].removeprefix('aten::')} {o['us']:.0f} us ({100 * o['share']:.0f}%, {o['calls']:g}x)" for o in ops)
-                lines.append(f"- {r['case']}, per {what}: {cells}")
-    lines += ["", f"![scaling](figures/{fig.name})", "",
-              "SB3 is timed with `learn()` (its env step, action, buffer and one gradient step per iteration) and "
-              "`predict(deterministic=True)`, with the same widths and batch as ours (TD3: 256-256, batch 256; DDPG: "
-              "512-256, batch 128; SB3's DDPG critic takes the action at the input, ours at the second layer).", ""]
-    path = out / "bench.md"
-    atomic_write_text(path, "\n".join(lines))
-    return path
+    if not profiled:
+        return []
+    lines = ["", "## Where the time goes (`--ops`)", "",
+             "The costliest aten operators per update and per action under torch.profiler, run after the timed blocks "
+             "(self CPU time; the profiler's own overhead inflates the small operators).", ""]
+    for r in profiled:
+        for what, ops in r["ops"].items():
+            cells = ", ".join(f"{o['op'].removeprefix('aten::')} {o['us']:.0f} us ({100 * o['share']:.0f}%, {o['calls']:g}x)" for o in ops)
+            lines.append(f"- {r['case']}, per {what}: {cells}")
+    return lines
+
+
+FIGURE = "figures/bench_scaling.png"
+
+
+def render(result: dict) -> Rendered:
+    lines = [*_header(result), *_cases(result), *floor_lines(result), *_bf16(result), *_scaling(result), *_ops(result),
+             "", f"![scaling]({FIGURE})", "",
+             "SB3 is timed with `learn()` (its env step, action, buffer and one gradient step per iteration) and "
+             "`predict(deterministic=True)`, with the same widths and batch as ours (TD3: 256-256, batch 256; DDPG: "
+             "512-256, batch 128; SB3's DDPG critic takes the action at the input, ours at the second layer).", ""]
+    return Rendered("\n".join(lines), {FIGURE: figure(result)})
+
+
+def bench_report(result: dict, out: Path) -> Path:
+    from .writer import write
+
+    return write(Path(out), [("bench", render(result))])[0]

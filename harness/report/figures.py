@@ -1,4 +1,5 @@
-"""Matplotlib figures of the reports (Agg backend: no display needed)."""
+"""Matplotlib figures of the reports (Agg backend: no display needed). Each function draws and returns its figure; the
+report writer (`harness.report.writer`) saves it, so a renderer draws without touching the disk."""
 
 from __future__ import annotations
 
@@ -22,10 +23,7 @@ def save(fig, path: Path) -> Path:
     return path
 
 
-_save = save
-
-
-def curves(df: pd.DataFrame, envs: list[str], path: Path, title: str, references: dict | None = None) -> Path:
+def curves(df: pd.DataFrame, envs: list[str], title: str, references: dict | None = None):
     """Per env: mean return over trials with a 95% bootstrap CI band; the best trial (by final return) dashed.
     `references`: {label: {env: return}} drawn as dotted horizontal lines (outside results, e.g. RL Zoo at 1M steps)."""
     fig, axes = plt.subplots(1, len(envs), figsize=(4.6 * len(envs), 3.6), squeeze=False)
@@ -55,43 +53,46 @@ def curves(df: pd.DataFrame, envs: list[str], path: Path, title: str, references
     if variants:
         axes[0][0].legend(fontsize=7, loc="best")
     fig.suptitle(title, fontsize=10)
-    return _save(fig, path)
+    return fig
 
 
-def performance_profiles(profiles: dict, path: Path, title: str) -> Path:
+def performance_profiles(profiles: dict, title: str, axis: str = "0 = untrained, 1 = RL Zoo TD3 at 1M steps"):
     """Fraction of runs with normalised score > tau, with 95% stratified-bootstrap bands (Agarwal et al. 2021, Fig. 5)."""
     fig, ax = plt.subplots(figsize=(5.5, 3.8))
     for i, (variant, prof) in enumerate(profiles.items()):
         ax.plot(prof.taus, prof.values, color=f"C{i}", label=variant)
         ax.fill_between(prof.taus, prof.low, prof.high, color=f"C{i}", alpha=0.15, linewidth=0)
-    ax.set_xlabel("normalised score tau (0 = untrained, 1 = RL Zoo TD3 at 1M steps)")
+    ax.set_xlabel(f"normalised score tau ({axis})")
     ax.set_ylabel("fraction of runs with score > tau")
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     ax.set_title(title, fontsize=10)
-    return _save(fig, path)
+    return fig
 
 
-def beta_curve(summary: pd.DataFrame, path: Path) -> Path:
-    """Objective against beta on a symmetric-log axis (so that beta = 0 has a place), 1e-6 marked."""
+def grid_curve(summary: pd.DataFrame, key: str, title: str, mark: dict | None = None):
+    """Objective against a grid's value (`summary[key]`) on a symmetric-log axis (so that 0 has a place); `mark`: a value
+    to draw dotted, {value, label}."""
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
     s = summary.dropna(subset=["mean"])
-    positive = s.beta[s.beta > 0]
+    positive = s[key][s[key] > 0]
     linthresh = float(positive.min()) / 10 if len(positive) else 1e-9
     yerr = np.array([s["mean"] - s.ci_low, s.ci_high - s["mean"]])
-    ax.errorbar(s.beta, s["mean"], yerr=np.where(np.isfinite(yerr), yerr, 0), marker="o", capsize=3)
+    ax.errorbar(s[key], s["mean"], yerr=np.where(np.isfinite(yerr), yerr, 0), marker="o", capsize=3)
     ax.set_xscale("symlog", linthresh=linthresh)
-    ax.axvline(1e-6, color="gray", linestyle=":", label="paper: 1e-6 is a good start")
-    ax.set_xlabel("beta (symlog axis; 0 at the left)")
+    if mark:
+        ax.axvline(float(mark["value"]), color="gray", linestyle=":", label=str(mark["label"]))
+    ax.set_xlabel(f"{key} (symlog axis; 0 at the left)")
     ax.set_ylabel("mean of last 5 evaluations")
-    ax.set_title("Fig. 3 (right): Multi-TD3, N = 5", fontsize=10)
+    ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    return _save(fig, path)
+    if mark:
+        ax.legend(fontsize=8)
+    return fig
 
 
-def timing_bars(results: dict, order: list[str], ref: str, paper_train: dict, paper_infer: dict, path: Path) -> Path:
+def timing_bars(results: dict, order: list[str], ref: str, paper_train: dict, paper_infer: dict):
     """Normalised training and inference time, ours beside the paper's."""
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     names = [v for v in order if v in results]
@@ -107,4 +108,4 @@ def timing_bars(results: dict, order: list[str], ref: str, paper_train: dict, pa
         ax.grid(axis="y", alpha=0.3)
         ax.legend(fontsize=8)
     fig.suptitle("Table 1: normalised time per training iteration and per action", fontsize=10)
-    return _save(fig, path)
+    return fig

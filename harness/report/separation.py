@@ -20,8 +20,6 @@ nor gymnasium.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pandas as pd
 
@@ -81,10 +79,10 @@ def _steps_text(hits: list[tuple[int, str, float]], x: str, y: str, total: int) 
     return f"p <= {ALPHA:g} at step{'s' * (len(hits) > 1)} {listed}, uncorrected over {total} steps"
 
 
-def figure(table: pd.DataFrame, x: str, y: str, env: str, path: Path, alpha: float = ALPHA) -> Path:
+def figure(table: pd.DataFrame, x: str, y: str, env: str, alpha: float = ALPHA):
     """Top: the IQM of each variant's return per step with its 95% CI band. Bottom: P(X > Y) per step with its CI band, the
     0.5 line, and a filled marker at the steps where the exact test gives p <= alpha."""
-    from .figures import plt, save
+    from .figures import plt
 
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(6.4, 5.6), sharex=True, gridspec_kw={"height_ratios": [3, 2]})
     for name, key, color in ((x, "x", "C0"), (y, "y", "C1")):
@@ -106,37 +104,44 @@ def figure(table: pd.DataFrame, x: str, y: str, env: str, path: Path, alpha: flo
     bottom.grid(alpha=0.3)
     if len(sig):
         bottom.legend(fontsize=8, loc="best")
-    return save(fig, path)
+    return fig
 
 
-def section(curves: pd.DataFrame, pairs: list[tuple[str, str, str]], envs: list[str], out: Path, stem: str) -> list[str]:
-    """The report's "When do the curves separate?" section: one figure and one line per (title, X, Y) pair and env that
-    both variants ran on; pairs whose variants are missing are named as not run."""
+def _pair_lines(curves: pd.DataFrame, title: str, x: str, y: str, env: str, stem: str, files: dict) -> list[str]:
+    """One pair on one env: its line and its figure (added to `files` under its path)."""
+    table = per_step(curves, x, y, env)
+    if table.empty:
+        return [f"- {title} on {env}: fewer than 2 finished runs of each"]
+    slug = "".join(c if c.isalnum() else "_" for c in f"{x}_v_{y}").strip("_").lower()
+    path = f"figures/{stem}_separation_{env}_{slug}.png"
+    files[path] = figure(table, x, y, env)
+    start, direction = separated_from(table)
+    last = table.iloc[-1]
+    when = (f"separated from step {start:,} on ({x if direction == 'X higher' else y} higher)" if start is not None
+            else f"not separated at the last evaluation ({_steps_text(significant_steps(table), x, y, len(table))})")
+    return [f"- {title} on {env}: **{when}**. At the last evaluation (step {int(last.step):,}, {int(last.n_x)} v "
+            f"{int(last.n_y)} runs): IQM {last.iqm_x:.0f} [{last.iqm_x_low:.0f}, {last.iqm_x_high:.0f}] against "
+            f"{last.iqm_y:.0f} [{last.iqm_y_low:.0f}, {last.iqm_y_high:.0f}], P({x} > {y}) = {last.poi:.2f} "
+            f"[{last.poi_low:.2f}, {last.poi_high:.2f}], exact p = {last.p:.3f}", "",
+            f"![{title} on {env}]({path})", ""]
+
+
+def section(curves: pd.DataFrame, pairs: list[tuple[str, str, str]], envs: list[str], stem: str) -> tuple[list[str], dict]:
+    """The report's "When do the curves separate?" section and its figures ({path under the output folder: figure}): one
+    figure and one line per (title, X, Y) pair and env that both variants ran on; pairs whose variants are missing are
+    named as not run."""
     lines = ["## When do the curves separate?", "",
              "Per evaluation step, over the runs of each variant: the IQM of the return with a 95% bootstrap CI (top), and "
              "P(X > Y) with its 95% bootstrap CI (bottom), the effect size; a red dot where the exact two-sided Mann-Whitney test "
              f"at that step gives p <= {ALPHA:g}. The per-step tests are not corrected for the number of steps: read a run of "
              "dots to the end of training, not a single one. \"Separated from step S on\": p <= 0.05, in the same direction, "
              "at S and at every later evaluation. The claims check (final scores) is the verdict; this says when.", ""]
+    files: dict = {}
     present = set(curves.variant) if len(curves) else set()
     for title, x, y in pairs:
         if x not in present or y not in present:
             lines.append(f"- {title}: not run (or not finished) for both at this budget")
             continue
         for env in envs:
-            table = per_step(curves, x, y, env)
-            if table.empty:
-                lines.append(f"- {title} on {env}: fewer than 2 finished runs of each")
-                continue
-            slug = "".join(c if c.isalnum() else "_" for c in f"{x}_v_{y}").strip("_").lower()
-            fig = figure(table, x, y, env, out / "figures" / f"{stem}_separation_{env}_{slug}.png")
-            start, direction = separated_from(table)
-            last = table.iloc[-1]
-            when = (f"separated from step {start:,} on ({x if direction == 'X higher' else y} higher)" if start is not None
-                    else f"not separated at the last evaluation ({_steps_text(significant_steps(table), x, y, len(table))})")
-            lines += [f"- {title} on {env}: **{when}**. At the last evaluation (step {int(last.step):,}, {int(last.n_x)} v "
-                      f"{int(last.n_y)} runs): IQM {last.iqm_x:.0f} [{last.iqm_x_low:.0f}, {last.iqm_x_high:.0f}] against "
-                      f"{last.iqm_y:.0f} [{last.iqm_y_low:.0f}, {last.iqm_y_high:.0f}], P({x} > {y}) = {last.poi:.2f} "
-                      f"[{last.poi_low:.2f}, {last.poi_high:.2f}], exact p = {last.p:.3f}", "",
-                      f"![{title} on {env}]({fig.relative_to(out)})", ""]
-    return lines if lines[-1] == "" else [*lines, ""]  # a blank line ends the list: what follows is not part of its last item
+            lines += _pair_lines(curves, title, x, y, env, stem, files)
+    return (lines if lines[-1] == "" else [*lines, ""]), files  # a blank line ends the list: what follows is not part of its last item

@@ -1,0 +1,79 @@
+"""`reproduce --dry-run`: the trials a command would run, each one's status, and a measured estimate of the wall time.
+Runs nothing and writes nothing; the estimate times a short probe of each distinct (variant, env)."""
+
+from __future__ import annotations
+
+import os
+import time
+
+from .outside_config import OUTSIDE_ALGOS
+from .runner import dedupe, status_of
+
+
+def estimate_seconds(specs, probe_iterations: int = 40) -> dict[tuple[str, str], float]:
+    """Measured seconds per training iteration for each distinct (variant, env), from a short probe."""
+    from .profile import profile_config
+
+    costs: dict[tuple[str, str], float] = {}
+    for s in specs:
+        key = (s.variant, s.env)
+        if key not in costs:
+            cfg = {**s.config, "algo": {**s.config["algo"], "buffer_size": 5000}}
+            if cfg["algo"]["name"] in OUTSIDE_ALGOS:
+                costs[key] = outside_seconds_per_step(cfg, probe_iterations)
+            else:
+                costs[key] = profile_config(cfg, probe_iterations, 1, warmup=300)["training_ms"]["median"] / 1e3
+    return costs
+
+
+def outside_seconds_per_step(cfg: dict, iterations: int, warmup: int = 300) -> float:
+    """An outside library's training step (env step + update), timed over `iterations` steps after `warmup`."""
+    import torch
+
+    from .envs import make_env
+    from .outside import build_model
+
+    torch.set_num_threads(1)
+    torch.set_flush_denormal(True)
+    model = build_model(cfg["algo"], make_env(cfg["env"]["id"]), int(cfg["seed"]), learning_starts=warmup // 2)
+    model.learn(warmup)
+    t0 = time.perf_counter()
+    model.learn(iterations, reset_num_timesteps=False)
+    return (time.perf_counter() - t0) / iterations
+
+
+def _line(s, costs: dict, twins: dict) -> tuple[str, float]:
+    """One trial's line and the seconds left to train it: from a resumable (or running) run's checkpoint on, warm-up
+    steps (random actions, no update) free, a copy of a twin or a finished run nothing."""
+    from .rundir import checkpoint_step
+
+    status, begin, note = status_of(s), 0, ""
+    if status in ("resumable", "running") and (begin := checkpoint_step(s.run_dir) or 0):
+        note = f" (from its checkpoint at step {begin:,})"
+    sec = costs[(s.variant, s.env)] * max(0, int(s.config["total_steps"]) - max(begin, int(s.config["start_steps"])))
+    if s.trial_id in twins:
+        status, sec = f"copy       = {twins[s.trial_id][0].trial_id}", 0.0
+    sec = 0.0 if status == "finished" else sec
+    return f"  {s.trial_id:60s} {status:10s} ~{sec / 60:6.1f} min{note}", sec
+
+
+def dry_run(plan) -> int:
+    """List the plan's trials to run, their status and the estimated wall time; run nothing, write nothing."""
+    specs = plan.to_run
+    costs = estimate_seconds(specs)
+    _, twins = dedupe([s for s in specs if status_of(s) != "finished"], [*plan.sources, *plan.trials])
+    print(f"{len(specs)} trials at budget {plan.budget}, {plan.jobs} parallel jobs:")
+    total = 0.0
+    for s in specs:
+        line, sec = _line(s, costs, twins)
+        total += sec
+        print(line)
+    if plan.profiles:
+        print(f"  + {', '.join(plan.profiles)} profiles (sequential)")
+    print(f"estimated wall time: ~{total / plan.jobs / 60:.1f} min for the trials (measured per-iteration cost x steps left to train "
+          f"after the warm-up / jobs; evaluations add ~10-20%)")
+    load = os.getloadavg()[0]
+    if load > 0.5:
+        print(f"note: measured with a load average of {load:.1f} on {os.cpu_count()} cores: other work slowed the probe, "
+              "so the estimate is high", flush=True)
+    return 0

@@ -1,0 +1,223 @@
+"""A report's header: its budget, the trials it counts, the commits and machines they ran on, and the commands that made them.
+
+`gather(run_info)` asks the world once (git, the installed versions, this CPU, which recorded commands still run) and
+returns a `Context`; `block(...)` renders the header from a `Context` and the trials alone, with no file, git or
+process-table call, so a report is a pure function of what was gathered.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from ..rundir import pid_alive, run_commits
+from . import sittings
+from .loader import NOT_COUNTED
+
+BUDGET_NOTE = {
+    "smoke": "Seconds of training, for tests only: these numbers are not evidence of anything.",
+    "ci": "Minutes of training, to exercise the code: these numbers are not evidence about the paper's claims.",
+    "reduced": "A reduced budget (a few percent of the paper's 1M steps, few trials): early-training evidence only, "
+               "NOT paper-scale evidence. Read the curves as a check that the harness runs, not as a verdict.",
+    "evidence": "The evidence budget: 25,000 steps (2.5% of the paper's 1M; 10% warm-up), 5 seeds per algorithm, 5 evaluation "
+                "episodes, fewer envs than the paper (each report names its own). Verdicts here are about early learning (the first 25k steps), NOT about "
+                "the paper's 1M-step results; an undecided verdict means these runs cannot tell, not that there is no effect.",
+    "long": "The long budget: HalfCheetah only, 100,000 steps (10% of the paper's 1M; 10,000 random warm-up steps), 5 seeds "
+            "per variant, an evaluation every 5,000 steps over 5 episodes. Verdicts here are about the first 100k steps, NOT about "
+            "the paper's 1M-step results; an undecided verdict means these runs cannot tell, not that there is no effect.",
+    "paper": "The paper's scale (1M steps, 4 trials, evaluation every 5,000 steps over 10 episodes).",
+}
+
+
+def budget_note(budget: str, budget_yaml=None) -> str:
+    """What a report says of its budget: the budget yaml's own `note`, where it has one, else the note above ("" for none)."""
+    note = budget_yaml.get("note") if budget_yaml is not None else None
+    return str(note) if note else BUDGET_NOTE.get(budget, "")
+
+
+@dataclass(frozen=True)
+class Context:
+    """What a report says of where it was made, gathered before rendering: the renderer's commit, versions and CPU, and
+    reproduce.json's record of the commands (a `running` entry whose process is gone resolved to `interrupted`)."""
+
+    commit: str
+    versions: dict[str, str]
+    cpu: str
+    cores: int
+    run_info: dict = field(default_factory=dict)
+
+
+def resolve_history(history: list[dict]) -> list[dict]:
+    """Each recorded command as it ended: a `running` entry whose process no longer lives ended without saying so (SIGKILL,
+    a machine's end), so it reads `interrupted`."""
+    out = []
+    for h in history:
+        if h.get("status") == "running" and not pid_alive(h.get("pid"), h.get("started")):
+            h = {**h, "status": "interrupted"}
+        out.append(h)
+    return out
+
+
+def gather(run_info: dict) -> Context:
+    """The renderer's side of the header, asked once per command (git, installed versions, /proc/cpuinfo, the process table)."""
+    from .. import provenance
+
+    versions = {k: v for k, v in provenance.versions().items() if v != "not installed"}
+    info = {**run_info, "history": resolve_history(list(run_info.get("history") or []))}
+    return Context(provenance.git_commit(), versions, provenance.cpu_model(), int(provenance.machine("cpu")["cores"]), info)
+
+
+# --- the lines ----------------------------------------------------------------------------------------------------------
+def _wall_time_line(run_info: dict) -> str:
+    command = run_info.get("command", "python -m harness reproduce")
+    wall = run_info.get("wall_time_s")
+    if wall is None or not np.isfinite(wall):  # --report-only: nothing ran, so no command time to claim
+        return f"- wall time of the command: n/a, re-rendered from existing runs (`{command}`)"
+    return f"- wall time of the command: {wall / 60:.1f} min (`{command}`)"
+
+
+def _made_nothing(h: dict) -> bool:
+    return h.get("trials_trained") == 0 and h.get("profiles_made") == 0  # both recorded, both zero
+
+
+def _trained_count(h: dict, credited: int | None):
+    """How many trials a recorded command trained: the ids it recorded, else what the runs' own meta.json credit it with
+    (`sittings.credited`), else the count it recorded."""
+    if isinstance(h.get("trials"), list):
+        return len(h["trials"])
+    return credited if credited is not None else h.get("trials_trained")
+
+
+def _command_line(h: dict, credited: int | None = None) -> str:
+    """One recorded command: its wall time, parallel jobs, what it trained, and how it ended."""
+    status = h.get("status", "finished")
+    when = f", finished {h['finished'].replace('T', ' ').rstrip('Z')} UTC" if h.get("finished") else ""
+    if status != "finished":
+        when = f", {status} (wall time as last recorded)"
+    n = _trained_count(h, credited)
+    trained = f", {n} trials trained" if n else ""
+    trained += f", {h['profiles_made']} profiles" if h.get("profiles_made") else ""
+    wall = f"{h['wall_time_s'] / 60:.1f} min" if h.get("wall_time_s") is not None else "wall time unknown"
+    return f"  - `{h['command']}`: {wall}, {h.get('jobs') or '?'} parallel{trained}{when}"
+
+
+def trained_runs(trials: pd.DataFrame | None) -> list[dict]:
+    """The finished runs' meta.json, each with its `trial_id` (its run directory), for the sittings' reconstruction."""
+    if trials is None or "record" not in trials:
+        return []
+    return [{**(r.record.meta or {}), "trial_id": r.run_dir, "trial": getattr(r, "trial", None)} for r in trials.itertuples()
+            if r.status == "finished" and r.record is not None]
+
+
+def report_commands(run_info: dict, targets: tuple[str, ...]) -> list[dict]:
+    """The recorded commands of this report's targets that made something (or did not say)."""
+    return [h for h in run_info.get("history") or [] if h.get("target") in targets and not _made_nothing(h)]
+
+
+def history_lines(run_info: dict, targets: tuple[str, ...], trials: pd.DataFrame | None = None) -> list[str]:
+    """The training commands (from `<out>/reproduce.json`, statuses resolved by `gather`) that made this report's runs,
+    each with its wall time, what it trained (credited from the runs' own meta.json) and how it ended; then the sittings
+    that file lost, reconstructed from the runs' meta.json (`harness/report/sittings.py`), marked as such."""
+    rows = report_commands(run_info, targets)
+    runs = trained_runs(trials)
+    lost = sittings.lines(runs, rows) if runs else []
+    if not rows and not lost:
+        return []
+    credit = sittings.credited(runs, rows) if runs else {}
+    return ["- the commands that trained these runs (from `reproduce.json`; wall time of each, on the machine that ran it):",
+            *[_command_line(h, credit.get(i)) for i, h in enumerate(rows)], *lost]
+
+
+def jobs_text(run_info: dict, targets: tuple[str, ...]) -> str:
+    """'2 parallel trials': the --jobs of the commands that trained the runs (each named below where they differ), else
+    of the command at hand."""
+    jobs = sorted({int(h["jobs"]) for h in report_commands(run_info, targets) if h.get("jobs")})
+    if len(jobs) > 1:
+        return f"{' or '.join(map(str, jobs))} parallel trials (by command, below)"
+    return f"{jobs[0] if jobs else run_info.get('jobs', '?')} parallel trials"
+
+
+def counted(values: list[str]) -> str:
+    """'a' when every run agrees, else 'a (3 runs) or b (2 runs)', the most common first."""
+    counts = Counter(values).most_common()
+    return counts[0][0] if len(counts) == 1 else " or ".join(f"{v} ({n} run{'s' * (n != 1)})" for v, n in counts)
+
+
+def _recorded(metas: list[dict]) -> tuple[list[dict], list[str]]:
+    versions = [m["versions"] for m in metas if isinstance(m.get("versions"), dict)]
+    cpus = [str(m["machine"]["host_cpu"]) for m in metas if isinstance(m.get("machine"), dict) and "host_cpu" in m["machine"]]
+    return versions, cpus
+
+
+def _ran(metas: list[dict], here: dict[str, str]) -> tuple[list[str], dict[str, list[str]], list[str]]:
+    """(package names, each package's versions as the runs recorded them, the runs' CPUs)."""
+    runs_versions, runs_cpus = _recorded(metas)
+    names = list(here) + sorted({k for v in runs_versions for k in v} - set(here))
+    ran = {k: [str(v[k]) for v in runs_versions if v.get(k, "not installed") != "not installed"] for k in names}
+    return names, ran, runs_cpus
+
+
+def environment_lines(metas: list[dict], ctx: Context, concurrency: str | None, targets: tuple[str, ...] = ()) -> list[str]:
+    """The versions and CPU the runs recorded (meta.json, profile.json), and, where they differ, the ones this report was rendered
+    with: a report re-rendered elsewhere or later must not pass the renderer's machine off as the runs'."""
+    here, run_info = ctx.versions, ctx.run_info
+    names, ran, runs_cpus = _ran(metas, here)
+    how = f"device `{run_info.get('device', 'cpu')}`, {concurrency or jobs_text(run_info, targets)}, 1 torch thread each"
+    if all(set(ran[k]) <= {here.get(k)} for k in names) and set(runs_cpus) <= {ctx.cpu}:  # what this machine has, or nothing
+        return [f"- versions: {', '.join(f'{k} {v}' for k, v in here.items())}", f"- machine: {ctx.cpu}, {ctx.cores} cores; {how}"]
+    shown = ", ".join(f"{k} {counted(ran[k])}" for k in names if ran[k])
+    differs = ", ".join(f"{k} {v}" for k, v in here.items() if set(ran.get(k) or []) != {v} and ran.get(k)) or "the same versions"
+    return [f"- versions of the runs (as they recorded them): {shown}",
+            f"- machine of the runs: {counted(runs_cpus) if runs_cpus else 'not recorded'}; {how}",
+            f"- this report was rendered with {differs}, on {ctx.cpu} ({ctx.cores} cores)"]
+
+
+def _has_records(trials: pd.DataFrame | None) -> bool:
+    return trials is not None and len(trials) > 0 and "record" in trials
+
+
+def run_commits_of(trials: pd.DataFrame | None) -> list[str]:
+    """Every attempt's commit of every trial (`rundir.run_commits`), else meta.json's one commit per trial."""
+    if _has_records(trials):
+        return [c for r in trials.itertuples() for c in (run_commits(r.record.meta) if r.record is not None else [r.commit])]
+    return list(trials.commit.dropna()) if trials is not None and len(trials) else []
+
+
+def metas_of(trials: pd.DataFrame | None) -> list[dict]:
+    if not _has_records(trials):
+        return []
+    return [r.record.meta for r in trials.itertuples() if r.record is not None and isinstance(r.record.meta, dict)]
+
+
+def trial_lines(trials: pd.DataFrame, unit: str) -> list[str]:
+    """How many trials, finished, failed, missing and not counted, and the training time summed over them."""
+    n_fin, n_fail = int((trials.status == "finished").sum()), int((trials.status == "failed").sum())
+    n_out = int(trials.status.isin(NOT_COUNTED).sum())  # say finished, fail a check: listed under "Runs not counted"
+    counts = (f"- {unit}: {len(trials)} ({n_fin} finished, {n_fail} failed, {len(trials) - n_fin - n_fail - n_out} missing"
+              + (f", {n_out} not counted: see \"Runs not counted\"" if n_out else "") + ")")
+    copied = trials.copied_from.notna() if "copied_from" in trials else pd.Series(False, index=trials.index)
+    note = (f"; {int(copied.sum())} finished trials are copies of an identical run (same config and seed, `copied_from` in"
+            " their meta.json), trained once and not counted again") if copied.any() else ""
+    return [counts, f"- training wall time: {trials.wall_time_s[~copied].sum() / 3600:.2f} h summed over {unit}{note}"]
+
+
+def block(title: str, budget: str, note: str, ctx: Context, trials: pd.DataFrame | None, extra: list[str] = (), unit: str = "trials",
+          commits: list[str] | None = None, concurrency: str | None = None, targets: tuple[str, ...] = (),
+          metas: list[dict] | None = None) -> str:
+    """The header. `note`: what the budget's numbers can say; `commits`: the runs' commits when they are not trials' (Table
+    1's profiles); `concurrency`: how the runs shared the machine, when not `jobs` parallel trials (profiles run one at a
+    time); `metas`: what the runs recorded of their versions and machine, when they are not trials' meta.json."""
+    commits = sorted({c for c in (run_commits_of(trials) if commits is None else commits) if c})
+    metas = metas_of(trials) if metas is None else metas
+    lines = [f"# {title}", "", f"**Budget: `{budget}`.** " + note, ""]
+    if trials is not None and len(trials):
+        lines += trial_lines(trials, unit)
+    lines += [f"- commit(s) of the runs: {', '.join(f'`{c}`' for c in commits) or 'n/a'}",
+              f"- report generated by commit `{ctx.commit}`",
+              *environment_lines(metas, ctx, concurrency, targets),
+              _wall_time_line(ctx.run_info), *history_lines(ctx.run_info, targets, trials),
+              *extra, ""]
+    return "\n".join(lines)

@@ -1,0 +1,106 @@
+"""A runtime experiment's records (Table 1): each variant profiled in its own process, one after another, so that timings
+share the machine with no other work. A profile is `<out>/runs/<experiment>/<variant>/profile.json` (and
+`profile.round<k>.json` for its later rounds); a rerun reuses the profiles on disk instead of timing again."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from . import config as harness_config
+from . import experiment
+from .config import ConfigError
+from .io import atomic_write_json
+from .rundir import PROFILE, comparable_config
+from .runner import TrialSpec, slug
+
+
+def profile_specs(name: str, budget: str, out: Path, extra: list[str] = ()) -> list[TrialSpec]:
+    """One spec per variant of a runtime experiment (seed 0, on its `env`), composed and validated."""
+    exp = experiment.load(name, budget)
+    specs = []
+    for variant, overrides in exp.variants.items():
+        trial_id = f"{name}/{slug(variant)}"
+        try:
+            cfg = harness_config.load([*overrides, f"env={exp.env}", f"budget={budget}", "seed=0", "progress=false", "threads=1",
+                                       f"run_dir={out / 'runs' / trial_id}", *extra])
+        except ConfigError as e:
+            raise ConfigError(f"{trial_id} (variant {variant!r} of experiment {name}): {e}") from None
+        specs.append(TrialSpec(trial_id, name, variant, str(exp.env), 0, harness_config.to_container(cfg)))
+    return specs
+
+
+def _profile_job(cfg: dict, iterations: int, actions: int) -> dict:
+    from . import provenance
+    from .profile import profile_config
+
+    result = profile_config(cfg, iterations, actions)
+    result.update(config=cfg, commit=provenance.git_commit(), versions=provenance.versions(), machine=provenance.machine(cfg["device"]))
+    return result
+
+
+def _round_path(spec: TrialSpec, r: int) -> Path:
+    return spec.run_dir / (PROFILE if r == 0 else f"profile.round{r + 1}.json")
+
+
+def _is_stale(path: Path, cfg: dict) -> bool:
+    """A profile on disk of another config (compared as trials compare theirs)."""
+    return path.exists() and comparable_config(json.loads(path.read_text()).get("config") or {}) != comparable_config(cfg)
+
+
+def _protocol(name: str, budget: str) -> tuple[int, int, int]:
+    """(rounds, iterations per round, actions per round): the experiment's totals split over its rounds."""
+    exp = experiment.load(name, budget)
+    rounds = int(exp.get("rounds") or 1)
+    return rounds, -(-int(exp.iterations) // rounds), -(-int(exp.actions) // rounds)
+
+
+def refuse_stale(specs: list[TrialSpec]) -> None:
+    """Never mix in, or overwrite, a profile of another config."""
+    for spec in specs:
+        for path in sorted(spec.run_dir.glob("profile*.json")):
+            if _is_stale(path, spec.config):
+                raise ConfigError(f"run_dir={spec.config['run_dir']!r}: holds a profile with a different config; choose another --out or delete it")
+
+
+def run_profiles(name: str, budget: str, specs: list[TrialSpec], report_only: bool, strict: bool = True) -> dict[str, dict]:
+    """Profile each variant in its own process, one after another (timings are not shared with other work), rounds outside
+    and variants inside: a slow spell of the machine hits every variant alike. `report_only`: profile nothing;
+    `strict=False`: read profiles of another config too (a re-rendered report). Returns variant -> merged profile."""
+    from .isolate import in_fresh_process
+
+    rounds, iterations, actions = _protocol(name, budget)
+    per_round: dict[str, list[dict]] = {s.variant: [] for s in specs}
+    for r in range(rounds):
+        for spec in specs:
+            path = _round_path(spec, r)
+            if strict and _is_stale(path, spec.config):
+                raise ConfigError(f"run_dir={spec.config['run_dir']!r}: holds a profile with a different config; choose another --out or delete it")
+            if not path.exists() and not report_only:
+                print(f"{name}: profiling {spec.variant}, round {r + 1} of {rounds} ({iterations} iterations, {actions} actions)", flush=True)
+                atomic_write_json(path, in_fresh_process(_profile_job, spec.config, iterations, actions))
+            if path.exists():
+                per_round[spec.variant].append(json.loads(path.read_text()))
+    return {v: merge_rounds(rs) for v, rs in per_round.items() if rs}
+
+
+def count(specs: list[TrialSpec]) -> int:
+    """Profiles on disk (for a sitting's record of what it made)."""
+    return sum(len(list(s.run_dir.glob("profile*.json"))) for s in specs)
+
+
+def merge_rounds(rounds: list[dict]) -> dict:
+    """One profile from several rounds of one variant: per quantity, the mean of the round means and the std over every
+    timed sample (within-round spread plus the spread of the round means); `rounds` keeps each round's own figures."""
+    if len(rounds) == 1:
+        return {**rounds[0], "rounds": rounds}
+    merged = dict(rounds[0])
+    for key in ("training_ms", "inference_ms"):
+        means = np.array([r[key]["mean"] for r in rounds])
+        stds = np.array([r[key]["std"] for r in rounds])
+        merged[key] = {**rounds[0][key], "mean": float(means.mean()), "std": float(np.sqrt((stds ** 2).mean() + means.var())),
+                       "median": float(np.median([r[key]["median"] for r in rounds]))}
+    merged["rounds"] = rounds
+    return merged
