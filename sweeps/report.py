@@ -91,13 +91,13 @@ def check_runs(trials: pd.DataFrame, settings: SweepSettings) -> tuple[pd.DataFr
             mine = _run_problems(rec, r, key, param)
             meta = rec.meta or {}
             rows.append({"status": "not counted" if mine and rec.status == "finished" else rec.status, "commit": meta.get("commit"),
-                         "wall_time_s": meta.get("wall_time_s", np.nan)})
+                         "wall_time_s": meta.get("wall_time_s", np.nan), "run_dir": str(d), "record": rec})  # its versions and machine
             lines += [f"- `{d}` (trial #{r.number}): {'; '.join(mine)}"] if mine else []
             problems += mine
         if problems and r.state in ("COMPLETE", "PRUNED"):
             trials.loc[i, ["state", "value"]] = [NOT_COUNTED, np.nan]
             trials.loc[i, "note"] = (str(r.note) + "; " if r.note else "") + "not counted: " + problems[0]
-    return pd.DataFrame(rows, columns=["status", "commit", "wall_time_s"]), lines
+    return pd.DataFrame(rows, columns=["status", "commit", "wall_time_s", "run_dir", "record"]), lines
 
 
 # --- the figure -----------------------------------------------------------------------------------------------------
