@@ -38,7 +38,8 @@ def test_bench_writes_table_figure_and_scaling(tmp_path, capsys):
             ops = r["ops"][what]
             assert 1 <= len(ops) <= 4 and all(o["op"].startswith("aten::") for o in ops)
             assert [o["us"] for o in ops] == sorted((o["us"] for o in ops), reverse=True) and 0 < sum(o["share"] for o in ops) <= 1 + 1e-9
-        assert {"aten::bmm", "aten::baddbmm", "aten::addmm", "aten::mm"} & {o["op"] for o in r["ops"]["update"]}  # the GEMMs show
+    # Which ops are costliest is a timing, not asserted here: on tiny networks and busy cores add_/copy_ can outrank the GEMMs
+    # (seen in a CI run beside two training processes). `nox -s bench` prints them.
     assert f"{labels[0]}, per update" in printed and f"- {labels[0]}, per update: " in text
     for r in result["rows"]:  # round 1 also measured the floors, which lie below what was measured
         f = r["floor"]

@@ -81,6 +81,8 @@ def test_a_nan_in_one_evaluation_flags_the_run_and_the_report_lists_it(tmp_path)
     lines = ev.read_text().splitlines()
     lines[3] = "200,nan,0.0"
     ev.write_text("\n".join(lines) + "\n")
+    assert "evaluations.csv: sha256 differs" in load_record(bad.run_dir, bad.config).problems[0]  # the seal sees it first
+    _resealed(bad.run_dir)  # a nan sealed with the run: the value check names it on its own
     rec = load_record(bad.run_dir, bad.config)
     assert not rec.counted and rec.flagged and rec.problems == [
         "evaluations.csv: mean_return is nan on line 4 (1 row(s) not finite)"]
