@@ -88,6 +88,7 @@ class Agent:
     name: ClassVar[str]
     Config: ClassVar[type]
     bootstrapped: ClassVar[bool] = False  # heads train on Bernoulli(mask_prob) subsets (config: n_heads, mask_prob)
+    greedy_rule: ClassVar[str | None] = None  # how a greedy action picks among several heads, as `evaluate` prints it; None: one actor
 
     @staticmethod
     def critic_members(config) -> int:

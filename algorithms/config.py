@@ -31,28 +31,49 @@ def unit_open_closed(doc: str = ""):
 
 
 def _coerce(key: str, value: Any, tp: Any) -> Any:
-    origin = typing.get_origin(tp)
-    if origin is list:
-        (item_tp,) = typing.get_args(tp)
-        if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
-            raise ConfigError(f"{key}={value!r}: expected a list, e.g. [256, 256]")
-        return [_coerce(f"{key}[{i}]", v, item_tp) for i, v in enumerate(value)]
+    """`value` as type `tp` (a list of a type, bool, int, float or str; any other type is taken as given), else one line
+    naming `key`, the value and what was expected."""
+    if typing.get_origin(tp) is list:
+        return _coerce_list(key, value, tp)
     if tp is bool:
-        if isinstance(value, bool):
-            return value
-        raise ConfigError(f"{key}={value!r}: expected true or false")
+        return _coerce_bool(key, value)
     if tp is int:
-        if isinstance(value, bool) or not (isinstance(value, int) or (isinstance(value, float) and value.is_integer())):
-            raise ConfigError(f"{key}={value!r}: expected a whole number")
-        return int(value)
+        return _coerce_int(key, value)
     if tp is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ConfigError(f"{key}={value!r}: expected a finite number")
-        return float(value)
+        return _coerce_float(key, value)
     if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{key}={value!r}: expected a string")
+        return _coerce_str(key, value)
+    return value
+
+
+def _coerce_list(key: str, value: Any, tp: Any) -> list:
+    (item_tp,) = typing.get_args(tp)
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
+        raise ConfigError(f"{key}={value!r}: expected a list, e.g. [256, 256]")
+    return [_coerce(f"{key}[{i}]", v, item_tp) for i, v in enumerate(value)]
+
+
+def _coerce_bool(key: str, value: Any) -> bool:
+    if isinstance(value, bool):
         return value
+    raise ConfigError(f"{key}={value!r}: expected true or false")
+
+
+def _coerce_int(key: str, value: Any) -> int:
+    if isinstance(value, bool) or not (isinstance(value, int) or (isinstance(value, float) and value.is_integer())):
+        raise ConfigError(f"{key}={value!r}: expected a whole number")
+    return int(value)
+
+
+def _coerce_float(key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigError(f"{key}={value!r}: expected a finite number")
+    return float(value)
+
+
+def _coerce_str(key: str, value: Any) -> str:
+    if not isinstance(value, str):
+        raise ConfigError(f"{key}={value!r}: expected a string")
     return value
 
 

@@ -34,6 +34,7 @@ class DBDDPG(DDPG):
     name = "dbddpg"
     Config = DBDDPGConfig
     bootstrapped = True  # head k trains on the transitions whose mask bit m_k ~ Bernoulli(p) is 1
+    greedy_rule = "argmax_k sum_j c_j Q_j(s, pi_k(s))"
 
     def __init__(self, obs_dim, act_dim, action_low, action_high, config: DBDDPGConfig, seed: int, device="cpu"):
         super().__init__(obs_dim, act_dim, action_low, action_high, config, seed, device)

@@ -46,28 +46,44 @@ class LeanAdam(torch.optim.Adam):
 
     def _fused_step(self) -> bool:
         """The step through the fused kernel; False (nothing done) where only `Adam.step` can take it."""
-        if self._kernel is None:
+        groups = self._fusable_groups()
+        if groups is None:
             return False
+        for group, params, states in groups:
+            if params:
+                self._fused_group_step(group, params, states)
+        return True
+
+    def _fusable_groups(self) -> list[tuple[dict, list, list]] | None:
+        """[(group, params with a gradient, their states)] of every param group; None where the fused kernel cannot take
+        the step: no kernel, a first step (no state yet), an option the lean step leaves to `Adam.step`, or more than one
+        (device, dtype)."""
+        if self._kernel is None:
+            return None
         groups = []
         for group in self.param_groups:
             params = [p for p in group["params"] if p.grad is not None]
             states = [self.state.get(p) for p in params]
-            if not all(states) or any(group.get(k) for k in ("amsgrad", "maximize", "differentiable", "decoupled_weight_decay")):
-                return False
+            if not all(states) or _needs_generic_step(group):
+                return None
             groups.append((group, params, states))
         if len({(p.device, p.dtype) for _, ps, _ in groups for p in ps}) > 1:
-            return False
-        for group, params, states in groups:
-            if not params:
-                continue
-            steps = [st["step"] for st in states]
-            torch._foreach_add_(steps, 1)
-            beta1, beta2 = group["betas"]
-            self._kernel(params, [p.grad for p in params], [st["exp_avg"] for st in states], [st["exp_avg_sq"] for st in states],
-                         [], steps, amsgrad=False, lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=group["weight_decay"],
-                         eps=group["eps"], maximize=False, grad_scale=None, found_inf=None)
-        return True
+            return None
+        return groups
 
+    def _fused_group_step(self, group: dict, params: list, states: list) -> None:
+        """One param group's step: its step counts + 1, then the fused Adam kernel (`torch.optim.adam._fused_adam`'s two calls)."""
+        steps = [st["step"] for st in states]
+        torch._foreach_add_(steps, 1)
+        beta1, beta2 = group["betas"]
+        self._kernel(params, [p.grad for p in params], [st["exp_avg"] for st in states], [st["exp_avg_sq"] for st in states],
+                     [], steps, amsgrad=False, lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=group["weight_decay"],
+                     eps=group["eps"], maximize=False, grad_scale=None, found_inf=None)
+
+
+def _needs_generic_step(group: dict) -> bool:
+    """An Adam option the fused kernel call here does not pass (amsgrad, maximize, differentiable, decoupled weight decay)."""
+    return any(group.get(k) for k in ("amsgrad", "maximize", "differentiable", "decoupled_weight_decay"))
 
 def optimizer_step(optimizer: torch.optim.Optimizer) -> None:
     """`optimizer.step()`, through `LeanAdam.lean_step` where it can."""

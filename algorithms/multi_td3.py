@@ -34,6 +34,7 @@ class MultiTD3(TD3):
     name = "multi_td3"
     Config = MultiTD3Config
     bootstrapped = True  # m ~ Bernoulli(p)^N, drawn when the transition is stored
+    greedy_rule = "Eq. 4: argmax_i Q1(s, pi_i(s))"
 
     def __init__(self, obs_dim, act_dim, action_low, action_high, config: MultiTD3Config, seed: int, device="cpu"):
         super().__init__(obs_dim, act_dim, action_low, action_high, config, seed, device)

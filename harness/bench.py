@@ -5,8 +5,8 @@ the Table 1 protocol of `harness.profile`: a block of `iterations` training iter
 update) and of `actions` greedy actions on random states. The run makes `repeats` rounds, each measuring
 every case once, so a burst of load from a neighbour on a shared machine lands on one block of many cases
 rather than on every block of one case. A case's figure is the median of its block means; the spread is
-the min and max block mean. When `stable-baselines3` is installed its TD3 and DDPG are timed the same way
-in the same rounds (`learn` for the iterations, `predict` for the actions). Round 1 also measures each case's
+the min and max block mean. When `stable-baselines3` is installed its TD3 and DDPG (`conf/bench/sb3.yaml`) are
+timed the same way in the same rounds (`learn` for the iterations, `predict` for the actions). Round 1 also measures each case's
 floor in its own process (`floor_of`): an estimate of what no implementation could go much below on this core,
 so that the report can say how close to the machine's limit each case runs.
 """
@@ -18,11 +18,17 @@ import time
 from pathlib import Path
 
 import numpy as np
+import yaml
 
-from .config import ConfigError
+from .config import CONF_DIR, ConfigError
 
-SB3_NETS = {"td3": {"net_arch": [256, 256], "batch_size": 256, "policy_delay": 2},  # set B, as our TD3
-            "ddpg": {"net_arch": [512, 256], "batch_size": 128}}  # set A widths; SB3's critic concatenates (s, a) at the input
+SB3_CASES = CONF_DIR / "bench" / "sb3.yaml"  # the Stable-Baselines3 reference cases: label, SB3 class, its settings
+
+
+def sb3_cases() -> dict[str, dict]:
+    """{label: {"class": a stable_baselines3 class name, "net_arch": hidden widths, other keyword arguments}}, in the
+    file's order (`conf/bench/sb3.yaml`)."""
+    return yaml.safe_load(SB3_CASES.read_text())["cases"]
 
 
 def _summary(block_means_ms: list[float]) -> dict:
@@ -89,7 +95,8 @@ def op_lines(label: str, tables: dict) -> list[str]:
     return lines
 
 
-def bench_sb3(algo: str, env_id: str, iterations: int, actions: int, threads: int, seed: int = 0) -> dict:
+def bench_sb3(case: dict, env_id: str, iterations: int, actions: int, threads: int, seed: int = 0) -> dict:
+    """One block of one SB3 case (`case`: a value of `sb3_cases()`): mean ms per `learn` iteration and per `predict`."""
     os.environ.setdefault("OMP_NUM_THREADS", str(threads))
     import stable_baselines3 as sb3
     import torch
@@ -99,9 +106,9 @@ def bench_sb3(algo: str, env_id: str, iterations: int, actions: int, threads: in
     torch.set_num_threads(threads)
     torch.set_flush_denormal(True)  # the same floating-point mode as our cases
     env = make_env(env_id)
-    opts = dict(SB3_NETS[algo])
+    opts = dict(case)
     net_arch = opts.pop("net_arch")
-    cls = {"td3": sb3.TD3, "ddpg": sb3.DDPG}[algo]
+    cls = getattr(sb3, opts.pop("class"))
     model = cls("MlpPolicy", env, policy_kwargs={"net_arch": net_arch}, learning_starts=1000, train_freq=1, gradient_steps=1,
                 buffer_size=100_000, seed=seed, device="cpu", verbose=0, **opts)
     model.learn(1000 + 20)  # warm-up: 1000 random steps, then 20 untimed updates
@@ -138,8 +145,30 @@ BOUNDS = {"iterations": 1_000_000, "actions": 1_000_000, "repeats": 100, "thread
 def run_bench(args) -> int:
     from . import config as harness_config
     from . import provenance
-    from .io import atomic_write_json
-    from .isolate import in_fresh_process
+
+    n_values, precisions = _checked_args(args)
+    todo = cases(n_values, precisions)
+    base = [f"env={args.env}", f"threads={args.threads}", f"device={args.device}", "seed=0", *args.overrides]
+    configs = [(label, harness_config.to_container(harness_config.load([*ov, *base]))) for label, ov in todo]  # all checked first
+    env_id = configs[0][1]["env"]["id"]
+    sb3 = None if args.no_sb3 else _sb3_version()
+    t0 = time.perf_counter()
+    jobs = _jobs(configs, bool(sb3) and "fp32" in precisions)
+    blocks, extra = _measure_rounds(jobs, env_id, args)
+    rows = [{"case": label, "kind": kind, **{k: _summary(v) for k, v in blocks[label].items()}, **extra[label]} for label, kind, _ in jobs]
+    print("\n".join(f"  {r['case']:22s} train {r['training_ms']['median']:8.3f} ms/iter   infer {r['inference_ms']['median']:7.4f} ms/action  "
+                    f"(median of {args.repeats} rounds)" for r in rows))
+    result = {"rows": rows, "env": env_id, "iterations": args.iterations, "actions": args.actions, "repeats": args.repeats,
+              "threads": args.threads, "device": args.device, "sb3": sb3, "commit": provenance.git_commit(),
+              "versions": provenance.versions(), "machine": provenance.machine(args.device), "cpu": provenance.cpu_model(),
+              "wall_time_s": time.perf_counter() - t0}
+    _write(result, Path(args.out))
+    return 0
+
+
+def _checked_args(args) -> tuple[list[int], list[str]]:
+    """(N values, precisions) of the command, every argument checked before any timing; a bad one is one line naming it."""
+    from . import config as harness_config
 
     if args.ops < 0:
         raise ConfigError(f"--ops={args.ops}: allowed is a whole number >= 0 (0 = no operator profile)")
@@ -147,43 +176,69 @@ def run_bench(args) -> int:
         if not 1 <= getattr(args, key) <= high:
             raise ConfigError(f"--{key}={getattr(args, key)}: allowed is a whole number from 1 to {high}")
     harness_config.check_device(args.device)  # before any timing: no GPU, or a CUDA index this machine lacks
-    try:
-        n_values = sorted({int(v) for v in args.n.split(",")})
-    except ValueError:
-        raise ConfigError(f"--n={args.n!r}: allowed is a comma-separated list of whole numbers >= 1, e.g. 1,2,5,10,20") from None
-    if not n_values or n_values[0] < 1:
-        raise ConfigError(f"--n={args.n!r}: allowed is a comma-separated list of whole numbers >= 1")
-    precisions = args.precision.split(",")
-    if not precisions or any(p not in ("fp32", "bf16") for p in precisions):
-        raise ConfigError(f"--precision={args.precision!r}: allowed are fp32, bf16 or fp32,bf16")
-    todo = cases(n_values, precisions)
-    base = [f"env={args.env}", f"threads={args.threads}", f"device={args.device}", "seed=0", *args.overrides]
-    configs = [(label, harness_config.to_container(harness_config.load([*ov, *base]))) for label, ov in todo]  # all checked first
-    env_id = configs[0][1]["env"]["id"]
-    sb3 = None
-    if not args.no_sb3:
-        try:
-            import stable_baselines3
+    return _n_values(args.n), _precisions(args.precision)
 
-            sb3 = stable_baselines3.__version__
-        except ImportError:
-            print("stable-baselines3 is not installed (pip install -e '.[bench]'): SB3 columns skipped")
-    t0 = time.perf_counter()
+
+def _n_values(text: str) -> list[int]:
+    """`--n`: the distinct whole numbers >= 1 of a comma-separated list, in increasing order."""
+    try:
+        n_values = sorted({int(v) for v in text.split(",")})
+    except ValueError:
+        raise ConfigError(f"--n={text!r}: allowed is a comma-separated list of whole numbers >= 1, e.g. 1,2,5,10,20") from None
+    if not n_values or n_values[0] < 1:
+        raise ConfigError(f"--n={text!r}: allowed is a comma-separated list of whole numbers >= 1")
+    return n_values
+
+
+def _precisions(text: str) -> list[str]:
+    """`--precision`: fp32, bf16 or both, comma-separated."""
+    precisions = text.split(",")
+    if not precisions or any(p not in ("fp32", "bf16") for p in precisions):
+        raise ConfigError(f"--precision={text!r}: allowed are fp32, bf16 or fp32,bf16")
+    return precisions
+
+
+def _sb3_version() -> str | None:
+    """stable-baselines3's version, or None (and a line saying its columns are skipped) where it is not installed."""
+    try:
+        import stable_baselines3
+    except ImportError:
+        print("stable-baselines3 is not installed (pip install -e '.[bench]'): SB3 columns skipped")
+        return None
+    return stable_baselines3.__version__
+
+
+def _jobs(configs: list[tuple[str, dict]], with_sb3: bool) -> list[tuple[str, str, dict]]:
+    """(label, kind, what to time) of every case, in the order a round measures them: SB3's reference cases first
+    (`sb3_cases`, when `with_sb3`), then ours."""
+    jobs = [(label, "ours", cfg) for label, cfg in configs]
+    if with_sb3:
+        jobs = [*((label, "sb3", case) for label, case in sb3_cases().items()), *jobs]
+    return jobs
+
+
+def _measure(kind: str, what: dict, round_: int, env_id: str, args) -> dict:
+    """One block of one case in a fresh process; round 0 of our cases also profiles the operators (`--ops`) and measures
+    the floors."""
+    from .isolate import in_fresh_process
+
+    if kind == "sb3":
+        return in_fresh_process(bench_sb3, what, env_id, args.iterations, args.actions, args.threads, threads=args.threads)
+    return in_fresh_process(bench_case, what, args.iterations, args.actions, args.ops if round_ == 0 else 0,
+                            round_ == 0, threads=args.threads)
+
+
+def _measure_rounds(jobs: list[tuple[str, str, dict]], env_id: str, args) -> tuple[dict, dict]:
+    """`args.repeats` rounds, each measuring every case once: ({label: {"training_ms": [block means], "inference_ms":
+    [...]}}, {label: whatever else its blocks returned (ops, floor, version)})."""
     from tqdm.auto import tqdm
 
-    jobs = [(label, "ours", cfg) for label, cfg in configs]
-    if sb3 and "fp32" in precisions:
-        jobs = [("SB3 TD3", "sb3", "td3"), ("SB3 DDPG", "sb3", "ddpg"), *jobs]
     blocks = {label: {"training_ms": [], "inference_ms": []} for label, _, _ in jobs}
     extra = {label: {} for label, _, _ in jobs}
     bar = tqdm(total=len(jobs) * args.repeats, desc="bench", unit="block")
     for round_ in range(args.repeats):  # rounds: every case once per round
-        for label, kind, cfg in jobs:
-            if kind == "sb3":
-                res = in_fresh_process(bench_sb3, cfg, env_id, args.iterations, args.actions, args.threads, threads=args.threads)
-            else:
-                res = in_fresh_process(bench_case, cfg, args.iterations, args.actions, args.ops if round_ == 0 else 0,
-                                       round_ == 0, threads=args.threads)  # round 0 also measures the floors
+        for label, kind, what in jobs:
+            res = _measure(kind, what, round_, env_id, args)
             for key in ("training_ms", "inference_ms"):
                 blocks[label][key].append(res.pop(key))
             extra[label].update(res)
@@ -193,21 +248,18 @@ def run_bench(args) -> int:
             if res.get("ops"):
                 bar.write("\n".join(op_lines(label, res["ops"])))
     bar.close()
-    rows = [{"case": label, "kind": kind, **{k: _summary(v) for k, v in blocks[label].items()}, **extra[label]} for label, kind, _ in jobs]
-    print("\n".join(f"  {r['case']:22s} train {r['training_ms']['median']:8.3f} ms/iter   infer {r['inference_ms']['median']:7.4f} ms/action  "
-                    f"(median of {args.repeats} rounds)" for r in rows))
-    result = {"rows": rows, "env": env_id, "iterations": args.iterations, "actions": args.actions, "repeats": args.repeats,
-              "threads": args.threads, "device": args.device, "sb3": sb3, "commit": provenance.git_commit(),
-              "versions": provenance.versions(), "machine": provenance.machine(args.device), "cpu": provenance.cpu_model(),
-              "wall_time_s": time.perf_counter() - t0}
-    from . import layout
+    return blocks, extra
 
-    out = layout.claim_out(Path(args.out), "bench")
+
+def _write(result: dict, out_arg: Path) -> None:
+    """bench.json and the report in the claimed output folder; prints the ratios and where the report is."""
+    from . import layout
+    from .io import atomic_write_json
+
+    out = layout.claim_out(out_arg, "bench")
     atomic_write_json(out / "bench.json", result)
     from .report.bench import bench_report, ratio_lines
 
     print("\n".join(ratio_lines(result)))
     path = bench_report(result, out)
     print(f"report written: {path}")
-    return 0
-

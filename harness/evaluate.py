@@ -100,7 +100,7 @@ class LoadedRun:
     agent: algorithms.Agent
     cfg: dict  # config.yaml's
     run_dir: Path
-    source: str  # "agent.pt" or "checkpoint.pt"
+    source: str  # rundir.AGENT or rundir.CHECKPOINT
     step: int  # training steps behind the weights
     status: str  # meta.json's status ("finished", "running", ...), "unknown" without one
 
@@ -219,9 +219,6 @@ class HeadPolicy:
 
 def n_heads(agent: algorithms.Agent) -> int:
     return int(agent.actor.n_heads)
-
-
-GREEDY_RULE = {"multi_td3": "Eq. 4: argmax_i Q1(s, pi_i(s))", "dbddpg": "argmax_k sum_j c_j Q_j(s, pi_k(s))"}
 
 
 def policies(agent: algorithms.Agent, head: str) -> list[tuple[str, object]]:
@@ -353,8 +350,8 @@ def _print_header(run: LoadedRun, chosen: list, args, seed: int) -> None:
     seed_note = "the run's own evaluation episodes" if seed == int(cfg["seed"]) else f"--seed {seed}"
     print(f"{args.episodes} episode(s) per policy, fresh {env_id}, reset k seeded episode_seed({seed}, k, stream={EVAL_STREAM}) "
           f"for k = 0..{args.episodes - 1} ({seed_note}){cap}")
-    if "greedy" in [label for label, _ in chosen] and agent.name in GREEDY_RULE:
-        print(f"greedy = {GREEDY_RULE[agent.name]}")
+    if "greedy" in [label for label, _ in chosen] and agent.greedy_rule is not None:
+        print(f"greedy = {agent.greedy_rule}")
 
 
 def _print_own_evaluation(run: LoadedRun, results: list[tuple[str, list[Episode]]], args) -> None:

@@ -38,6 +38,7 @@ list on; a run that starts from step 0 (no checkpoint to resume) starts a new on
 
 from __future__ import annotations
 
+import csv
 import hashlib
 import json
 import math
@@ -59,7 +60,7 @@ __all__ = [
     "METRICS", "PROFILE", "PROGRESS", "SB3_MODEL", "SEAL", "SEALED_FILES", "TB", "VISITS",
     "atomic_write", "atomic_write_json", "atomic_write_text", "backfill_manifest", "checkpoint_step", "comparable_config", "copy_run",
     "earlier_attempts", "effective_status", "file_sha256", "finished_files_problem", "host_name", "manifest_of", "meta_digest",
-    "pid_alive", "read_config", "read_meta", "run_commits", "sealed", "verify_checkpoint", "verify_manifest",
+    "pid_alive", "read_config", "read_evaluation_rows", "read_meta", "run_commits", "sealed", "verify_checkpoint", "verify_manifest",
 ]
 
 CONFIG = "config.yaml"
@@ -137,6 +138,13 @@ def read_meta(run_dir: Path) -> dict | None:
 def read_config(run_dir: Path) -> dict | None:
     """`config.yaml` of a run dir, None if there is none; an unreadable one is one line naming it."""
     return _read_run_file(run_dir, CONFIG, yaml.safe_load, (yaml.YAMLError,))
+
+
+def read_evaluation_rows(run_dir: Path) -> list[dict[str, str]]:
+    """`evaluations.csv` of a run dir as rows {column: value as written}, unchecked (`harness.records` reads it checked);
+    a missing file raises FileNotFoundError."""
+    with open(Path(run_dir) / EVALUATIONS) as f:
+        return list(csv.DictReader(f))
 
 
 def finished_files_problem(run_dir: Path, total_steps: int) -> str | None:

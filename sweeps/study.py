@@ -285,8 +285,7 @@ def check_not_surplus(trial, settings: SweepSettings) -> None:
 
 def run_seeds(writer: TrialWriter, settings: SweepSettings, overrides: list[str], key: str) -> list[float]:
     """Train the trial's seeds in turn; report the running mean after each evaluation. Returns the per-seed objectives."""
-    import csv
-
+    from harness.rundir import read_evaluation_rows
     from harness.train import run_trial
 
     per_seed: list[float] = []
@@ -299,8 +298,7 @@ def run_seeds(writer: TrialWriter, settings: SweepSettings, overrides: list[str]
             return writer.report((sum(per_seed) + last_k_mean(evaluations)) / (len(per_seed) + 1), offset + step)
 
         run_dir = run_trial(cfg, progress=False, on_evaluation=on_evaluation)
-        with open(Path(run_dir) / "evaluations.csv") as f:
-            per_seed.append(last_k_mean(list(csv.DictReader(f))))
+        per_seed.append(last_k_mean(read_evaluation_rows(run_dir)))
         run_dirs.append(str(run_dir_of(settings, key, k)))
         writer.report(sum(per_seed) / len(per_seed), offset + int(cfg["total_steps"]))
         writer.attr("seed_values", per_seed)

@@ -1,5 +1,6 @@
 """Cross-check harness/report/stats.py against rliable 1.2.0 itself (run it with `nox -s crosscheck`, which makes a venv with
-rliable==1.2.0, pandas<3, arch==7.2.0, numpy and scipy: no torch, not this project; stats.py is loaded by its file path).
+rliable==1.2.0, pandas<3, arch==7.2.0, numpy and scipy: no torch, not this project; stats.py and the modules it re-exports
+from, exact_tests.py and counts.py, are loaded from their files).
 
     python tests/crosscheck_rliable.py [CSV ...] [--reps 20000] [--seed 0] [--no-synthetic] [--perturb NAME]
 
@@ -40,13 +41,15 @@ from __future__ import annotations
 
 import argparse
 import csv
-import importlib.util
+import importlib
 import sys
+import types
 from pathlib import Path
 
 import numpy as np
 
 STATS_PATH = Path(__file__).resolve().parents[1] / "harness" / "report" / "stats.py"
+PACKAGE = "harness_report_stats"  # a bare package over harness/report: its files without its __init__ (which imports the project)
 REL_TOL, ABS_FLOOR = 1e-9, 1e-12
 CI_RANGE_FRAC, CI_LEVEL_TOL = 0.02, 0.01
 LEVEL = 0.95
@@ -55,11 +58,12 @@ PERM_SAMPLES, PERM_SE = 20000, 4.0
 
 
 def load_stats():
-    spec = importlib.util.spec_from_file_location("harness_report_stats", STATS_PATH)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod  # dataclasses look their module up there
-    spec.loader.exec_module(mod)
-    return mod
+    """stats.py as `PACKAGE.stats`, so that its `from .exact_tests import ...` finds the file beside it (and nothing of
+    harness/report/__init__.py runs); in sys.modules, where dataclasses look their module up."""
+    package = types.ModuleType(PACKAGE)
+    package.__path__ = [str(STATS_PATH.parent)]
+    sys.modules[PACKAGE] = package
+    return importlib.import_module(f"{PACKAGE}.stats")
 
 
 def perturb(st, name: str) -> None:
@@ -88,8 +92,9 @@ def perturb(st, name: str) -> None:
     elif name == "exact_pooled":
         within = st.stratified_rank_test
         st.stratified_rank_test = lambda groups: within([(np.concatenate([g[0] for g in groups]), np.concatenate([g[1] for g in groups]))])
-    elif name == "exact_ties":
-        st._stratum_null = lambda x, y: st._null_twice_u(x.size, (1,) * (x.size + y.size))
+    elif name == "exact_ties":  # the null distribution is exact_tests.py's, where rank_test and stratified_rank_test look it up
+        exact = sys.modules[f"{PACKAGE}.exact_tests"]
+        exact._stratum_null = lambda x, y: exact._null_twice_u(x.size, (1,) * (x.size + y.size))
     else:
         raise ValueError(name)
 

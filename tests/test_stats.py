@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from harness.report import stats
+from harness.report import exact_tests, stats
 from harness.report.stats import (
     aggregate_iqm,
     aggregate_mean,
@@ -312,7 +312,7 @@ def test_with_ties_scipys_exact_method_would_be_wrong():
 def test_rank_test_past_the_enumeration_limit_counts_the_same_distribution(monkeypatch):
     x, y = [0.0, 1.0, 1.0, 2.0, 3.0], [1.0, 2.0, 2.0, 4.0, 5.0, 5.0, 6.0]
     enumerated = rank_test(x, y)
-    monkeypatch.setattr(stats, "EXACT_ENUMERATION_LIMIT", 10)
+    monkeypatch.setattr(exact_tests, "EXACT_ENUMERATION_LIMIT", 10)  # where rank_test reads it
     assert rank_test(x, y) == pytest.approx(enumerated, rel=1e-12)
     assert enumerated == pytest.approx(brute_force_p([(x, y)]), rel=1e-12)
 
