@@ -6,6 +6,7 @@ Every check raises `ConfigError` with one line naming the key, the value and wha
 from __future__ import annotations
 
 import dataclasses
+import math
 import difflib
 import re
 from pathlib import Path
@@ -23,10 +24,13 @@ GROUPS = ("algo", "env", "budget")
 # The env group's keys, each with where it goes: a key not listed here would be written to config.yaml but never
 # reach the environment (`make_env` takes the id alone), so it is refused.
 ENV_KEYS = {"id": "the Gymnasium id", "name": "the short name in run folders and reports",
-            "success": "which episode end counts as a success (terminated)"}
+            "success": "which episode end counts as a success (terminated or is_success; harness.success)",
+            "solved": "when a run counts as solved, and whether a solved run may stop (fraction, stop_after_greedy_successes)"}
 
 # `min` for budget-dependent defaults in conf/ (an env's warm-up never longer than its budget's: env/pendulum.yaml)
 OmegaConf.register_new_resolver("min", lambda *values: min(values), replace=True)
+# `mul` for steps counted in episodes of a fixed length (env/deep_sea_*.yaml: episodes x depth)
+OmegaConf.register_new_resolver("mul", lambda *values: math.prod(values), replace=True)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -195,6 +199,10 @@ def validate(cfg: DictConfig) -> None:
         raise ConfigError(f"env.{unknown[0]}: not passed to the environment (the env is made from its id alone); "
                           f"allowed env keys are {', '.join(ENV_KEYS)}")
     from .envs import check_env_id, check_env_spaces
+    from .success import solved_rule, success_rule
+
+    success_rule(container)
+    solved_rule(container)
 
     check_env_id(env["id"])
     obs_dim, act_dim = check_env_spaces(env["id"])

@@ -40,6 +40,7 @@ class Episode:
     steps: int
     seed: int  # of its reset
     terminated: bool  # ended by the env (e.g. reached MountainCar's goal), not by the time limit or max_steps
+    info: dict = dataclasses.field(default_factory=dict)  # the last step's info (its "is_success", where the env sets one)
 
 
 def play(env, policy: Policy, seed: int, max_steps: int | None = None,
@@ -48,17 +49,17 @@ def play(env, policy: Policy, seed: int, max_steps: int | None = None,
     (t = 0) and after every step (how a video draws its frames). An episode whose last step both terminates and truncates
     counts as terminated."""
     obs, _ = env.reset(seed=seed)
-    total, steps, terminated, done = 0.0, 0, False, False
+    total, steps, terminated, done, info = 0.0, 0, False, False, {}
     if on_step is not None:
         on_step(0, total, done)
     while not done:
-        obs, reward, terminated, truncated, _ = env.step(policy.act(obs, explore=False))
+        obs, reward, terminated, truncated, info = env.step(policy.act(obs, explore=False))
         total += float(reward)
         steps += 1
         done = terminated or truncated or (max_steps is not None and steps >= max_steps)
         if on_step is not None:
             on_step(steps, total, done)
-    return Episode(total, steps, seed, bool(terminated))
+    return Episode(total, steps, seed, bool(terminated), dict(info))
 
 
 def run_episodes(policy: Policy, env_id: str, seed: int, episodes: int, max_steps: int | None = None) -> list[Episode]:

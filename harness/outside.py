@@ -265,7 +265,7 @@ class SB3Trial:
         self.env.close()
 
     def record_evaluation(self, bar) -> None:
-        self.evaluations.append(evaluation_row(GreedyPolicy(self.model), self.cfg, self.step, success=False))
+        self.evaluations.append(evaluation_row(GreedyPolicy(self.model), self.cfg, self.step, rule=None))
         record_evaluation(self.run_dir, self.evaluations, self.metrics, False, self.on_evaluation, bar)
 
     def record_metrics(self, elapsed: float) -> None:

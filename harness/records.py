@@ -32,7 +32,10 @@ import numpy as np
 import pandas as pd
 import yaml
 
+from algorithms.config import ConfigError
+
 from .rundir import CONFIG, EVAL_COLUMNS, EVALUATIONS, META, METRICS, VISITS, comparable_config, effective_status, verify_manifest
+from .success import end_step
 
 SUCCESS_COLUMN = "success_rate"  # evaluations.csv of an env whose config says env.success (harness.train writes it)
 ALTERED = "altered"  # the status of a finished run that fails `rundir.verify_manifest` (unsealed, or a file or field changed)
@@ -174,7 +177,7 @@ def _check_config(config: dict, expected: Mapping, problems: list[str]) -> None:
         problems.append(f"{CONFIG}: another config than the trial's: {shown}{more} ({why})")
 
 
-def _read_evaluations(path: Path, config: Mapping | None, finished: bool, problems: list[str]) -> pd.DataFrame | None:
+def _read_evaluations(path: Path, config: Mapping | None, finished: bool, problems: list[str], end: int | None = None) -> pd.DataFrame | None:
     if not path.exists():
         if finished:
             problems.append(f"{EVALUATIONS}: missing")
@@ -183,34 +186,61 @@ def _read_evaluations(path: Path, config: Mapping | None, finished: bool, proble
     if text is None:
         return None
     ev = pd.read_csv(io.StringIO(text))
-    expected = [*EVAL_COLUMNS, *([SUCCESS_COLUMN] if config is not None and (config.get("env") or {}).get("success") else [])]
-    if list(ev.columns) != expected:
-        problems.append(f"{EVALUATIONS}: columns {','.join(map(str, ev.columns))}, expected {','.join(expected)}")
-        return None
-    if not len(ev):
-        problems.append(f"{EVALUATIONS}: no evaluations")
-        return None
-    values = ev.apply(pd.to_numeric, errors="coerce").to_numpy(float)
-    bad = ~np.isfinite(values)
-    if bad.any():
-        row, col = map(int, np.argwhere(bad)[0])
-        raw = list(csv.reader(io.StringIO(text)))[row + 1][col]  # as written in the file
-        problems.append(f"{EVALUATIONS}: {ev.columns[col]} is {raw or 'empty'} on line {row + 2} "
-                        f"({int(bad.any(axis=1).sum())} row(s) not finite)")
-        return None
-    steps = values[:, 0]
-    if not (steps == np.round(steps)).all() or steps[0] != 0 or (np.diff(steps) <= 0).any():
-        problems.append(f"{EVALUATIONS}: steps {', '.join(f'{s:g}' for s in steps[:6])}{' ...' if len(steps) > 6 else ''}: "
-                        "expected whole numbers from 0, strictly increasing")
-        return None
-    total = derived(config)["total_steps"]
-    if finished and total is not None and int(steps[-1]) != total:
-        problems.append(f"{EVALUATIONS}: ends at step {int(steps[-1])}, not at total_steps={total}")
-        return None
-    if SUCCESS_COLUMN in ev and not ev[SUCCESS_COLUMN].between(0, 1).all():
-        problems.append(f"{EVALUATIONS}: {SUCCESS_COLUMN} outside [0, 1]")
+    problem = _evaluations_shape_problem(ev, config)
+    if problem is None:
+        values = ev.apply(pd.to_numeric, errors="coerce").to_numpy(float)
+        problem = _not_finite_problem(ev, values, text) or _evaluations_values_problem(ev, values[:, 0], end if finished else None)
+    if problem is not None:
+        problems.append(f"{EVALUATIONS}: {problem}")
         return None
     return ev
+
+
+def _evaluations_shape_problem(ev: pd.DataFrame, config: Mapping | None) -> str | None:
+    """Why evaluations.csv's columns or length are not a run's (None if they are)."""
+    expected = [*EVAL_COLUMNS, *([SUCCESS_COLUMN] if config is not None and (config.get("env") or {}).get("success") else [])]
+    if list(ev.columns) != expected:
+        return f"columns {','.join(map(str, ev.columns))}, expected {','.join(expected)}"
+    if not len(ev):
+        return "no evaluations"
+    return None
+
+
+def _not_finite_problem(ev: pd.DataFrame, values: np.ndarray, text: str) -> str | None:
+    """The first value of evaluations.csv that is not a finite number, as written in the file (None if every one is)."""
+    bad = ~np.isfinite(values)
+    if not bad.any():
+        return None
+    row, col = map(int, np.argwhere(bad)[0])
+    raw = list(csv.reader(io.StringIO(text)))[row + 1][col]  # as written in the file
+    return f"{ev.columns[col]} is {raw or 'empty'} on line {row + 2} ({int(bad.any(axis=1).sum())} row(s) not finite)"
+
+
+def _evaluations_values_problem(ev: pd.DataFrame, steps: np.ndarray, end: tuple[int, str] | None) -> str | None:
+    """Why finite evaluations are not a run's (None if they are): steps whole from 0 and strictly increasing, a finished
+    run's last at its end (`end`: the step and what it is; see `_end_of`), success rates in [0, 1]."""
+    if not (steps == np.round(steps)).all() or steps[0] != 0 or (np.diff(steps) <= 0).any():
+        return (f"steps {', '.join(f'{s:g}' for s in steps[:6])}{' ...' if len(steps) > 6 else ''}: "
+                "expected whole numbers from 0, strictly increasing")
+    if end is not None and int(steps[-1]) != end[0]:
+        return f"ends at step {int(steps[-1])}, not at {end[1]}={end[0]}"
+    if SUCCESS_COLUMN in ev and not ev[SUCCESS_COLUMN].between(0, 1).all():
+        return f"{SUCCESS_COLUMN} outside [0, 1]"
+    return None
+
+
+def _end_of(config: Mapping | None, meta: Mapping | None) -> tuple[int, str] | None:
+    """The step a finished run's evaluations must end at, and its name: total_steps, or where a solved run stopped
+    (`harness.success.end_step`); None where the config says no total_steps. A config whose solved rule does not parse is
+    held to total_steps (its difference from the trial's config is a problem of its own)."""
+    total = derived(config)["total_steps"]
+    if total is None:
+        return None
+    try:
+        end = end_step(config, meta, total)
+    except ConfigError:
+        end = total
+    return (end, "total_steps") if end == total else (end, "the step it stopped at once solved (meta.json's stopped_solved)")
 
 
 def _read_metrics(path: Path, finished: bool, problems: list[str]) -> pd.DataFrame | None:
@@ -259,7 +289,8 @@ def load_record(run_dir: Path | str, expected_config: Mapping | None = None) -> 
     fields = derived(config)
     if fields["total_steps"] is None and expected_config is not None:  # no stored config: the planned length
         fields = {**fields, "total_steps": derived(expected_config)["total_steps"]}
-    evaluations = _read_evaluations(run_dir / EVALUATIONS, config if config is not None else expected_config, finished, problems)
+    known = config if config is not None else expected_config
+    evaluations = _read_evaluations(run_dir / EVALUATIONS, known, finished, problems, _end_of(known, meta))
     metrics = _read_metrics(run_dir / METRICS, finished, problems)
     visits = _read_visits(run_dir / VISITS, problems)
     return RunRecord(run_dir, config, meta, status, evaluations, metrics, visits, problems, **fields)

@@ -22,6 +22,7 @@ from . import config as harness_config
 from . import experiment
 from .config import ConfigError
 from .rundir import CHECKPOINT, PROGRESS, comparable_config, copy_run, effective_status, finished_files_problem, read_config, read_meta, verify_manifest
+from .success import end_step
 
 
 @dataclass
@@ -140,7 +141,7 @@ def status_of(spec: TrialSpec) -> str:
         return "stale"
     status = effective_status(meta)
     if status == "finished":
-        if finished_files_problem(spec.run_dir, int(spec.config["total_steps"])):
+        if finished_files_problem(spec.run_dir, end_step(spec.config, meta, int(spec.config["total_steps"]))):
             return "broken"
         return "altered" if verify_manifest(spec.run_dir, meta) else "finished"
     if status == "running":

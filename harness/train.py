@@ -1,11 +1,11 @@
 """One trial: a pure function of (config, seed) that leaves a self-describing run directory (its files: `harness.rundir`).
 
 A trial writes config.yaml; evaluations.csv (step, mean_return, std_return from step 0, one row per evaluation; for an
-env whose config says `env.success: terminated`, also success_rate: the fraction of the evaluation's episodes that
-reached the goal before the time limit); metrics.csv (losses, Q means, penalty, head, episode returns, every
-`log_every` steps); meta.json (status, commit, versions, machine, pid and host, attempts, wall time, the error if any;
-for a success env first_success_step, null if no training episode reached the goal, and train_successes; once
-finished the manifest and the seal); visits.npz (`harness.visits`); tb/ with `logger=tensorboard`; checkpoint.pt at
+env whose config says `env.success` (`harness.success`), also success_rate: the fraction of the evaluation's episodes
+that succeeded); metrics.csv (losses, Q means, penalty, head, episode returns, every `log_every` steps); meta.json
+(status, commit, versions, machine, pid and host, attempts, wall time, the error if any; for a success env the training
+episodes' successes, and with `env.solved` the episode it solved at and whether it stopped there; once finished the
+manifest and the seal); visits.npz (`harness.visits`); tb/ with `logger=tensorboard`; checkpoint.pt at
 episode boundaries (agent, optimisers, replay buffer, generators, and the run it belongs to); agent.pt once finished
 (`harness.agent_file`); progress (the latest step, for other processes' progress bars).
 
@@ -46,6 +46,7 @@ from .outside import SB3Trial
 from .outside_config import OUTSIDE_ALGOS
 from .run_claim import check_run_dir, held_run, remove_leftover_temporaries, run_lock
 from .rundir import AGENT, CHECKPOINT, CONFIG, DIVERGENCE_FACTOR, EVAL_COLUMNS, EVALUATIONS, META, METRICS, PROGRESS, VISITS, comparable_config
+from .success import RULES, SuccessLog, end_step, solved_rule, success_rule
 from .trials import (
     SUCCESS_COLUMN,
     Terminated,
@@ -67,7 +68,7 @@ __all__ = [  # the trial, and names callers import from here that live in harnes
     "resolve_device", "sigterm_interrupts", "visit_histogram",
 ]
 
-SUCCESS_RULES = ("terminated",)  # env.success: an episode succeeds if it terminates (reaches the goal) before truncation
+SUCCESS_RULES = tuple(RULES)  # env.success (harness.success): terminated, is_success
 LOGGERS = ("none", "tensorboard")
 NO_ROOM = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)  # a full disk, a full quota, the file-size limit: resumable once freed
 TRIALS = dict.fromkeys(OUTSIDE_ALGOS, SB3Trial)  # algo name -> its trial, where it is not ours (`Trial`)
@@ -76,15 +77,6 @@ TRIALS = dict.fromkeys(OUTSIDE_ALGOS, SB3Trial)  # algo name -> its trial, where
 def default_run_dir(cfg: Mapping) -> Path:
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
     return Path("runs") / f"{cfg['env']['name']}__{cfg['algo']['name']}__{cfg['seed']}__{stamp}"
-
-
-def success_rule(cfg: Mapping) -> str | None:
-    """`env.success` of a config (None: the env has no success notion); any other value than SUCCESS_RULES is refused."""
-    rule = (cfg.get("env") or {}).get("success")
-    if rule is not None and rule not in SUCCESS_RULES:
-        raise ConfigError(f"env.success={rule!r}: allowed is {' or '.join(SUCCESS_RULES)} (an episode succeeds if it terminates "
-                          "before the time limit), or no key")
-    return rule
 
 
 class Trial:
@@ -107,9 +99,9 @@ class Trial:
         self.last_checkpoint = 0
         self.reward_abs_max = 0.0
         self.diverged: dict | None = None  # {step, q_mean, bound} the first time rundir.DIVERGENCE_RULE fires
-        self.success = success_rule(cfg) is not None  # env.success: terminated -> success_rate, first_success_step
-        self.first_success_step: int | None = None  # step at which the first training episode terminated (success envs)
-        self.train_successes = 0  # training episodes that terminated (success envs)
+        self.success = success_rule(cfg)  # env.success (harness.success): success_rate, and the training episodes' successes
+        self.successes = SuccessLog(self.success, solved_rule(cfg)) if self.success else None
+        self.stopped_solved: int | None = None  # the step a solved run stopped at (env.solved.stop_after_greedy_successes)
         self.visit_bounds = visit_bounds(self.env.observation_space)
         self.logger = cfg.get("logger", "none")
         self.tb = None  # harness.tblog.TensorBoardLog while run() runs, with logger=tensorboard
@@ -128,7 +120,7 @@ class Trial:
                  "agent": tensors_for_weights_only(self.agent.state_dict()), "step": self.step, "episode": self.episode,
                  "wall": self.wall, "evaluations": self.evaluations, "metrics": self.metrics,
                  "episode_returns": self.episode_returns, "reward_abs_max": self.reward_abs_max, "diverged": self.diverged,
-                 "first_success_step": self.first_success_step, "train_successes": self.train_successes}
+                 **(self.successes.state() if self.successes else {"first_success_step": None, "train_successes": 0})}
         atomic_torch_save(self.checkpoint_path, state)
         self.last_checkpoint = self.step
         self.save_visits()
@@ -149,7 +141,8 @@ class Trial:
         self.evaluations, self.metrics = state["evaluations"], state["metrics"]
         self.episode_returns = state["episode_returns"]
         self.reward_abs_max, self.diverged = state["reward_abs_max"], state["diverged"]
-        self.first_success_step, self.train_successes = state.get("first_success_step"), state.get("train_successes", 0)
+        if self.successes is not None:
+            self.successes.load(state)
         self.last_checkpoint = self.step
 
     def save_visits(self) -> None:
@@ -198,20 +191,20 @@ class Trial:
         while True:
             if self._evaluation_due(total, eval_every):
                 self.record_evaluation(bar)
-            if self.step >= total:
+            if self.step >= total or self.stopped_solved is not None:
                 break
             if obs is None:  # episode start
                 obs, _ = self.env.reset(seed=episode_seed(self.seed, self.episode, TRAIN_STREAM))
                 self.agent.begin_episode()
                 ep_return = 0.0
-            next_obs, reward, terminated, truncated = self._act_and_learn(obs, start_steps, last_metrics)
+            next_obs, reward, terminated, truncated, info = self._act_and_learn(obs, start_steps, last_metrics)
             ep_return += reward
             if self.step % log_every == 0:
                 self.record_metrics(last_metrics, time.perf_counter() - t0)
                 atomic_write_text(self.run_dir / PROGRESS, f"{self.step}\n")  # read by the runner's progress bar
             obs = None if terminated or truncated else next_obs
             if obs is None:
-                self._end_episode(ep_return, terminated)
+                self._end_episode(ep_return, terminated, info)
                 if self._checkpoint_due(total, ckpt_every):
                     self.wall = time.perf_counter() - t0
                     self.save_checkpoint()
@@ -232,23 +225,21 @@ class Trial:
 
     def _act_and_learn(self, obs, start_steps: int, last_metrics: dict) -> tuple:
         """One env step (uniform random actions during the warm-up, then the agent's exploring ones), stored; then one
-        update once past the warm-up. Returns (next obs, reward, terminated, truncated)."""
+        update once past the warm-up. Returns (next obs, reward, terminated, truncated, info)."""
         action = self.agent.random_action() if self.step < start_steps else self.agent.act(obs, explore=True)
-        next_obs, reward, terminated, truncated, _ = self.env.step(action)
+        next_obs, reward, terminated, truncated, info = self.env.step(action)
         self.agent.store(obs, action, float(reward), next_obs, bool(terminated))
         self.step += 1
         self.reward_abs_max = max(self.reward_abs_max, abs(float(reward)))
         if self.step > start_steps:
             last_metrics.update(self.agent.update())
-        return next_obs, float(reward), terminated, truncated
+        return next_obs, float(reward), terminated, truncated, info
 
-    def _end_episode(self, ep_return: float, terminated: bool) -> None:
+    def _end_episode(self, ep_return: float, terminated: bool, info: Mapping) -> None:
         self.episode += 1
         self.episode_returns.append(ep_return)
-        if self.success and terminated:
-            self.train_successes += 1
-            if self.first_success_step is None:
-                self.first_success_step = self.step
+        if self.successes is not None:
+            self.successes.end_episode(self.episode, self.step, terminated, info)
 
     def record_evaluation(self, bar) -> None:
         row = evaluation_row(self.agent, self.cfg, self.step, self.success)
@@ -256,6 +247,8 @@ class Trial:
         if self.tb is not None:
             self.tb.evaluation(row)
         record_evaluation(self.run_dir, self.evaluations, self.metrics, self.success, self.on_evaluation, bar)
+        if self.successes is not None and self.successes.may_stop(self.evaluations, SUCCESS_COLUMN):
+            self.stopped_solved = self.step  # solved, and the greedy policy succeeded K evaluations in a row: the run is done
 
     def record_metrics(self, last: dict, elapsed: float) -> None:
         row = {"step": self.step, "episodes": self.episode, "time_s": round(elapsed, 3),
@@ -281,11 +274,8 @@ class Trial:
         return [AGENT, *([VISITS] if self.visit_bounds is not None else [])]
 
     def finished_fields(self) -> dict:
-        """A success env's first success (null: no training episode reached the goal, censored at total_steps)."""
-        if not self.success:
-            return {}
-        return {"first_success_step": self.first_success_step, "train_successes": self.train_successes,
-                "success_rule": success_rule(self.cfg)}
+        """A success env's training successes (`harness.success`: first_success_step null if none, censored at total_steps)."""
+        return self.successes.finished_fields(self.stopped_solved) if self.successes is not None else {}
 
 
 def run_trial(cfg: DictConfig | Mapping, progress: bool | None = None, on_evaluation=None) -> Path:
@@ -304,6 +294,7 @@ def run_trial(cfg: DictConfig | Mapping, progress: bool | None = None, on_evalua
     cfg = {**cfg, "run_dir": str(run_dir)}
     resolve_device(cfg["device"])  # every check that needs no file comes before the first file is written
     success_rule(cfg)
+    solved_rule(cfg)
     _check_logger(cfg.get("logger", "none"))
     check_run_dir(run_dir)
     held_run(cfg, run_dir)  # before the lock: a refused folder is left as it was
@@ -344,7 +335,7 @@ def _finished_and_whole(cfg: dict, run_dir: Path, meta: dict | None) -> bool:
     finished but is not is said so, naming every file that is not, and trained again from step 0."""
     if not meta or meta.get("status") != "finished":
         return False
-    problems = rundir.verify_manifest(run_dir, meta) or [rundir.finished_files_problem(run_dir, int(cfg["total_steps"]))]
+    problems = rundir.verify_manifest(run_dir, meta) or [rundir.finished_files_problem(run_dir, end_step(cfg, meta, int(cfg["total_steps"])))]
     if problems == [None]:
         return True
     print(f"warning: {run_dir} says finished but {'; '.join(problems)}: training it again from step 0", file=sys.stderr, flush=True)

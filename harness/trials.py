@@ -20,11 +20,12 @@ from typing import Protocol
 import numpy as np
 
 from .config import check_device
-from .episodes import evaluate_episodes
+from .episodes import run_episodes
 from .io import atomic_write_text
 from .rundir import EVAL_COLUMNS, EVALUATIONS, METRICS
+from .success import succeeded
 
-SUCCESS_COLUMN = "success_rate"  # evaluations.csv, only for envs whose config says env.success: terminated
+SUCCESS_COLUMN = "success_rate"  # evaluations.csv, only for envs whose config says env.success (harness.success)
 
 FLUSH_DENORMAL_NOTE = (
     "Every trial flushes denormal floats to zero (torch.set_flush_denormal). Adam's second moments and small "
@@ -142,16 +143,18 @@ def write_metrics(run_dir: Path, metrics: list[dict]) -> None:
     write_csv(Path(run_dir) / METRICS, metrics, metric_columns(metrics) or ["step"])
 
 
-def evaluation_row(policy, cfg: dict, step: int, success: bool) -> dict:
+def evaluation_row(policy, cfg: dict, step: int, rule: str | None) -> dict:
     """The row of evaluations.csv at `step`: the mean and std of the greedy return over the run's evaluation episodes
-    (`harness.episodes`), and with `success` the fraction that terminated. A non-finite mean fails the trial."""
-    returns, terminations = evaluate_episodes(policy, cfg["env"]["id"], int(cfg["seed"]), int(cfg["eval_episodes"]))
+    (`harness.episodes`), and for a success env (`rule`: its env.success, `harness.success`) the fraction that succeeded.
+    A non-finite mean fails the trial."""
+    played = run_episodes(policy, cfg["env"]["id"], int(cfg["seed"]), int(cfg["eval_episodes"]))
+    returns = [e.ret for e in played]
     mean, std = float(np.mean(returns)), float(np.std(returns))
     if not math.isfinite(mean):
         raise TrialFailed(f"non-finite evaluation return at step {step}")
     row = {"step": step, "mean_return": mean, "std_return": std}
-    if success:
-        row[SUCCESS_COLUMN] = float(np.mean(terminations))
+    if rule:
+        row[SUCCESS_COLUMN] = float(np.mean([succeeded(rule, e.terminated, e.info) for e in played]))
     return row
 
 

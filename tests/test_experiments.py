@@ -144,10 +144,12 @@ def test_an_env_without_a_reference_is_reported_on_raw_returns_or_refused_when_t
 
 def test_every_shipped_report_checks_at_every_budget(tmp_path):
     """Every experiment's kind, claims (tests, metrics, variant keys) and references hold at every budget."""
+    from harness.report import KINDS
+
     for budget in harness_config.group_options("budget"):
         for target in experiment.targets():
             specs = plan.build_reports(target, budget, tmp_path)
-            assert specs and all(s.kind in ("returns", "panels", "runtime", "precision", "explore") for s in specs), (budget, target)
+            assert specs and all(s.kind in KINDS for s in specs), (budget, target)
 
 
 # --- the plan ------------------------------------------------------------------------------------------------------

@@ -19,7 +19,7 @@ from algorithms.config import ConfigError
 
 from .. import experiment
 from ..runner import TrialSpec
-from . import ablation, explore, header, precision, returns, runtime, writer
+from . import ablation, explore, header, precision, returns, runtime, scaling, writer
 from .explore_data import load_explore
 from .header import BUDGET_NOTE, Context, gather
 from .loader import LAST_K, NOT_COUNTED, load_trials, summarise
@@ -54,6 +54,7 @@ KINDS: dict[str, Kind] = {
     "runtime": Kind(runtime.render, runtime.TESTS, runtime.METRICS, profiles=True),
     "precision": Kind(precision.render),
     "explore": Kind(explore.render, explore.TESTS, explore.METRICS, check=explore.check, read=load_explore),
+    "scaling": Kind(scaling.render, scaling.TESTS, scaling.METRICS, check=scaling.check),
 }
 
 

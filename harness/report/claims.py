@@ -75,19 +75,27 @@ def check(experiment: str, claims, section: str, tests: Mapping[str, Test], metr
     is a variant at another budget only (`elsewhere`) is allowed: the claim is then "not run at this budget"."""
     for i, claim in enumerate(claims or []):
         where = _where(experiment, i, section)
-        test = claim.get("test", "rank")
-        if test not in tests:
-            raise ConfigError(f"{where}.test={test!r}: unknown test for this report; allowed are {', '.join(tests)}")
-        if claim.get("metric") is not None and claim.get("metric") not in metrics:
-            raise ConfigError(f"{where}.metric={claim.get('metric')!r}: unknown metric for this report; allowed are {', '.join(metrics)}")
-        if claim.get("direction", "greater") not in DIRECTIONS:
-            raise ConfigError(f"{where}.direction={claim.get('direction')!r}: allowed are {', '.join(DIRECTIONS)}")
+        _check_names(claim, where, tests, metrics)
         panel = claim.get("panel")
         if panel is not None and panel not in variants:
             raise ConfigError(f"{where}.panel={panel!r}: not an experiment of this report; allowed are {', '.join(variants)}")
         known = variants[panel] if panel is not None else {k: v for vs in variants.values() for k, v in vs.items()}
         for key in PAIR_KEYS:
             _check_variant(claim.get(key), f"{where}.{key}", known, elsewhere)
+
+
+def _check_names(claim: Mapping, where: str, tests: Mapping[str, Test], metrics: tuple[str, ...]) -> None:
+    """A claim's test, metric (or metrics) and direction: names its report kind knows."""
+    test = claim.get("test", "rank")
+    if test not in tests:
+        raise ConfigError(f"{where}.test={test!r}: unknown test for this report; allowed are {', '.join(tests)}")
+    if claim.get("metric") is not None and claim.get("metric") not in metrics:
+        raise ConfigError(f"{where}.metric={claim.get('metric')!r}: unknown metric for this report; allowed are {', '.join(metrics)}")
+    bad = [m for m in claim.get("metrics") or [] if m not in metrics]
+    if bad:
+        raise ConfigError(f"{where}.metrics: {bad[0]!r} is not a metric of this report; allowed are {', '.join(metrics)}")
+    if claim.get("direction", "greater") not in DIRECTIONS:
+        raise ConfigError(f"{where}.direction={claim.get('direction')!r}: allowed are {', '.join(DIRECTIONS)}")
 
 
 def _check_variant(value, where: str, known: Mapping, elsewhere: Callable[[str], bool]) -> None:

@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from ..runner import TrialSpec
-from . import evidence, figures, header, stats
+from . import evidence, figures, header, stats, survival
 from .claims import Decision, decide
 from .explore_data import SOLVED_FRACTION, exploration_per_run, load_head_spread, load_visits, summarise_success
 from .explore_figures import first_success_plot, head_spread_plot, heatmaps
@@ -243,6 +243,25 @@ INTRO = ("Every variant has the paper's settings (harness/conf/algo). An evaluat
          "are Wilson 95% score intervals.")
 
 
+def _power(summary: pd.DataFrame, trials: pd.DataFrame) -> list[str]:
+    """What this design can decide at all, before any result: the fewest successes a claim needs against none, and the
+    success probability at which it would find that with 80% power (exact binomial power of the same Fisher test)."""
+    finished = summary[summary.n > 0]
+    if not len(finished):
+        return []
+    n = int(finished.n.min())
+    k_min, rate = smallest_decisive_count(n, n), survival.detectable_rate(n, n, 0.0)
+    reached = int(summary.reached.sum())
+    need = f"at least {k_min} of {n} seeds against 0 of {n}" if k_min else f"more than {n} seeds (not even {n} of {n} against 0 decides)"
+    power = (f"it has 80% power only where a variant reaches the goal with probability {rate:.2f} or more per seed"
+             if rate is not None else "no success rate gives it 80% power")
+    return [f"**What this design can detect.** With {n} seeds a side, a one-sided Fisher test at alpha = {ALPHA} decides \"A "
+            f"reaches the goal in more seeds than B\" only from {need}; {power} (`survival.fisher_power`, exact), against a "
+            f"variant that never does. {reached} of {int(summary.finished.sum())} finished runs reached the goal even once in "
+            "training. The deep-exploration test that can decide is DeepSea at growing depth (`reproduce deep_sea`, report "
+            "`deep_sea.md`).", ""]
+
+
 def _final_success(summary: pd.DataFrame) -> list[str]:
     parts = ["## Final success rate", "",
              "| variant | seeds finished | seeds whose final policy reaches the goal | 95% CI | final-evaluation episodes that reach it "
@@ -320,7 +339,7 @@ def render(records: Records, spec: Spec) -> Rendered:
     summary = summarise_success(trials, variants)
     extra = [_env_line(env_id, facts, specs, exp), *note_lines(exp.get("notes"), trials)]
     parts = [header.block(spec.title, spec.budget, _budget_note(spec.budget, specs, trials), records.context, trials, extra,
-                          targets=spec.targets), INTRO, ""]
+                          targets=spec.targets), *_power(summary, trials), INTRO, ""]
     parts += [f"Scope: {exp.scope}", ""] if exp.get("scope") else []
     parts += _final_success(summary)
     files: dict = {}

@@ -51,6 +51,15 @@ reproduce:
   explore_seeds: 10              # seeds per variant (5 variants): success is yes/no per seed, and Fisher's test needs many
   explore_run:                   # the explore trials' own run keys (harness/conf/experiment/explore.yaml); the others are the
     eval_episodes: 10            # budget's (25,000 steps = 25 episodes of 999, 2,500 warm-up): final success rate in 10% steps
+  deep_sea_envs: [deep_sea_4, deep_sea_6, deep_sea_8, deep_sea_10]   # `reproduce deep_sea` (not in all): from the depth
+                             # every variant should solve (random actions solve depth 4 within the budget with
+                             # probability 0.60) to two where dithering has well under a 10% chance (0.035 at 8, 0.009 at 10)
+  deep_sea_seeds: 10         # per variant and depth: a solve count against 0 of 10 needs 4 of 10 for Fisher's p < 0.05
+deep_sea:                  # DeepSea's steps in episodes (harness/conf/env/deep_sea_*.yaml: steps = episodes x depth)
+  episodes: 1000             # per run, at every depth (1,000 x N steps); a solved run stops early (env.solved)
+  warmup_episodes: 100       # 10% of the episodes, this budget's warm-up ratio: uniformly random actions
+  eval_every_episodes: 10    # one greedy episode each (deterministic env and policy)
+  checkpoint_every_episodes: 100
 sweep:                     # what `python -m sweeps` runs at this budget
   env: halfcheetah
   seeds: 3

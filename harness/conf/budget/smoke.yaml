@@ -21,6 +21,12 @@ reproduce:                 # what `python -m harness reproduce` runs at this bud
   precision_seeds: 2
   explore_env: mountaincar        # `reproduce explore`: deep exploration (MountainCarContinuous-v0; not in all)
   explore_seeds: 1               # seeds per variant; the run keys are this budget's (no explore_run block)
+  deep_sea_envs: [deep_sea_4]    # `reproduce deep_sea`: the easiest depth only (the pipeline, not the science)
+deep_sea:                  # DeepSea's steps in episodes (harness/conf/env/deep_sea_*.yaml: steps = episodes x depth)
+  episodes: 30
+  warmup_episodes: 5
+  eval_every_episodes: 5
+  checkpoint_every_episodes: 10
 sweep:                     # what `python -m sweeps` runs at this budget
   env: hopper
   seeds: 1                   # seeds per Optuna trial; the objective is their mean

@@ -1,0 +1,163 @@
+"""Report kind `scaling`: how long each variant takes to solve a family of envs that lie on a scale (DeepSea's depth),
+with the runs never solved counted as censored, not dropped. What it reads and how it tests: `scaling_data`.
+
+The experiment yaml gives, besides its variants and claims, `scale`: `name` (the axis, e.g. "depth N"), `values` (env ->
+its place on the axis), `episode_steps` (env -> steps an episode, to state the budget in episodes before any run),
+`random_success_base` (uniformly random actions succeed in an episode with probability base^scale: the dithering
+floor, in closed form) and `env_about` (a sentence on the task). The report: a first paragraph of what to conclude, the
+design (scales with the chance of random actions, variants, seeds, budget, the smallest difference the design detects),
+the solve table, the scaling figure, Kaplan-Meier curves, head spread, the claims with their p and Holm p, the cost.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pandas as pd
+
+from . import header, survival
+from .claims import decide
+from .scaling_data import ALPHA, METRICS, TESTS, run_table, summary
+from .scaling_figures import head_spread_plot, km_plot, scaling_plot
+from .sections import failures_section, holm_lines, note_lines
+from .spec import Records, Rendered, Spec
+from .stats import holm
+
+__all__ = ["METRICS", "TESTS", "check", "render"]
+
+
+def _episodes(specs, env: str, steps: dict) -> int:
+    totals = {int(s.config["total_steps"]) // int(steps[env]) for s in specs if s.env == env}
+    return max(totals) if totals else 0
+
+
+def _fraction(specs) -> float:
+    return float(specs[0].config["env"]["solved"]["fraction"]) if specs else survival.SOLVE_FRACTION
+
+
+def _warmup(specs, env: str, steps: dict) -> int:
+    return max((int(s.config["start_steps"]) // int(steps[env]) for s in specs if s.env == env), default=0)
+
+
+def _design(spec: Spec, specs, envs: list[str], variants: list[str]) -> list[str]:
+    scale = spec.experiment.scale
+    steps, base, fraction = scale.episode_steps, float(scale.random_success_base), _fraction(specs)
+    seeds = len({s.seed for s in specs})
+    lines = ["## Design", "", f"The task: {scale.env_about}.", "",
+             f"A run is *solved* at the first training episode after which more than {fraction:.0%} of its episodes so far "
+             "found the reward (bsuite's rule, warm-up episodes included); a run never solved within its budget is censored "
+             "there. Per scale, the budget in episodes, and what uniformly random actions (probability "
+             f"{base:g}^{scale.name.split()[-1]} per episode) would achieve within it, in closed form:", "",
+             f"| env | {scale.name} | episodes (warm-up of random actions) | random: P(one success at least) | random: P(solved) |",
+             "|---|---|---|---|---|"]
+    for env in envs:
+        depth = float(scale["values"][env]) * math.log2(1 / base)
+        e = _episodes(specs, env, steps)
+        lines.append(f"| {env} | {float(scale['values'][env]):g} | {e} ({_warmup(specs, env, steps)}) | "
+                     f"{survival.random_agent_find_probability(depth, e):.3g} | {survival.random_agent_solve_probability(depth, e, fraction):.3g} |")
+    zero, half = survival.detectable_rate(seeds, seeds, 0.0), survival.detectable_rate(seeds, seeds, 0.5)
+    lines += ["", f"Variants: {', '.join(variants)}; {seeds} seeds each at every scale.", "",
+              f"**Power.** With {seeds} runs a side, the one-sided Fisher test at alpha = {ALPHA} has 80% power only where the "
+              f"better variant solves with probability {_rate(zero)} against 0 for the other, or {_rate(half)} against 0.5 "
+              "(exact binomial power, `survival.fisher_power`); smaller differences will read *undecided*. Holm over the "
+              "report's family asks more of each single test.", ""]
+    return lines
+
+
+def _rate(rate: float | None) -> str:
+    return "1 (not even then: too few runs)" if rate is None else f"{rate:.2f} or more"
+
+
+def _table(table: pd.DataFrame) -> list[str]:
+    lines = ["## Solved, per scale", "",
+             "| env | variant | solved | median episodes to solve (KM) | found the reward in training | greedy policy finds it "
+             "at the end | mean final greedy return | stopped once solved |", "|---|---|---|---|---|---|---|---|"]
+    for r in table.itertuples():
+        median = f"{r.km_median:g}" if r.km_median is not None and not pd.isna(r.km_median) else f"not reached (> {r.budget:g})"
+        lines.append(f"| {r.env} | {r.variant} | {r.solved} of {r.n} | {median} | {r.found} of {r.n} | {r.greedy_found} of {r.n} "
+                     f"| {r.final_return:.3f} | {r.stopped} |")
+    return [*lines, ""]
+
+
+def _control(table: pd.DataFrame, variants: list[str]) -> str:
+    if not len(table):
+        return "No run is counted yet."
+    first = table[table.scale == table.scale.min()]
+    failed = [r.variant for r in first.itertuples() if r.fraction < 0.5]
+    where = f"{first.env.iloc[0]}"
+    if failed:
+        return (f"**The positive control failed**: at {where}, the easiest scale, {', '.join(failed)} solved in fewer than half "
+                "of their runs, so this pipeline cannot tell exploration from not learning there.")
+    return f"The positive control held: at {where}, the easiest scale, every variant solved in at least half of its runs."
+
+
+def _conclusion(table: pd.DataFrame, runs: pd.DataFrame, claims, family: dict, adjusted: dict, variants: list[str]) -> list[str]:
+    lines = ["**What to conclude.** " + _control(table, variants)]
+    for claim in claims:
+        keys = [k for k in family if k.split(" ", 1)[0] == str(claim["id"])]
+        held = [k for k in keys if adjusted[k] <= ALPHA]
+        fractions = "; ".join(f"{r.env} {r.solved}/{r.n}" for r in table[table.variant == claim["a"]].itertuples())
+        others = "; ".join(f"{r.env} {r.solved}/{r.n}" for r in table[table.variant == claim["b"]].itertuples())
+        verdict = (f"supported by {len(held)} of its {len(keys)} tests after Holm ({', '.join(k.split(' ', 1)[1] for k in held)})"
+                   if held else f"not supported: none of its {len(keys)} tests survives Holm" if keys else "not run (no counted runs of both sides)")
+        lines.append(f"({claim['id']}) {claim['text']}: {verdict}. {claim['a']} solved {fractions or 'nothing counted'}; "
+                     f"{claim['b']} {others or 'nothing counted'}.")
+    return [" ".join(lines), ""]
+
+
+def _cost(table: pd.DataFrame, runs: pd.DataFrame) -> list[str]:
+    if not len(runs):
+        return []
+    per = table.groupby("variant", sort=False).wall_time_s.sum() / 3600
+    return ["## Cost", "", f"{len(runs)} counted runs, {runs.wall_time_s.sum() / 3600:.2f} core-hours of training in all "
+            f"(meta.json's wall time, one torch thread a run): " + "; ".join(f"{v} {h:.2f} h" for v, h in per.items()) + ".", ""]
+
+
+def render(records: Records, spec: Spec) -> Rendered:
+    exp, specs, stem = spec.experiment, records.specs[spec.name], spec.output
+    _, trials = records.frames[spec.name]
+    variants = list(dict.fromkeys(s.variant for s in specs))
+    envs = list(dict.fromkeys(s.env for s in specs))
+    scales = {e: float(exp.scale["values"][e]) for e in envs}
+    runs, trials = run_table(trials, scales)
+    table = summary(runs, variants, envs)
+    claims = list(exp.get("claims") or [])
+    claim_lines, family = decide(claims, TESTS, runs)
+    adjusted = holm(family) if family else {}
+    parts = [header.block(spec.title, spec.budget, spec.budget_note, records.context, trials, note_lines(exp.get("notes"), trials),
+                          targets=spec.targets), *_conclusion(table, runs, claims, family, adjusted, variants)]
+    parts += _design(spec, specs, envs, variants) + _table(table)
+    labels = {e: f"{exp.scale.name} = {scales[e]:g}" for e in envs}
+    files = {f"figures/{stem}_scaling.png": scaling_plot(runs, table, variants, exp.scale.name, float(exp.scale.random_success_base), spec.title),
+             f"figures/{stem}_km.png": km_plot(runs, variants, envs, labels)}
+    parts += ["## Episodes to solve against the scale", "", f"![scaling](figures/{stem}_scaling.png)", "",
+              "## Kaplan-Meier curves", "", "The fraction of each variant's runs not yet solved after t episodes, per scale.", "",
+              f"![Kaplan-Meier](figures/{stem}_km.png)", ""]
+    if table.head_spread.notna().any() if len(table) else False:
+        files[f"figures/{stem}_head_spread.png"] = head_spread_plot(table, variants, exp.scale.name)
+        parts += ["## Head spread", "", "How far apart the heads act (the mean pairwise L2 distance of the N heads' actions on each "
+                  "training minibatch, averaged over training and runs): Thompson sampling explores only as far as the heads "
+                  "disagree.", "", f"![head spread](figures/{stem}_head_spread.png)", ""]
+    parts += ["## Claims", "", "One-sided tests in each claim's direction: *supported* when p < 0.05, *contradicted* when the reverse "
+              "one-sided test gives p < 0.05, else *undecided*.", "", *claim_lines,
+              *holm_lines(family, "this report tests (one-sided, claimed direction)"), ""]
+    parts += _cost(table, runs) + [failures_section(trials)]
+    return Rendered("\n".join(parts).rstrip() + "\n", files)
+
+
+def check(spec: Spec) -> None:
+    """Before any work: every env of the experiment has a scale value and an episode length, and the base is in (0, 1)."""
+    from algorithms.config import ConfigError
+
+    exp = spec.experiment
+    where = f"harness/conf/experiment/{spec.name}.yaml: scale"
+    scale = exp.get("scale")
+    if scale is None:
+        raise ConfigError(f"{where}: missing; a scaling report needs scale.name, .values, .episode_steps and .random_success_base")
+    for env in exp.envs:
+        for key in ("values", "episode_steps"):
+            if env not in (scale.get(key) or {}):
+                raise ConfigError(f"{where}.{key}.{env}: missing; every env of the experiment needs one")
+    base = scale.get("random_success_base")
+    if not isinstance(base, (int, float)) or not 0 < base < 1:
+        raise ConfigError(f"{where}.random_success_base={base!r}: allowed is a number between 0 and 1")

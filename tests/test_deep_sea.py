@@ -1,0 +1,222 @@
+"""DeepSea (`environments.deep_sea`, bsuite's env behind Gymnasium), the success and solved rules (`harness.success`), and
+the `scaling` report's data and tests (`harness.report.scaling_data`)."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import signal
+
+import gymnasium as gym
+import numpy as np
+import pandas as pd
+import pytest
+from bsuite.environments.deep_sea import DeepSea as BsuiteDeepSea
+
+import environments.deep_sea  # noqa: F401  (registers DeepSea-<N>-v0)
+from harness import config as harness_config
+from harness.config import ConfigError
+from harness.records import load_record
+from harness.report import scaling_data, survival
+from harness.success import SolvedRule, SuccessLog, end_step, solved_rule
+from tests.test_reproduce import _cli, _past_checkpoint, _wait_for
+
+
+# --- the wrapper against bsuite's own env -------------------------------------------------------------------------
+@pytest.mark.parametrize("size", [1, 3, 6, 10])
+def test_the_wrapper_agrees_with_bsuite_on_every_transition_and_reward(size):
+    """Random Box actions through the wrapper and their discrete translation through bsuite's env, side by side, over
+    many episodes: the same observation (flattened), reward, episode end, and is_success exactly when bsuite's
+    denoised return grew (the treasure)."""
+    wrapped = gym.make(f"DeepSea-{size}-v0")
+    ours = BsuiteDeepSea(size=size, deterministic=True, randomize_actions=True, seed=42, mapping_seed=42)
+    rng = np.random.default_rng(size)
+    found = 0
+    for episode in range(300):
+        obs, _ = wrapped.reset(seed=episode)
+        ts = ours.reset()
+        assert np.array_equal(obs, ts.observation.reshape(-1)) and obs.dtype == np.float32
+        before = ours.bsuite_info()["denoised_return"]
+        # half the episodes follow the optimal path (so the treasure is reached often), the rest act at random
+        for t in range(size):
+            if episode % 2 == 0:
+                right = ours._action_mapping[t, t]
+                a = np.array([0.5 if right == 1 else -0.5], np.float32)
+            else:
+                a = rng.uniform(-1, 1, 1).astype(np.float32)
+            discrete = int(a[0] >= 0)
+            obs, reward, terminated, truncated, info = wrapped.step(a)
+            ts = ours.step(discrete)
+            assert np.array_equal(obs, ts.observation.reshape(-1))
+            assert reward == ts.reward
+            assert terminated == ts.last() == (t == size - 1)
+        treasure = ours.bsuite_info()["denoised_return"] > before
+        assert info["is_success"] == treasure
+        found += treasure
+    assert found >= 150  # every optimal-path episode found it: the comparison saw successes, not only failures
+
+
+def test_the_wrapper_keeps_bsuites_action_mapping_for_every_seed():
+    a, b = gym.make("DeepSea-8-v0").unwrapped, gym.make("DeepSea-8-v0").unwrapped
+    a.reset(seed=1)
+    b.reset(seed=2)
+    expected = np.random.RandomState(42).binomial(1, 0.5, [8, 8])
+    assert np.array_equal(a.bsuite._action_mapping, expected) and np.array_equal(b.bsuite._action_mapping, expected)
+
+
+# --- the solved rule in a trial -----------------------------------------------------------------------------------
+def test_the_success_log_solves_and_stops_as_the_rule_says():
+    log = SuccessLog("is_success", SolvedRule(0.1, 2))
+    outcomes = [False] * 9 + [True] + [False] * 11 + [True, True]  # 1 of 10 is not > 0.1, nor 2 of 22; 3 of 23 is
+    for episode, ok in enumerate(outcomes, start=1):
+        log.end_episode(episode, episode * 4, terminated=True, info={"is_success": ok})
+        if episode < 23:
+            assert log.solved_episode is None
+    assert log.success_episodes == [10, 22, 23] and log.first_success_step == 40 and log.solved_episode == 23
+    assert log.solved_episode == survival.solve_episode(log.success_episodes, 23, 0.1)
+    ev = [{"success_rate": 1.0}, {"success_rate": 0.0}, {"success_rate": 1.0}]
+    assert not log.may_stop(ev, "success_rate") and log.may_stop(ev + [{"success_rate": 1.0}], "success_rate")
+
+
+@pytest.mark.parametrize("solved,message", [
+    ({"fraction": 1.5}, "env.solved.fraction=1.5: allowed is a number with 0 <= fraction < 1"),
+    ({"fraction": 0.1, "stop_after_greedy_successes": 0}, "env.solved.stop_after_greedy_successes=0: allowed is a whole number >= 1"),
+    ({"fraction": 0.1, "patience": 3}, "env.solved="),
+])
+def test_a_bad_solved_rule_is_one_line_before_any_work(solved, message):
+    with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)").replace("+", r"\+")):
+        solved_rule({"env": {"success": "is_success", "solved": solved}})
+    with pytest.raises(ConfigError, match="env.solved: needs env.success"):
+        solved_rule({"env": {"solved": {"fraction": 0.1}}})
+
+
+def _cfg(tmp_path, *extra):
+    return harness_config.to_container(harness_config.load(
+        ["algo=td3", "env=deep_sea_4", "algo.hidden=[16,16]", "algo.buffer_size=2000", "progress=false", f"run_dir={tmp_path}", *extra]))
+
+
+@pytest.mark.slow  # > 10 s: trains
+def test_a_deep_sea_run_records_its_successes_solves_stops_and_counts(tmp_path):
+    """A real TD3 run on depth 4: meta.json's success_episodes are the training episodes whose return found the treasure
+    (> 0.5), its solved_episode is the rule's on them, a run that stopped once solved ends its evaluations at the stop
+    with the last K greedy evaluations successful, and the record reader counts it as finished."""
+    from harness.train import Trial, run_trial
+
+    seen = []
+    original = Trial.run
+    Trial.run = lambda self: (seen.append(self), original(self))[1]
+    try:
+        run_trial(_cfg(tmp_path, "budget=smoke"))
+    finally:
+        Trial.run = original
+    meta = json.loads((tmp_path / "meta.json").read_text())
+    returns = seen[0].episode_returns
+    assert meta["success_episodes"] == [i + 1 for i, r in enumerate(returns) if r > 0.5]
+    assert meta["solved_episode"] == survival.solve_episode(meta["success_episodes"], meta["episodes"], 0.1)
+    ev = pd.read_csv(tmp_path / "evaluations.csv")
+    cfg = yaml_config(tmp_path)
+    if meta["stopped_solved"] is not None:
+        assert meta["solved_episode"] is not None and ev.step.iloc[-1] == meta["stopped_solved"] < cfg["total_steps"]
+        assert (ev.success_rate.iloc[-3:] == 1.0).all()
+    else:
+        assert ev.step.iloc[-1] == cfg["total_steps"]
+    assert end_step(cfg, meta, cfg["total_steps"]) == ev.step.iloc[-1]
+    assert load_record(tmp_path, cfg).counted
+
+
+def test_a_run_ends_where_it_stopped_solved_only_where_its_config_lets_it_stop():
+    from harness.records import _end_of
+
+    stops = {"total_steps": 120, "env": {"success": "is_success", "solved": {"fraction": 0.1, "stop_after_greedy_successes": 3}}}
+    never = {"total_steps": 120, "env": {"success": "is_success", "solved": {"fraction": 0.1}}}
+    assert _end_of(stops, {"stopped_solved": 40}) == (40, "the step it stopped at once solved (meta.json's stopped_solved)")
+    assert _end_of(stops, {"stopped_solved": None}) == (120, "total_steps")
+    assert _end_of(never, {"stopped_solved": 40}) == (120, "total_steps")  # a forged stop is held to total_steps
+    assert _end_of({"total_steps": 120, "env": {"solved": "yes"}}, {"stopped_solved": 40}) == (120, "total_steps")  # never raises
+
+
+def yaml_config(run_dir):
+    import yaml
+
+    return yaml.safe_load((run_dir / "config.yaml").read_text())
+
+
+@pytest.mark.slow  # > 10 s: trains, kills
+def test_a_deep_sea_run_killed_after_a_checkpoint_resumes_bit_identical(tmp_path):
+    """SIGKILL past a checkpoint, then the same command: evaluations.csv and the successes in meta.json are those of an
+    uninterrupted run (the success log travels in the checkpoint). The solved rule here has no early stop, so the run
+    trains to total_steps and lives long enough to be killed."""
+    args = ["train", "algo=multi_td3", "algo.n_heads=3", "env=deep_sea_6", "seed=3", "env.solved={fraction:0.1}",  # no early stop
+            "total_steps=720", "start_steps=60", "eval_every=60", "checkpoint_every=120", "log_every=60",
+            "algo.hidden=[16,16]", "algo.buffer_size=2000", "progress=false"]
+    ref = _cli(*args, f"run_dir={tmp_path / 'ref'}")
+    killed = tmp_path / "killed"
+    victim = _cli(*args, f"run_dir={killed}")
+    _wait_for(lambda: _past_checkpoint(killed), 240, victim)
+    victim.send_signal(signal.SIGKILL)
+    victim.wait()
+    resumed = _cli(*args, f"run_dir={killed}")
+    assert resumed.wait(timeout=600) == 0, resumed.stderr.read()
+    assert ref.wait(timeout=600) == 0, ref.stderr.read()
+    assert (killed / "evaluations.csv").read_bytes() == (tmp_path / "ref" / "evaluations.csv").read_bytes()
+    a, b = (json.loads((d / "meta.json").read_text()) for d in (killed, tmp_path / "ref"))
+    keys = ("success_episodes", "first_success_step", "train_successes", "solved_episode", "stopped_solved", "episodes")
+    assert {k: a[k] for k in keys} == {k: b[k] for k in keys}
+
+
+# --- the report's data and tests ----------------------------------------------------------------------------------
+def _runs(spec: dict[tuple[str, str], list[tuple[float, bool]]], scales: dict[str, float]) -> pd.DataFrame:
+    rows = []
+    for (env, variant), cells in spec.items():
+        for seed, (time, solved) in enumerate(cells):
+            rows.append({"env": env, "scale": scales[env], "variant": variant, "seed": seed, "episodes": 50, "solved": solved,
+                         "time": time, "first_success": None, "final_return": 0.0, "final_success": 0.0, "stopped": False,
+                         "wall_time_s": 1.0, "head_spread": np.nan})
+    return pd.DataFrame(rows, columns=scaling_data.RUN_COLUMNS)
+
+
+def test_time_to_solve_claims_use_the_log_rank_and_fisher_p_values_per_env():
+    scales = {"e4": 4.0, "e6": 6.0}
+    runs = _runs({("e4", "A"): [(5, True), (7, True), (9, True), (50, False)], ("e4", "B"): [(20, True), (50, False), (50, False), (50, False)],
+                  ("e6", "A"): [(30, True), (50, False), (50, False)], ("e6", "B"): [(50, False), (50, False), (50, False)]}, scales)
+    claim = {"id": "x", "text": "A beats B", "a": "A", "b": "B", "metrics": ["episodes_to_solve", "solved"]}
+    d = scaling_data.time_to_solve(claim, runs)
+    a4, b4 = runs[(runs.env == "e4") & (runs.variant == "A")], runs[(runs.env == "e4") & (runs.variant == "B")]
+    expected = survival.logrank_test(a4.time, a4.solved, b4.time, b4.solved, alternative="greater")["p"]
+    assert d.family["x e4 episodes_to_solve"] == pytest.approx(expected)
+    assert d.family["x e4 solved"] == pytest.approx(survival.fisher_one_sided(3, 4, 1, 4))
+    assert d.family["x e6 solved"] == pytest.approx(survival.fisher_one_sided(1, 3, 0, 3))
+    less = scaling_data.time_to_solve({**claim, "direction": "less"}, runs)
+    assert less.family["x e4 solved"] == pytest.approx(survival.fisher_one_sided(1, 4, 3, 4))
+
+
+def test_the_stratified_log_rank_is_the_permutation_within_each_env_by_brute_force():
+    scales = {"e4": 4.0, "e6": 6.0}
+    runs = _runs({("e4", "A"): [(3, True), (8, True), (50, False)], ("e4", "B"): [(12, True), (50, False), (50, False)],
+                  ("e6", "A"): [(10, True), (50, False)], ("e6", "B"): [(40, True), (50, False), (50, False)]}, scales)
+    strata = [(runs[(runs.env == e) & (runs.variant == "A")], runs[(runs.env == e) & (runs.variant == "B")]) for e in scales]
+    p, method = scaling_data.stratified_logrank(strata, "greater")
+    assert method.startswith("exact")
+
+    def statistic(labels):  # O_a - E_a per stratum, from the definition, summed
+        total = 0.0
+        for (a, b), in_a in zip(strata, labels):
+            t = np.concatenate([a.time, b.time])
+            e = np.concatenate([a.solved, b.solved]).astype(bool)
+            g = np.zeros(len(t), bool)
+            g[list(in_a)] = True
+            total += survival.logrank_statistic(t, e, g)
+        return total
+
+    observed = statistic([range(len(a)) for a, _ in strata])
+    choices = [itertools.combinations(range(len(a) + len(b)), len(a)) for a, b in strata]
+    stats = [statistic(labels) for labels in itertools.product(*choices)]
+    assert p == pytest.approx(np.mean([s >= observed - 1e-9 for s in stats]))
+
+
+def test_a_run_whose_record_disagrees_with_itself_is_named_not_counted():
+    meta = {"success_episodes": [3, 4], "episodes": 10, "solved_episode": 7}
+    assert "differs from its success_episodes' 3" in scaling_data._meta_problem(meta, 0.1)
+    assert "no success_episodes" in scaling_data._meta_problem({"episodes": 10}, 0.1)
+    assert "in order" in scaling_data._meta_problem({"success_episodes": [4, 3], "episodes": 10, "solved_episode": None}, 0.1)
+    assert scaling_data._meta_problem({"success_episodes": [1], "episodes": 10, "solved_episode": 1, "stopped_solved": 4}, 0.1) is None
