@@ -2,6 +2,11 @@
 
     agent = algorithms.make("multi_td3", env.observation_space, env.action_space, config, seed)
 
+An algorithm of your own, outside this package: a module that subclasses `Agent` (or one of ours) and calls
+`algorithms.register(MyAgent)` at import, named in the environment variable ALGORITHMS_PLUGINS (several: separated
+by commas). Every process imports those modules when it first builds the registry, so worker processes, which inherit
+the environment, know the algorithm too.
+
 `import algorithms` alone does not import torch: the algorithm classes, `Agent` and `REGISTRY` are loaded on first
 use (a module `__getattr__`, PEP 562), so code that only reads configs, errors or notes (a report) stays torch-free.
 """
@@ -9,6 +14,7 @@ use (a module `__getattr__`, PEP 562), so code that only reads configs, errors o
 from __future__ import annotations
 
 import importlib
+import os
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
@@ -20,11 +26,12 @@ from .notes import RECONSTRUCTION_NOTE
 if TYPE_CHECKING:
     from .base import Agent
 
-__all__ = ["REGISTRY", "RECONSTRUCTION_NOTE", "Agent", "ConfigError", "make", "make_config", "get"]
+__all__ = ["PLUGINS", "REGISTRY", "RECONSTRUCTION_NOTE", "Agent", "ConfigError", "make", "make_config", "get", "register"]
 
 # The names that need torch, and the submodule each lives in; imported when first asked for.
 _LAZY = {"Agent": ".base", "DDPG": ".ddpg", "TD3": ".td3", "DBDDPG": ".dbddpg", "MultiTD3": ".multi_td3"}
 _ALGORITHMS = ("DDPG", "TD3", "DBDDPG", "MultiTD3")
+PLUGINS = "ALGORITHMS_PLUGINS"  # modules of your own to import when the registry is built (each calls `register`)
 
 
 def _registry() -> dict[str, type[Agent]]:
@@ -33,7 +40,24 @@ def _registry() -> dict[str, type[Agent]]:
     if registry is None:
         registry = {cls.name: cls for cls in (__getattr__(n) for n in _ALGORITHMS)}
         globals()["REGISTRY"] = registry
+        for module in filter(None, (m.strip() for m in os.environ.get(PLUGINS, "").split(","))):
+            try:
+                importlib.import_module(module)
+            except ImportError as e:
+                raise ConfigError(f"{PLUGINS}={os.environ[PLUGINS]!r}: cannot import {module!r} ({e}); put it on PYTHONPATH") from None
     return registry
+
+
+def register(cls: type[Agent]) -> type[Agent]:
+    """Add an algorithm class (an `Agent` subclass with its own `name` and `Config`) to the registry; returns it, so it
+    can decorate the class. A name that another class already holds is refused."""
+    registry = _registry()
+    if not isinstance(cls, type) or not issubclass(cls, __getattr__("Agent")) or not isinstance(getattr(cls, "name", None), str):
+        raise ConfigError(f"algorithms.register({cls!r}): allowed is an algorithms.Agent subclass with a name")
+    if registry.get(cls.name, cls) is not cls:
+        raise ConfigError(f"algorithms.register: {cls.__qualname__} is named {cls.name!r}, which {registry[cls.name].__qualname__} holds")
+    registry[cls.name] = cls
+    return cls
 
 
 def __getattr__(name: str):

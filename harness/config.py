@@ -6,8 +6,9 @@ Every check raises `ConfigError` with one line naming the key, the value and wha
 from __future__ import annotations
 
 import dataclasses
-import math
 import difflib
+import math
+import os
 import re
 from pathlib import Path
 
@@ -53,8 +54,31 @@ class RunConfig:
                        lambda v: v == "none" or v == "tensorboard" and __import__("importlib.util").util.find_spec(v) is not None)
 
 
+EXTRA_CONF = "HARNESS_EXTRA_CONF"  # folders laid out like harness/conf (algo/, env/, experiment/, ...), separated by ':'
+CONF_GROUPS_FROM_EXTRA = ("algo", "env")  # the config groups a folder of HARNESS_EXTRA_CONF may add options to
+
+
+def conf_dirs() -> tuple[Path, ...]:
+    """The shipped `harness/conf`, then each folder of `HARNESS_EXTRA_CONF`."""
+    extra = [Path(p) for p in os.environ.get(EXTRA_CONF, "").split(":") if p]
+    return (CONF_DIR, *extra)
+
+
+def group_files(group: str) -> dict[str, Path]:
+    """Every option of a config group (name -> its yaml): the shipped ones, then those of HARNESS_EXTRA_CONF's folders
+    (algo and env only); a name that two folders define is refused, not silently shadowed."""
+    files: dict[str, Path] = {}
+    for folder in conf_dirs() if group in CONF_GROUPS_FROM_EXTRA else (CONF_DIR,):
+        for path in sorted((folder / group).glob("*.yaml")):
+            if path.stem in files:
+                raise ConfigError(f"{EXTRA_CONF}: {path} defines {group} {path.stem!r}, which {files[path.stem]} already defines; "
+                                  "rename one")
+            files[path.stem] = path
+    return files
+
+
 def group_options(group: str) -> list[str]:
-    return sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
+    return sorted(group_files(group))
 
 
 def check_budget(budget: str) -> None:
@@ -68,7 +92,7 @@ def env_alias_for(value: str) -> list[str]:
     if value in group_options("env"):
         return [f"env={value}"]
     for name in group_options("env"):
-        if OmegaConf.load(CONF_DIR / "env" / f"{name}.yaml").get("env", {}).get("id") == value:
+        if OmegaConf.load(group_files("env")[name]).get("env", {}).get("id") == value:
             return [f"env={name}"]
     return ["env=gym", f"env.id={value}"]
 
@@ -135,8 +159,10 @@ def _split(overrides: list[str]) -> tuple[list[str], list[str]]:
 
 def _compose(overrides: list[str]) -> DictConfig:
     try:
+        extra = [f"file://{d.resolve()}" for d in conf_dirs()[1:]]
+        search = [f"hydra.searchpath=[{','.join(extra)}]"] if extra else []  # HARNESS_EXTRA_CONF's algo/ and env/ options
         with initialize_config_module("harness.conf", version_base="1.3"):
-            return compose("config", overrides=overrides)
+            return compose("config", overrides=[*search, *overrides])
     except (HydraException, OmegaConfBaseException) as e:
         first = str(e).strip().splitlines()[0]
         if "LexerNoViableAlt" in first or "token recognition error" in first:

@@ -15,14 +15,14 @@ and what it runs: `variants` (key: overrides; the key is the variant's name in e
 (`conf/reference/<name>.yaml`).
 
 Experiments and references of your own can live outside the package: point `HARNESS_EXTRA_CONF` at a folder laid out
-like `harness/conf` (`experiment/*.yaml`, `reference/*.yaml`; several folders separated by `:`). They join the
-catalogue beside the shipped ones (a name that clashes with a shipped experiment is refused).
+like `harness/conf` (`experiment/*.yaml`, `reference/*.yaml`, and `algo/*.yaml`, `env/*.yaml` for the config groups;
+several folders separated by `:`). They join the catalogue beside the shipped ones (a name that clashes with a shipped
+one is refused).
 """
 
 from __future__ import annotations
 
 import functools
-import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,18 +31,14 @@ from omegaconf import DictConfig, OmegaConf
 
 from algorithms.config import ConfigError
 
-from .config import CONF_DIR, check_budget
+from .config import CONF_DIR, EXTRA_CONF, check_budget, conf_dirs
 
 EXPERIMENT_DIR = CONF_DIR / "experiment"
 REFERENCE_DIR = CONF_DIR / "reference"
 ALL = "all"
-EXTRA = "HARNESS_EXTRA_CONF"
+EXTRA = EXTRA_CONF
 
 
-def conf_dirs() -> tuple[Path, ...]:
-    """The shipped `harness/conf`, then each folder of `HARNESS_EXTRA_CONF`."""
-    extra = [Path(p) for p in os.environ.get(EXTRA, "").split(":") if p]
-    return (CONF_DIR, *extra)
 
 
 def _algo_note(name: str) -> str:

@@ -4,7 +4,10 @@ itself, so the recipe and the test cannot drift apart."""
 
 from __future__ import annotations
 
+import os
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -54,3 +57,73 @@ def test_an_experiment_with_a_claim_on_an_env_with_no_reference_runs_at_the_smok
     (line,) = [x for x in text.splitlines() if x.startswith(f"- ({claim['id']}) {claim['text']}: ")]
     assert re.match(rf"- \({claim['id']}\) {claim['text']}: (\*\*(supported|contradicted|undecided)\*\*|undecided \()", line), line
     assert (out / "figures" / "reach.png").stat().st_size > 1000 and (out / "reach_scores.csv").exists()
+
+
+TOY_EXPERIMENT = """\
+title: "Toy: TD3 with its actor updated at every step"
+report: returns
+seeds: 2
+envs: [pendulum]
+variants:
+  TD3 every step: [algo=td3_every_step]
+  TD3: [algo=td3]
+claims:
+  - {id: "1", text: TD3 every step beats TD3, test: rank, metric: score, a: TD3 every step, b: TD3}
+"""
+TOY_SWEEP = """\
+title: Target smoothing tau (TD3 every step)
+help: the outside algorithm's tau over a two-point grid.
+base: [algo=td3_every_step]
+key: algo.tau
+grid: [0.005, 0.02]
+axis: {label: tau (Polyak step), scale: linear}
+"""
+
+
+@pytest.mark.slow  # > 10 s: trains and sweeps
+def test_an_algorithm_registered_from_outside_the_package_trains_reports_and_sweeps(tmp_path):
+    """The recipe's module and yaml, from temporary folders only (no edit of algorithms/ or harness/): an experiment with
+    the new algorithm beside TD3 trains at the smoke budget in worker processes, its report has the variant and the claim,
+    each run trained the new class's config, and a sweep over one of its keys trains every grid point with it."""
+    code, conf = tmp_path / "code", tmp_path / "conf"
+    for folder in (code, conf / "algo", conf / "experiment"):
+        folder.mkdir(parents=True)
+    (code / "my_algorithms.py").write_text(blocks("python")[1])
+    (conf / "algo" / "td3_every_step.yaml").write_text(blocks("yaml")[3])
+    (conf / "experiment" / "toy.yaml").write_text(TOY_EXPERIMENT)
+    (tmp_path / "tau.yaml").write_text(TOY_SWEEP)
+    root = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "PYTHONPATH": f"{code}:{root}", "HARNESS_EXTRA_CONF": str(conf), "ALGORITHMS_PLUGINS": "my_algorithms"}
+    small = ["algo.hidden=[16,16]", "algo.buffer_size=1000"]
+    res = subprocess.run([sys.executable, "-m", "harness", "reproduce", "toy", "--budget", "smoke", "--out", "out", "--jobs", "2", *small],
+                         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stderr[-3000:]
+    text = (tmp_path / "out" / "toy.md").read_text()
+    for variant in ("TD3 every step", "TD3"):
+        assert f"| pendulum | {variant} | 2 / 0 |" in text
+    assert re.search(r"- \(1\) TD3 every step beats TD3: (\*\*(supported|contradicted|undecided)\*\*|undecided \()", text)
+    for cfg_path in (tmp_path / "out" / "runs" / "toy" / "pendulum" / "td3_every_step").glob("seed*/config.yaml"):
+        algo = yaml.safe_load(cfg_path.read_text())["algo"]
+        assert algo["name"] == "td3_every_step" and algo["policy_delay"] == 1
+    res = subprocess.run([sys.executable, "-m", "sweeps", "tau.yaml", "--budget", "smoke", "--studies", "studies", "--out", "out"],
+                         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stderr[-3000:]
+    configs = [yaml.safe_load(p.read_text())["algo"] for p in (tmp_path / "studies").glob("**/config.yaml")]
+    assert sorted(c["tau"] for c in configs) == [0.005, 0.02] and {c["name"] for c in configs} == {"td3_every_step"}
+    assert "# Sweep: Target smoothing tau (TD3 every step)" in (tmp_path / "out" / "sweep_tau.md").read_text()
+
+
+def test_a_name_that_is_already_taken_is_refused_for_a_class_and_for_a_yaml(tmp_path, monkeypatch):
+    from algorithms.config import ConfigError
+    from algorithms.td3 import TD3
+    from harness import config as harness_config
+
+    clash = type("AnotherTD3", (TD3,), {"name": "td3"})
+    with pytest.raises(ConfigError, match="AnotherTD3 is named 'td3', which TD3 holds"):
+        algorithms.register(clash)
+    assert algorithms.REGISTRY["td3"] is TD3
+    (tmp_path / "algo").mkdir()
+    (tmp_path / "algo" / "td3.yaml").write_text("name: td3\n")
+    monkeypatch.setenv("HARNESS_EXTRA_CONF", str(tmp_path))
+    with pytest.raises(ConfigError, match=r"HARNESS_EXTRA_CONF: .*algo/td3.yaml defines algo 'td3', which .* already defines; rename one"):
+        harness_config.group_options("algo")
