@@ -146,12 +146,19 @@ def _counts(a: pd.DataFrame, b: pd.DataFrame) -> str:
     return f"{int(a.solved.sum())} of {len(a)} against {int(b.solved.sum())} of {len(b)} solved"
 
 
+def _opened(claim: Mapping, runs: pd.DataFrame) -> tuple[Decision, list[str]]:
+    """A claim's first line, and the envs where both its sides have counted runs (none: the claim says it was not run)."""
+    envs = _envs_of(runs, claim)
+    d = Decision([f"- **{title(claim)}**"])
+    if not envs:
+        d.lines += ["  - not run: no env has counted runs of both sides", ""]
+    return d, envs
+
+
 def time_to_solve(claim: Mapping, runs: pd.DataFrame) -> Decision:
     """Per env, each of the claim's metrics (default both): log-rank on episodes to solve, Fisher on solved or not."""
-    d = Decision([f"- **{title(claim)}**", ""])
-    envs = _envs_of(runs, claim)
+    d, envs = _opened(claim, runs)
     if not envs:
-        d.lines[-1:] = ["  - not run: no env has counted runs of both sides", ""]
         return d
     direction = claim.get("direction", "greater")
     for env in envs:
@@ -209,10 +216,8 @@ def _exact_stratified(scores: list[np.ndarray], labels: list[np.ndarray], observ
 
 def scaling(claim: Mapping, runs: pd.DataFrame) -> Decision:
     """The half-solve scale of each side, and the stratified log-rank test over the claim's envs as its p-value."""
-    d = Decision([f"- **{title(claim)}**", ""])
-    envs = _envs_of(runs, claim)
+    d, envs = _opened(claim, runs)
     if not envs:
-        d.lines[-1:] = ["  - not run: no env has counted runs of both sides", ""]
         return d
     cells = []
     for side in (claim["a"], claim["b"]):
