@@ -48,20 +48,33 @@ def _design(spec: Spec, specs, envs: list[str], variants: list[str]) -> list[str
              "found the reward (bsuite's rule, warm-up episodes included); a run never solved within its budget is censored "
              "there. Per scale, the budget in episodes, and what uniformly random actions (probability "
              f"{base:g}^{scale.name.split()[-1]} per episode) would achieve within it, in closed form:", "",
-             f"| env | {scale.name} | episodes (warm-up of random actions) | random: P(one success at least) | random: P(solved) |",
-             "|---|---|---|---|---|"]
+             f"| env | {scale.name} | episodes (warm-up of random actions) | random: P(one success at least) | random: P(solved) | "
+             "random: P(solved within the warm-up) |", "|---|---|---|---|---|---|"]
     for env in envs:
         depth = float(scale["values"][env]) * math.log2(1 / base)
-        e = _episodes(specs, env, steps)
-        lines.append(f"| {env} | {float(scale['values'][env]):g} | {e} ({_warmup(specs, env, steps)}) | "
-                     f"{survival.random_agent_find_probability(depth, e):.3g} | {survival.random_agent_solve_probability(depth, e, fraction):.3g} |")
+        e, w = _episodes(specs, env, steps), _warmup(specs, env, steps)
+        lines.append(f"| {env} | {float(scale['values'][env]):g} | {e} ({w}) | {survival.random_agent_find_probability(depth, e):.3g} | "
+                     f"{survival.random_agent_solve_probability(depth, e, fraction):.3g} | {survival.random_agent_solve_probability(depth, w, fraction):.3g} |")
     zero, half = survival.detectable_rate(seeds, seeds, 0.0), survival.detectable_rate(seeds, seeds, 0.5)
-    lines += ["", f"Variants: {', '.join(variants)}; {seeds} seeds each at every scale.", "",
+    lines += ["", "Every variant's warm-up is uniformly random actions, so a run solved within it was solved by chance, whatever the "
+              "variant: the last column is that chance.", "", f"Variants: {', '.join(variants)}; {seeds} seeds each at every scale.", "",
               f"**Power.** With {seeds} runs a side, the one-sided Fisher test at alpha = {ALPHA} has 80% power only where the "
               f"better variant solves with probability {_rate(zero)} against 0 for the other, or {_rate(half)} against 0.5 "
               "(exact binomial power, `survival.fisher_power`); smaller differences will read *undecided*. Holm over the "
               "report's family asks more of each single test.", ""]
     return lines
+
+
+def _budget_note(spec: Spec, specs, envs: list[str]) -> str:
+    """What this budget's runs of the experiment are, in its own units (episodes), instead of the budget's general note."""
+    steps = spec.experiment.scale.episode_steps
+    episodes = sorted({_episodes(specs, env, steps) for env in envs})
+    warmups = sorted({_warmup(specs, env, steps) for env in envs})
+    seeds = len({s.seed for s in specs})
+    return (f"The `{spec.budget}` budget's runs of this experiment: {', '.join(map(str, episodes))} episodes a run at every "
+            f"{spec.experiment.scale.name.split()[0]} ({', '.join(map(str, warmups))} of them a warm-up of random actions), {seeds} "
+            "seeds per variant planned (the tables count the finished ones); a solved run may stop early. An undecided verdict "
+            "means these runs cannot tell, not that there is no effect.")
 
 
 def _rate(rate: float | None) -> str:
@@ -108,9 +121,9 @@ def _conclusion(table: pd.DataFrame, runs: pd.DataFrame, claims, family: dict, a
 def _cost(table: pd.DataFrame, runs: pd.DataFrame) -> list[str]:
     if not len(runs):
         return []
-    per = table.groupby("variant", sort=False).wall_time_s.sum() / 3600
+    per = table.groupby("variant", sort=False).wall_time_s.sum() / 60
     return ["## Cost", "", f"{len(runs)} counted runs, {runs.wall_time_s.sum() / 3600:.2f} core-hours of training in all "
-            f"(meta.json's wall time, one torch thread a run): " + "; ".join(f"{v} {h:.2f} h" for v, h in per.items()) + ".", ""]
+            f"(meta.json's wall time, one torch thread a run): " + "; ".join(f"{v} {m:.1f} min" for v, m in per.items()) + ".", ""]
 
 
 def render(records: Records, spec: Spec) -> Rendered:
@@ -124,7 +137,7 @@ def render(records: Records, spec: Spec) -> Rendered:
     claims = list(exp.get("claims") or [])
     claim_lines, family = decide(claims, TESTS, runs)
     adjusted = holm(family) if family else {}
-    parts = [header.block(spec.title, spec.budget, spec.budget_note, records.context, trials, note_lines(exp.get("notes"), trials),
+    parts = [header.block(spec.title, spec.budget, _budget_note(spec, specs, envs), records.context, trials, note_lines(exp.get("notes"), trials),
                           targets=spec.targets), *_conclusion(table, runs, claims, family, adjusted, variants)]
     parts += _design(spec, specs, envs, variants) + _table(table)
     labels = {e: f"{exp.scale.name} = {scales[e]:g}" for e in envs}

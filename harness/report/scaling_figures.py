@@ -66,7 +66,9 @@ def km_plot(runs: pd.DataFrame, variants: list[str], envs: list[str], labels: di
         ax.set_ylim(-0.03, 1.03)
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("runs not yet solved")
-    axes[0][-1].legend(fontsize=6, loc="lower left")
+    handles, names = next(((h, n) for h, n in (ax.get_legend_handles_labels() for ax in axes[0]) if h), ([], []))
+    if handles:
+        axes[0][0].legend(handles, names, fontsize=6, loc="lower left")
     fig.tight_layout()
     return fig
 
