@@ -21,7 +21,7 @@ def _colours(variants: list[str]) -> dict[str, tuple]:
 def scaling_plot(runs: pd.DataFrame, table: pd.DataFrame, variants: list[str], scale_name: str, base: float, title: str):
     """Per variant, each run's episodes to solve at each scale (filled: solved; open at the top: not solved within the
     budget, drawn at it), the Kaplan-Meier median as a line; and random actions' expected episodes to the first success."""
-    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    fig, ax = plt.subplots(figsize=(10.5, 4.8))
     colours, k = _colours(variants), len(variants)
     for i, variant in enumerate(variants):
         g = runs[runs.variant == variant]
@@ -44,7 +44,7 @@ def scaling_plot(runs: pd.DataFrame, table: pd.DataFrame, variants: list[str], s
     ax.set_title(title, fontsize=10)
     ax.set_xticks(scales)
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7, loc="upper left")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)  # beside the axes: it hides no run
     fig.tight_layout()
     return fig
 
