@@ -220,3 +220,14 @@ def test_a_run_whose_record_disagrees_with_itself_is_named_not_counted():
     assert "no success_episodes" in scaling_data._meta_problem({"episodes": 10}, 0.1)
     assert "in order" in scaling_data._meta_problem({"success_episodes": [4, 3], "episodes": 10, "solved_episode": None}, 0.1)
     assert scaling_data._meta_problem({"success_episodes": [1], "episodes": 10, "solved_episode": 1, "stopped_solved": 4}, 0.1) is None
+
+
+def test_a_report_over_no_counted_run_still_has_every_column(tmp_path):
+    """No counted run (none finished yet, or every one refused): the summary keeps its columns and the report renders."""
+    from harness.__main__ import main
+
+    empty = scaling_data.summary(pd.DataFrame(columns=scaling_data.RUN_COLUMNS), ["A"], ["e4"])
+    assert list(empty.columns) == scaling_data.SUMMARY_COLUMNS and not len(empty)
+    assert main(["reproduce", "deep_sea", "--budget", "smoke", "--out", str(tmp_path / "out"), "--report-only"]) == 0
+    text = (tmp_path / "out" / "deep_sea.md").read_text()
+    assert "No run is counted yet." in text and "## Claims" in text

@@ -35,6 +35,8 @@ from .claims import Decision, flip, title
 ALPHA = 0.05
 METRICS = ("episodes_to_solve", "solved")
 STRATIFIED_DRAWS, STRATIFIED_SEED, EXACT_LIMIT = 20_000, 0, 200_000
+SUMMARY_COLUMNS = ["env", "scale", "variant", "n", "solved", "fraction", "km_median", "budget", "found", "first_median", "final_return",
+                   "greedy_found", "stopped", "wall_time_s", "head_spread"]
 RUN_COLUMNS = ["env", "scale", "variant", "seed", "episodes", "solved", "time", "first_success", "final_return", "final_success",
                "stopped", "wall_time_s", "head_spread"]
 
@@ -110,7 +112,7 @@ def summary(runs: pd.DataFrame, variants: list[str], envs: list[str]) -> pd.Data
                          "final_return": float(g.final_return.mean()), "greedy_found": int((g.final_success >= 1.0).sum()),
                          "stopped": int(g.stopped.sum()), "wall_time_s": float(g.wall_time_s.sum()),
                          "head_spread": float(g.head_spread.mean())})
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=SUMMARY_COLUMNS)  # no counted run: still every column, so the report renders
 
 
 # --- the tests -------------------------------------------------------------------------------------------------------
