@@ -77,7 +77,8 @@ CASES = [  # (command, argv, the message: the key or option, its value, and what
     # evaluate
     ("evaluate", [f"{T}/no_such_run"], f"{T}/no_such_run: no such run directory"),
     ("evaluate", [f"{T}/empty_run"], f"{T}/empty_run: no config.yaml, so nothing says which run this is"),
-    ("evaluate", [f"{T}/garbage_agent"], f"{T}/garbage_agent: no config.yaml, so nothing says which run this is"),  # a corrupted agent.pt of a real run: tests/test_evaluate.py
+    # a corrupted agent.pt of a real run: tests/test_evaluate.py
+    ("evaluate", [f"{T}/garbage_agent"], f"{T}/garbage_agent: no config.yaml, so nothing says which run this is"),
     ("evaluate", [f"{T}/garbage_agent", "--episodes", "0"], "--episodes 0: must be a whole number >= 1"),
     ("evaluate", [f"{T}/garbage_agent", "--video", f"{T}/x.avi"], f"--video {T}/x.avi: cannot write .avi; use FILE.gif (Pillow) or FILE.mp4"),
     ("evaluate", [], "the following arguments are required: RUN_DIR"),
