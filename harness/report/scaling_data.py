@@ -30,7 +30,7 @@ import pandas as pd
 
 from .. import success
 from . import survival
-from .claims import Decision, flip, title
+from .claims import Decision, title
 
 ALPHA = 0.05
 METRICS = ("episodes_to_solve", "solved")
@@ -238,4 +238,4 @@ def scaling(claim: Mapping, runs: pd.DataFrame) -> Decision:
 
 
 TESTS = {"time_to_solve": time_to_solve, "scaling": scaling}
-__all__ = ["ALPHA", "METRICS", "TESTS", "flip", "run_table", "scaling", "stratified_logrank", "summary", "time_to_solve"]
+__all__ = ["ALPHA", "METRICS", "TESTS", "run_table", "scaling", "stratified_logrank", "summary", "time_to_solve"]
