@@ -8,6 +8,7 @@ import time
 
 from .outside_config import OUTSIDE_ALGOS
 from .runner import dedupe, status_of
+from .status import FINISHED, RESUMABLE, RUNNING
 
 
 def estimate_seconds(specs, probe_iterations: int = 40) -> dict[tuple[str, str], float]:
@@ -48,12 +49,12 @@ def _line(s, costs: dict, twins: dict) -> tuple[str, float]:
     from .rundir import checkpoint_step
 
     status, begin, note = status_of(s), 0, ""
-    if status in ("resumable", "running") and (begin := checkpoint_step(s.run_dir) or 0):
+    if status in (RESUMABLE, RUNNING) and (begin := checkpoint_step(s.run_dir) or 0):
         note = f" (from its checkpoint at step {begin:,})"
     sec = costs[(s.variant, s.env)] * max(0, int(s.config["total_steps"]) - max(begin, int(s.config["start_steps"])))
     if s.trial_id in twins:
         status, sec = f"copy       = {twins[s.trial_id][0].trial_id}", 0.0
-    sec = 0.0 if status == "finished" else sec
+    sec = 0.0 if status == FINISHED else sec
     return f"  {s.trial_id:60s} {status:10s} ~{sec / 60:6.1f} min{note}", sec
 
 
@@ -61,7 +62,7 @@ def dry_run(plan) -> int:
     """List the plan's trials to run, their status and the estimated wall time; run nothing, write nothing."""
     specs = plan.to_run
     costs = estimate_seconds(specs)
-    _, twins = dedupe([s for s in specs if status_of(s) != "finished"], [*plan.sources, *plan.trials])
+    _, twins = dedupe([s for s in specs if status_of(s) != FINISHED], [*plan.sources, *plan.trials])
     print(f"{len(specs)} trials at budget {plan.budget}, {plan.jobs} parallel jobs:")
     total = 0.0
     for s in specs:

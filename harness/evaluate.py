@@ -14,6 +14,7 @@ default seed and `eval_episodes` episodes repeats the run's last evaluation exac
 from __future__ import annotations
 
 import argparse
+import csv
 import dataclasses
 import math
 import sys
@@ -32,7 +33,8 @@ from .envs import make_env
 from .episodes import EVAL_STREAM, Episode, episode_seed, run_episodes
 from .outside_config import OUTSIDE_ALGOS
 from .render import one_line
-from .rundir import AGENT, CHECKPOINT, CONFIG, EVALUATIONS, SB3_MODEL, comparable_config, effective_status, read_config, read_meta, verify_manifest
+from .rundir import AGENT, CHECKPOINT, CONFIG, EVALUATIONS, SB3_MODEL, comparable_config, read_config, read_evaluation_rows, read_meta, verify_manifest
+from .status import FINISHED, MISSING, RUNNING, UNKNOWN, effective_status
 from .trials import torch_settings
 
 HELP = """\
@@ -102,7 +104,7 @@ class LoadedRun:
     run_dir: Path
     source: str  # rundir.AGENT or rundir.CHECKPOINT
     step: int  # training steps behind the weights
-    status: str  # meta.json's status ("finished", "running", ...), "unknown" without one
+    status: str  # the run's status in harness.status's words (a dead `running` is interrupted; no meta.json: missing)
 
     @property
     def note(self) -> str:
@@ -110,7 +112,7 @@ class LoadedRun:
         if self.source == AGENT:
             return f"finished run, agent.pt at step {self.step}"
         of = f" of {total}" if total else ""
-        if self.status in ("running", "unknown"):
+        if self.status in (RUNNING, UNKNOWN, MISSING):
             return f"run in progress: evaluating its checkpoint at step {self.step}{of}"
         return f"run {self.status} before finishing: evaluating its checkpoint at step {self.step}{of}"
 
@@ -123,8 +125,8 @@ def load_run(run_dir: Path | str) -> LoadedRun:
     agent_path, ckpt_path = run_dir / AGENT, run_dir / CHECKPOINT
     for _ in range(2):  # a run may finish (agent.pt written, then checkpoint.pt removed) between the looks
         meta = read_meta(run_dir)
-        status = effective_status(meta) if meta is not None else "unknown"  # running with a dead pid: interrupted
-        if status == "finished" or agent_path.exists():
+        status = effective_status(meta)  # running with a dead pid: interrupted
+        if status == FINISHED or agent_path.exists():
             return _finished_run(run_dir, cfg, meta)
         if ckpt_path.exists():
             try:
@@ -166,7 +168,7 @@ def _run_config(run_dir: Path) -> dict:
 def _finished_run(run_dir: Path, cfg: dict, meta: dict | None) -> LoadedRun:
     """agent.pt of a run: a finished run's record as it wrote it, the agent there, its CRCs whole, its config config.yaml's."""
     path = run_dir / AGENT
-    if meta is not None and meta.get("status") == "finished":
+    if meta is not None and meta.get("status") == FINISHED:
         problems = verify_manifest(run_dir, meta)
         if problems:
             raise ConfigError(f"{run_dir}: not as the run left it ({problems[0]}); evaluate replays a run's own record only")
@@ -180,7 +182,7 @@ def _finished_run(run_dir: Path, cfg: dict, meta: dict | None) -> LoadedRun:
         raise ConfigError(f"{path}: the agent of another run than the one {CONFIG} names ({differences}); evaluate replays a run's "
                           "own agent")
     step = int((meta or {}).get("steps") or cfg.get("total_steps") or 0)
-    return LoadedRun(agent, cfg, run_dir, AGENT, step, "finished")
+    return LoadedRun(agent, cfg, run_dir, AGENT, step, FINISHED)
 
 
 def _checkpoint_run(run_dir: Path, cfg: dict, status: str) -> LoadedRun:
@@ -369,13 +371,10 @@ def _print_own_evaluation(run: LoadedRun, results: list[tuple[str, list[Episode]
 
 def _own_evaluation(run: LoadedRun) -> float | None:
     """mean_return of evaluations.csv at the weights' step, when the run recorded one there."""
-    import csv
-
     try:
-        with open(run.run_dir / EVALUATIONS, newline="") as f:
-            rows = [r for r in csv.DictReader(f) if int(r["step"]) == run.step]
+        rows = [r for r in read_evaluation_rows(run.run_dir) if int(r["step"]) == run.step]
         return float(rows[-1]["mean_return"]) if rows else None
-    except (OSError, KeyError, ValueError, TypeError):
+    except (OSError, KeyError, ValueError, TypeError, csv.Error):
         return None
 
 

@@ -20,6 +20,7 @@ from pathlib import Path
 
 from .config import ConfigError
 from .io import atomic_write_json
+from .status import RUNNING
 
 FILE = "reproduce.json"
 HEARTBEAT_S = 30.0  # how often a running command's entry updates its wall time (a SIGKILL loses at most this)
@@ -86,7 +87,7 @@ class Sitting:
     def __init__(self, out: Path, target: str, command: str, jobs: int):
         self.path, self.out, self.t0 = out / FILE, out, time.perf_counter()
         self.entry = {"target": target, "command": command, "wall_time_s": 0.0, "jobs": jobs, "finished": None, "trials_trained": None,
-                      "status": "running", "pid": os.getpid(), "started": _now()}
+                      "status": RUNNING, "pid": os.getpid(), "started": _now()}
         self._stop = threading.Event()
         self._update()
         self._beat = threading.Thread(target=self._heartbeat, name="reproduce-json-heartbeat", daemon=True)

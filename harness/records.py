@@ -5,7 +5,7 @@
 names the file. A run is *counted* as a finished run of the experiment only when its meta.json says `finished` and it has
 no problem:
 
-  meta.json        parses to a mapping; its status is read by `rundir.effective_status` (a `running` run whose process
+  meta.json        parses to a mapping; its status is read by `harness.status.effective_status` (a `running` run whose process
                    is dead is `interrupted`); a finished run passes `rundir.verify_manifest` (sealed, its manifest covering
                    every file read here and matching each, its seed/algo/env those of config.yaml), else it is `altered`
   config.yaml      parses to a mapping; with `expected_config` (the trial the report plans), its comparable config is
@@ -34,18 +34,16 @@ import yaml
 
 from algorithms.config import ConfigError
 
-from .rundir import CONFIG, EVAL_COLUMNS, EVALUATIONS, META, METRICS, VISITS, comparable_config, effective_status, verify_manifest
+from .rundir import CONFIG, EVAL_COLUMNS, EVALUATIONS, META, METRICS, VISITS, comparable_config, verify_manifest
+from .status import ALTERED, FINISHED, MISSING, UNREADABLE, effective_status
 from .success import end_step
 
 SUCCESS_COLUMN = "success_rate"  # evaluations.csv of an env whose config says env.success (harness.train writes it)
-ALTERED = "altered"  # the status of a finished run that fails `rundir.verify_manifest` (unsealed, or a file or field changed)
-UNREADABLE = "unreadable"  # the status of a run whose meta.json cannot be read
-MISSING = "missing"  # no meta.json: the run has not started
 
 
 @dataclass
 class RunRecord:
-    """One run directory as read from disk. `status`: meta.json's status read honestly (`rundir.effective_status`),
+    """One run directory as read from disk. `status`: meta.json's status read honestly (`harness.status.effective_status`),
     `altered` when a file does not match the manifest, `unreadable` for a meta.json that does not parse, `missing`
     without one. `problems`: one line each, naming the file. The derived fields come from the stored config.yaml (None
     without one): reports read N and beta here, never from a variant's display label."""
@@ -68,12 +66,12 @@ class RunRecord:
     @property
     def counted(self) -> bool:
         """A finished run of the experiment: meta.json says finished, and every check above holds."""
-        return self.status == "finished" and not self.problems
+        return self.status == FINISHED and not self.problems
 
     @property
     def flagged(self) -> bool:
         """Says (or said) finished, but is not counted: altered, or a problem in its files."""
-        return self.status == ALTERED or (self.status == "finished" and bool(self.problems))
+        return self.status == ALTERED or (self.status == FINISHED and bool(self.problems))
 
     @property
     def problem(self) -> str:
@@ -276,7 +274,7 @@ def load_record(run_dir: Path | str, expected_config: Mapping | None = None) -> 
     else:
         status = effective_status(meta)
     config = _read_mapping(run_dir / CONFIG, yaml.safe_load, problems)
-    finished = status == "finished"
+    finished = status == FINISHED
     if config is None and finished and not any(p.startswith(CONFIG) for p in problems):
         problems.append(f"{CONFIG}: missing")
     if config is not None and expected_config is not None:

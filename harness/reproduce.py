@@ -20,6 +20,7 @@ from pathlib import Path
 from . import estimate, history, layout, report, timing
 from .plan import Plan, build
 from .report import writer
+from .status import FINISHED, INTERRUPTED
 
 
 @dataclass
@@ -60,7 +61,7 @@ def run(plan: Plan) -> Ran:
 
     layout.claim_out(plan.out, plan.budget)
     profiles_before = _profiles_on_disk(plan)
-    finished_before = {s.trial_id for s in plan.to_run if status_of(s) == "finished"}
+    finished_before = {s.trial_id for s in plan.to_run if status_of(s) == FINISHED}
     sitting = history.Sitting(plan.out, plan.target, plan.command, plan.jobs)
     results: list[dict] = []
     try:
@@ -68,14 +69,14 @@ def run(plan: Plan) -> Ran:
             results = run_trials(plan.to_run, plan.jobs, plan.backend, plan.scheduler, sources=[*plan.sources, *plan.trials])
             profiles = {n: timing.run_profiles(n, plan.budget, specs, report_only=False) for n, specs in plan.profiles.items()}
     except KeyboardInterrupt:
-        trained = [s.trial_id for s in plan.to_run if s.trial_id not in finished_before and status_of(s) == "finished"]
-        sitting.end("interrupted", trained, _profiles_on_disk(plan) - profiles_before)
+        trained = [s.trial_id for s in plan.to_run if s.trial_id not in finished_before and status_of(s) == FINISHED]
+        sitting.end(INTERRUPTED, trained, _profiles_on_disk(plan) - profiles_before)
         raise
     device = plan.to_run[0].config["device"] if plan.to_run else "cpu"
     top = {"budget": plan.budget, "jobs": plan.jobs, "backend": plan.backend, "device": device,
            "wall_time_s": time.perf_counter() - sitting.t0, "command": plan.command}
-    trained = [r["trial_id"] for r in results if r.get("trained") and r["status"] == "finished"]
-    sitting.end("finished", trained, _profiles_on_disk(plan) - profiles_before, top)
+    trained = [r["trial_id"] for r in results if r.get("trained") and r["status"] == FINISHED]
+    sitting.end(FINISHED, trained, _profiles_on_disk(plan) - profiles_before, top)
     return Ran(top, results, profiles)
 
 
@@ -91,7 +92,7 @@ def write_reports(plan: Plan, ran: Ran) -> int:
         rendered = [(spec.output, report.render(report.load(spec, trials, context, ran.profiles.get(spec.name)), spec))
                     for spec in plan.reports]
         written = writer.write(out, rendered)
-    failed = [r for r in ran.results if r["status"] != "finished"]
+    failed = [r for r in ran.results if r["status"] != FINISHED]
     for r in failed:
         print(f"FAILED {r['trial_id']}: {r['error']}", file=sys.stderr)
     print("report written: " + ", ".join(str(p) for p in written), flush=True)

@@ -26,8 +26,8 @@ line naming the file:
 Files not in the manifest (a profile written later, a user's notes) are not checked and do not make a run altered.
 The seal is a checksum, not a signature: it catches hand edits, cut files and copies, not a forger who recomputes it.
 
-Status: `meta.json` says `running` while a process trains the run; a process killed without a word (SIGKILL, a
-machine lost) leaves it so. `effective_status` reads such a run as `interrupted` when its pid is dead on this host.
+Status: the words a run's status is said in, and how a dead `running` run is told from a live one, are
+`harness.status`'s (re-exported here: `effective_status`, `pid_alive`, `host_name`).
 
 Attempts: `meta.json`'s `attempts` lists every process that trained the run, oldest first, each with its commit, start, end,
 status, the step it began at (`from_step`: 0, or the checkpoint it resumed) and the step it reached (`to_step`). A resume
@@ -43,17 +43,15 @@ import hashlib
 import json
 import math
 import os
-import platform
 import shutil
-import socket
 import zipfile
 from collections.abc import Iterable, Mapping
-from datetime import datetime
 from pathlib import Path
 
 import yaml
 
 from .io import atomic_write, atomic_write_json, atomic_write_text, json_text
+from .status import FINISHED, effective_status, host_name, pid_alive
 
 __all__ = [
     "AGENT", "CHECKPOINT", "CONFIG", "DETACHABLE", "DIVERGENCE_FACTOR", "DIVERGENCE_RULE", "EVALUATIONS", "EVAL_COLUMNS", "LOCK", "META",
@@ -140,11 +138,19 @@ def read_config(run_dir: Path) -> dict | None:
     return _read_run_file(run_dir, CONFIG, yaml.safe_load, (yaml.YAMLError,))
 
 
+def _evaluation_table(run_dir: Path) -> tuple[list[str], list[list[str]]]:
+    """`evaluations.csv` as (header, rows of values as written), blank lines dropped: the one parser of the file's text that
+    every reader shares (`harness.records` checks it whole). A missing file raises FileNotFoundError."""
+    with open(Path(run_dir) / EVALUATIONS, newline="") as f:
+        lines = [row for row in csv.reader(f) if row]
+    return (lines[0], lines[1:]) if lines else ([], [])
+
+
 def read_evaluation_rows(run_dir: Path) -> list[dict[str, str]]:
     """`evaluations.csv` of a run dir as rows {column: value as written}, unchecked (`harness.records` reads it checked);
     a missing file raises FileNotFoundError."""
-    with open(Path(run_dir) / EVALUATIONS) as f:
-        return list(csv.DictReader(f))
+    header, rows = _evaluation_table(run_dir)
+    return [dict(zip(header, row)) for row in rows]
 
 
 def finished_files_problem(run_dir: Path, total_steps: int) -> str | None:
@@ -152,15 +158,15 @@ def finished_files_problem(run_dir: Path, total_steps: int) -> str | None:
     must parse and reach `total_steps`, and its metrics must be there."""
     ev_path = Path(run_dir) / EVALUATIONS
     try:
-        lines = ev_path.read_text().strip().splitlines()
-        header, last = lines[0].split(","), lines[-1].split(",")
-        if header[: len(EVAL_COLUMNS)] != list(EVAL_COLUMNS) or len(lines) < 2:
+        header, rows = _evaluation_table(run_dir)
+        if header[: len(EVAL_COLUMNS)] != list(EVAL_COLUMNS) or not rows:
             return f"{ev_path.name} has no evaluations"
+        last = rows[-1]
         if int(float(last[0])) != int(total_steps) or not all(math.isfinite(float(v)) for v in last[1:3]):
             return f"{ev_path.name} ends at step {last[0]}, not {total_steps}"
     except FileNotFoundError:
         return f"{ev_path.name} is missing"
-    except (OSError, ValueError, IndexError):
+    except (OSError, ValueError, IndexError, csv.Error):
         return f"{ev_path.name} is unreadable"
     if not (Path(run_dir) / METRICS).is_file():
         return f"{METRICS} is missing"
@@ -282,88 +288,19 @@ def backfill_manifest(run_dir: Path) -> bool:
     writes them). Returns whether it wrote: a run that is not finished, or is already sealed, is left as it is."""
     run_dir = Path(run_dir)
     meta = read_meta(run_dir)
-    if meta is None or meta.get("status") != "finished" or SEAL in meta:
+    if meta is None or meta.get("status") != FINISHED or SEAL in meta:
         return False
     meta.setdefault("manifest", manifest_of(run_dir))
     atomic_write_json(run_dir / META, sealed(meta))
     return True
 
 
-# --- status ------------------------------------------------------------------------------------------------------
-def host_name() -> str:
-    return socket.gethostname() or platform.node()
-
-
-def _boot_time() -> float | None:
-    try:
-        for line in Path("/proc/stat").read_text().splitlines():
-            if line.startswith("btime "):
-                return float(line.split()[1])
-    except (OSError, ValueError):
-        pass
-    return None
-
-
-def _process_start(pid: int) -> float | None:
-    """Start time (epoch seconds) of a live process, from /proc; None where /proc cannot tell."""
-    boot = _boot_time()
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-        ticks = int(stat.rsplit(")", 1)[1].split()[19])  # field 22, after the command name (which may hold spaces)
-    except (OSError, ValueError, IndexError):
-        return None
-    return None if boot is None else boot + ticks / os.sysconf("SC_CLK_TCK")
-
-
-def pid_alive(pid, started: str | None = None) -> bool:
-    """Whether process `pid` lives on this host. With `started` (meta.json's ISO time), a live pid that began after it is
-    another process that reuses the number, so the run's own process is dead."""
-    try:
-        pid = int(pid)
-    except (TypeError, ValueError):
-        return False
-    if pid <= 0:
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        pass  # someone else's process: alive
-    except OSError:
-        return False
-    if started:
-        try:
-            began = datetime.fromisoformat(started).timestamp()
-        except (TypeError, ValueError):
-            return True
-        start = _process_start(pid)
-        if start is not None and start > began + 2.0:  # meta.json is written after its process starts; 2 s of clock slack
-            return False
-    return True
-
-
-def effective_status(meta: Mapping | None) -> str:
-    """meta.json's status, read honestly: `running` whose process is dead on this host is `interrupted` (killed without a
-    word). A run recorded on another host cannot be checked from here and keeps `running`. No meta: `new`."""
-    if meta is None:
-        return "new"
-    status = str(meta.get("status", "unknown"))
-    if status != "running":
-        return status
-    host = meta.get("host")
-    if host is not None and host != host_name():
-        return status
-    if "pid" in meta and not pid_alive(meta["pid"], meta.get("started")):
-        return "interrupted"
-    return status
-
-
+# --- attempts ----------------------------------------------------------------------------------------------------
 def earlier_attempts(meta: Mapping | None, run_dir: Path) -> list[dict]:
     """The attempts a new process continues: those of the previous `meta.json` while its checkpoint is there to resume
     (none when the run starts from step 0, or was finished). The last one gets the status its process left (`interrupted` for
     a dead pid). A `meta.json` from before attempts were recorded gives its one attempt, said to be the last only."""
-    if not meta or meta.get("status") == "finished" or not (Path(run_dir) / CHECKPOINT).is_file():
+    if not meta or meta.get("status") == FINISHED or not (Path(run_dir) / CHECKPOINT).is_file():
         return []
     if isinstance(meta.get("attempts"), list):
         attempts = [dict(a) for a in meta["attempts"] if isinstance(a, Mapping)]
@@ -437,7 +374,7 @@ def copy_run(source_dir: Path, twin_dir: Path, config: Mapping | None = None) ->
     meta["copied_from"] = str(source_dir)  # same config, same seed: the same run, trained once
     if "manifest" in meta:  # what the source's manifest lists and the twin holds (a detached agent stays detached)
         meta["manifest"] = manifest_of(twin_dir, {n for n in meta["manifest"] if (twin_dir / n).is_file()} | {CONFIG})
-    meta = sealed(meta) if SEAL in meta or meta.get("status") == "finished" else meta
+    meta = sealed(meta) if SEAL in meta or meta.get("status") == FINISHED else meta
     atomic_write_json(twin_dir / META, meta)
     return meta
 

@@ -21,7 +21,8 @@ from pathlib import Path
 from . import config as harness_config
 from . import experiment
 from .config import ConfigError
-from .rundir import CHECKPOINT, PROGRESS, comparable_config, copy_run, effective_status, finished_files_problem, read_config, read_meta, verify_manifest
+from .rundir import CHECKPOINT, PROGRESS, comparable_config, copy_run, finished_files_problem, read_config, read_meta, verify_manifest
+from .status import ALTERED, FAILED, FINISHED, MISSING, NOT_COUNTED, RESUMABLE, RUNNING, STALE, effective_status
 from .success import end_step
 
 
@@ -119,9 +120,9 @@ def _run_one(spec: TrialSpec) -> dict:
     t0 = time.perf_counter()
     try:
         run_trial(spec.config, progress=False)
-        status, error = "finished", None
+        status, error = FINISHED, None
     except Exception as e:  # recorded in meta.json by run_trial; reported, not raised
-        status, error = "failed", f"{type(e).__name__}: {e}"
+        status, error = FAILED, f"{type(e).__name__}: {e}"
     meta = read_meta(spec.run_dir) or {}
     return {"trial_id": spec.trial_id, "status": meta.get("status", status), "error": meta.get("error", error),
             "seconds": round(time.perf_counter() - t0, 1),
@@ -129,29 +130,29 @@ def _run_one(spec: TrialSpec) -> dict:
 
 
 def status_of(spec: TrialSpec) -> str:
-    """new | finished | broken (says finished, files are not whole: trained again) | altered (says finished, a file differs
-    from its manifest: trained again) | running (its process lives on this host) | resumable | restart (interrupted, failed,
-    or `running` with a dead process: `harness.rundir.effective_status`) | stale (the run directory holds a run with another
-    config)."""
+    """The trial's run dir in `harness.status`'s words: missing | stale (holds a run of another config) | finished |
+    not counted (says finished, its files are not whole: trained again) | altered (says finished, a file differs from its
+    seal: trained again) | running (its process lives on this host) | resumable (a checkpoint to resume) | else meta.json's
+    status read honestly (interrupted, failed, stopped, unknown: trained again from step 0)."""
     meta = read_meta(spec.run_dir)
     if meta is None:
-        return "new"
+        return MISSING
     stored = read_config(spec.run_dir)
     if stored is not None and comparable_config(stored) != comparable_config(spec.config):
-        return "stale"
+        return STALE
     status = effective_status(meta)
-    if status == "finished":
+    if status == FINISHED:
         if finished_files_problem(spec.run_dir, end_step(spec.config, meta, int(spec.config["total_steps"]))):
-            return "broken"
-        return "altered" if verify_manifest(spec.run_dir, meta) else "finished"
-    if status == "running":
-        return "running"
-    return "resumable" if (spec.run_dir / CHECKPOINT).exists() else "restart"
+            return NOT_COUNTED
+        return ALTERED if verify_manifest(spec.run_dir, meta) else FINISHED
+    if status == RUNNING:
+        return RUNNING
+    return RESUMABLE if (spec.run_dir / CHECKPOINT).exists() else status
 
 
 def refuse_stale(specs: list[TrialSpec]) -> None:
     """Never mix runs of another config (say, another budget) into a report, and never overwrite them."""
-    stale = [s for s in specs if status_of(s) == "stale"]
+    stale = [s for s in specs if status_of(s) == STALE]
     if stale:
         raise ConfigError(f"run_dir={str(stale[0].run_dir)!r}: holds a run with a different config ({len(stale)} of {len(specs)} trials do); "
                           "choose another --out or delete those runs")
@@ -232,7 +233,7 @@ class _Progress:
 
 def _copy_finished_twins(row: dict, twins: dict) -> list[dict]:
     """The twins of a trial that just finished, copied from it (`_copy_twin`), each removed from `twins`."""
-    if row["status"] != "finished":
+    if row["status"] != FINISHED:
         return []
     return [_copy_twin(*twins.pop(t)) for t in [t for t in twins if twins[t][0].trial_id == row["trial_id"]]]
 
@@ -248,12 +249,12 @@ def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", schedul
     from .isolate import in_fresh_process
 
     refuse_stale(specs)
-    todo = run_order([s for s in specs if status_of(s) != "finished"])
-    results = [{"trial_id": s.trial_id, "status": "finished", "error": None, "seconds": 0.0} for s in specs if s not in todo]
+    todo = run_order([s for s in specs if status_of(s) != FINISHED])
+    results = [{"trial_id": s.trial_id, "status": FINISHED, "error": None, "seconds": 0.0} for s in specs if s not in todo]
     todo, twins = dedupe(todo, [*sources, *specs])  # the same config in two experiments (fig2 N=10 = fig3 N=10) trains once
     for s in todo:
         s.launcher_pid = os.getpid()
-    for s in [t for t in twins if status_of(twins[t][0]) == "finished"]:
+    for s in [t for t in twins if status_of(twins[t][0]) == FINISHED]:
         results.append(_copy_twin(*twins.pop(s)))
     if not todo:
         return results
@@ -281,7 +282,7 @@ def dedupe(todo: list[TrialSpec], candidates: list[TrialSpec]) -> tuple[list[Tri
     first: dict[str, TrialSpec] = {}
     for s in candidates:
         key = _config_key(s)
-        if key not in first and (s.trial_id in todo_ids or status_of(s) == "finished"):
+        if key not in first and (s.trial_id in todo_ids or status_of(s) == FINISHED):
             first[key] = s
     run, twins = [], {}
     for s in todo:
@@ -296,7 +297,7 @@ def dedupe(todo: list[TrialSpec], candidates: list[TrialSpec]) -> tuple[list[Tri
 def _copy_twin(source: TrialSpec, twin: TrialSpec) -> dict:
     """Give `twin` the record of `source` (an identical config elsewhere), its own config.yaml, and a note (`rundir.copy_run`)."""
     copy_run(source.run_dir, twin.run_dir, twin.config)
-    return {"trial_id": twin.trial_id, "status": "finished", "error": None, "seconds": 0.0}
+    return {"trial_id": twin.trial_id, "status": FINISHED, "error": None, "seconds": 0.0}
 
 
 def _progress(run_dir: Path) -> int:

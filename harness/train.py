@@ -46,6 +46,7 @@ from .outside import SB3Trial
 from .outside_config import OUTSIDE_ALGOS
 from .run_claim import check_run_dir, held_run, remove_leftover_temporaries, run_lock
 from .rundir import AGENT, CHECKPOINT, CONFIG, DIVERGENCE_FACTOR, EVAL_COLUMNS, EVALUATIONS, META, METRICS, PROGRESS, VISITS, comparable_config
+from .status import FINISHED, RUNNING
 from .success import RULES, SuccessLog, end_step, solved_rule, success_rule
 from .trials import (
     SUCCESS_COLUMN,
@@ -333,7 +334,7 @@ def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None, on_evalua
 def _finished_and_whole(cfg: dict, run_dir: Path, meta: dict | None) -> bool:
     """Whether the run is finished with its files whole and as it wrote them (then it is left as it is); a run that says
     finished but is not is said so, naming every file that is not, and trained again from step 0."""
-    if not meta or meta.get("status") != "finished":
+    if not meta or meta.get("status") != FINISHED:
         return False
     problems = rundir.verify_manifest(run_dir, meta) or [rundir.finished_files_problem(run_dir, end_step(cfg, meta, int(cfg["total_steps"])))]
     if problems == [None]:
@@ -348,7 +349,7 @@ def _start(cfg: dict, run_dir: Path, earlier: list[dict]) -> dict:
     device = resolve_device(cfg["device"])
     commit, started = provenance.git_commit(), _now()
     attempt = {"commit": commit, "started": started, "from_step": None}  # completed when this process ends (see _end_attempt)
-    meta = {"status": "running", "seed": cfg["seed"], "algo": cfg["algo"]["name"], "env": cfg["env"]["id"],
+    meta = {"status": RUNNING, "seed": cfg["seed"], "algo": cfg["algo"]["name"], "env": cfg["env"]["id"],
             "commit": commit, "versions": provenance.versions(), "machine": provenance.machine(device),
             "threads": cfg["threads"], "flush_denormal": True, "started": started,
             "pid": os.getpid(), "host": rundir.host_name(), "attempts": [*earlier, attempt]}
@@ -360,7 +361,7 @@ def _finish(trial, run_dir: Path, meta: dict) -> None:
     """The finished record: metrics.csv, what the run learned, and meta.json with its manifest, sealed."""
     write_metrics(run_dir, trial.metrics)
     own = trial.save_result()
-    finished = {"status": "finished", "wall_time_s": round(trial.wall, 3), "steps": trial.step, "episodes": trial.episode,
+    finished = {"status": FINISHED, "wall_time_s": round(trial.wall, 3), "steps": trial.step, "episodes": trial.episode,
                 "diverged": trial.diverged, "finished": _now(), **trial.finished_fields()}
     _end_attempt(meta["attempts"], trial, "finished", finished["finished"])
     finished["manifest"] = rundir.manifest_of(run_dir, [CONFIG, EVALUATIONS, METRICS, *own])  # what a reader checks the run against

@@ -13,11 +13,12 @@ import pandas as pd
 from harness.io import atomic_write_text
 from harness.report import provenance_block
 from harness.report.text import fmt as _fmt
+from harness.status import FINISHED, NOT_COUNTED
 
 from .study import SweepSettings, resolve_run_dir
 
 COLUMNS = ["number", "state", "value", "last_intermediate", "seed_values", "duration_s", "run_dirs", "note"]
-NOT_COUNTED = "NOT_COUNTED"  # a trial whose runs fail a check of harness.records, or were trained with another swept value
+TRIAL_NOT_COUNTED = "NOT_COUNTED"  # the Optuna state column's word for a trial whose runs fail a check of harness.records, or were trained with another swept value
 
 
 def _note(t) -> str:
@@ -79,7 +80,7 @@ def _run_problems(rec, r, key: str, param: str) -> list[str]:
 def check_runs(trials: pd.DataFrame, settings: SweepSettings) -> tuple[pd.DataFrame, list[str]]:
     """Each trial's run dirs, read once (`harness.records.load_record`): (one row per run for the provenance block, one line
     per run not counted). A run not counted (a problem in its files, or its config.yaml's swept value is not the trial's)
-    makes its trial NOT_COUNTED in `trials` (changed in place): its objective is left out of the best and the figure."""
+    makes its trial TRIAL_NOT_COUNTED in `trials` (changed in place): its objective is left out of the best and the figure."""
     from harness.records import load_record
 
     key, param = settings.space.key, settings.space.param
@@ -90,12 +91,12 @@ def check_runs(trials: pd.DataFrame, settings: SweepSettings) -> tuple[pd.DataFr
             rec = load_record(d)
             mine = _run_problems(rec, r, key, param)
             meta = rec.meta or {}
-            rows.append({"status": "not counted" if mine and rec.status == "finished" else rec.status, "commit": meta.get("commit"),
+            rows.append({"status": NOT_COUNTED if mine and rec.status == FINISHED else rec.status, "commit": meta.get("commit"),
                          "wall_time_s": meta.get("wall_time_s", np.nan), "run_dir": str(d), "record": rec})  # its versions and machine
             lines += [f"- `{d}` (trial #{r.number}): {'; '.join(mine)}"] if mine else []
             problems += mine
         if problems and r.state in ("COMPLETE", "PRUNED"):
-            trials.loc[i, ["state", "value"]] = [NOT_COUNTED, np.nan]
+            trials.loc[i, ["state", "value"]] = [TRIAL_NOT_COUNTED, np.nan]
             trials.loc[i, "note"] = (str(r.note) + "; " if r.note else "") + "not counted: " + problems[0]
     return pd.DataFrame(rows, columns=["status", "commit", "wall_time_s", "run_dir", "record"]), lines
 

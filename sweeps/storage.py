@@ -23,7 +23,7 @@ from pathlib import Path
 from optuna.storages import RDBStorage, RetryHeartbeatStaleTrialCallback
 
 from algorithms.config import ConfigError
-from harness import rundir
+from harness.status import host_name, pid_alive
 
 WORKER_ATTR = "worker"  # a trial's user attribute: {"host", "pid", "started"} of the process that runs it
 SQLITE = "sqlite:///"
@@ -32,22 +32,14 @@ SQLITE_MAGIC = b"SQLite format 3\x00"  # the first 16 bytes of every SQLite data
 
 # --- who runs a trial ----------------------------------------------------------------------------------------------
 def this_worker() -> dict:
-    return {"host": rundir.host_name(), "pid": os.getpid(), "started": datetime.now(timezone.utc).isoformat(timespec="seconds")}
-
-
-def _zombie(pid: int) -> bool:
-    """A process that has exited but was not reaped yet (its parent was killed): dead, though its pid answers."""
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
-    except (OSError, IndexError):
-        return False
+    return {"host": host_name(), "pid": os.getpid(), "started": datetime.now(timezone.utc).isoformat(timespec="seconds")}
 
 
 def worker_alive(worker: dict | None) -> bool:
     """Whether the process recorded as a trial's worker is seen running on this host (never True for another host's)."""
-    if not isinstance(worker, dict) or worker.get("host") != rundir.host_name():
+    if not isinstance(worker, dict) or worker.get("host") != host_name():
         return False
-    return rundir.pid_alive(worker.get("pid"), worker.get("started")) and not _zombie(int(worker["pid"]))
+    return pid_alive(worker.get("pid"), worker.get("started"))  # a zombie (exited, unreaped) is dead
 
 
 class LivenessCheckedStorage(RDBStorage):

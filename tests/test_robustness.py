@@ -100,7 +100,7 @@ def test_a_finished_run_with_missing_evaluations_is_trained_again_not_counted(tm
     before = ev.read_bytes()
     assert status_of(specs[0]) == "finished"
     ev.unlink()
-    assert status_of(specs[0]) == "broken"
+    assert status_of(specs[0]) == "not counted"
     from harness.report import load_trials
 
     _, trials = load_trials(specs)
@@ -108,7 +108,7 @@ def test_a_finished_run_with_missing_evaluations_is_trained_again_not_counted(tm
     run_trial(specs[0].config)  # trains it again: a trial is a pure function of (config, seed)
     assert ev.read_bytes() == before and status_of(specs[0]) == "finished"
     ev.write_text("step,mean_return,std_return\n0,1.0,0.0\n")  # cut short: it must reach total_steps
-    assert status_of(specs[0]) == "broken"
+    assert status_of(specs[0]) == "not counted"
 
 
 def test_divergence_with_finite_numbers_is_flagged_by_the_stated_rule(tmp_path, capsys):

@@ -299,7 +299,7 @@ def test_pid_checks_see_reuse_and_leave_other_hosts_alone():
     assert rundir.effective_status(reused) == "interrupted"
     elsewhere = {**reused, "host": rundir.host_name() + "-elsewhere"}
     assert rundir.effective_status(elsewhere) == "running"  # its pid means nothing here: cannot tell, so not called dead
-    assert rundir.effective_status({"status": "finished", "pid": 1}) == "finished" and rundir.effective_status(None) == "new"
+    assert rundir.effective_status({"status": "finished", "pid": 1}) == "finished" and rundir.effective_status(None) == "missing"
     assert not rundir.pid_alive("not a pid") and not rundir.pid_alive(0)
 
 

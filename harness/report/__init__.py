@@ -22,11 +22,11 @@ from ..runner import TrialSpec
 from . import ablation, explore, header, precision, returns, runtime, scaling, writer
 from .explore_data import load_explore
 from .header import BUDGET_NOTE, Context, gather
-from .loader import LAST_K, NOT_COUNTED, load_trials, summarise
+from .loader import LAST_K, load_trials, summarise
 from .sections import failures_section, holm_lines
 from .spec import Records, Rendered, Spec
 
-__all__ = ["BUDGET_NOTE", "KINDS", "LAST_K", "NOT_COUNTED", "Context", "Kind", "Records", "Rendered", "Spec", "failures_section",
+__all__ = ["BUDGET_NOTE", "KINDS", "LAST_K", "Context", "Kind", "Records", "Rendered", "Spec", "failures_section",
            "gather", "holm_lines", "kind_of", "load", "load_trials", "provenance_block", "render", "render_report", "spec_for", "summarise"]
 
 

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from ..status import FINISHED
 from . import power, stats
 
 FINAL_EVALS = 3
@@ -45,7 +46,7 @@ MIN_RUNS = 5  # below this many runs a side, P(X > Y) is shown without an interv
 def run_scores(curves: pd.DataFrame, trials: pd.DataFrame) -> pd.DataFrame:
     """One row per finished trial: env, variant, seed, step0 (first evaluation), score (mean of the last FINAL_EVALS)."""
     rows = []
-    fin = trials[trials.status == "finished"]
+    fin = trials[trials.status == FINISHED]
     for r in fin.itertuples():
         c = curves[(curves.env == r.env) & (curves.variant == r.variant) & (curves.seed == r.seed)].sort_values("step")
         if len(c) < 2:

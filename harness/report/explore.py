@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from ..runner import TrialSpec
+from ..status import FINISHED
 from . import evidence, figures, header, stats, survival
 from .claims import Decision, decide
 from .explore_data import SOLVED_FRACTION, exploration_per_run, load_head_spread, load_visits, summarise_success
@@ -174,7 +175,7 @@ def return_statistics(scores: pd.DataFrame, trials: pd.DataFrame, variants: list
             continue
         env = [norm.env.iloc[0]]
         x = evidence.claim_exact(norm, c.a, c.b, env)
-        pair = trials[trials.variant.isin([c.a, c.b]) & (trials.status == "finished")]
+        pair = trials[trials.variant.isin([c.a, c.b]) & (trials.status == FINISHED)]
         none_reached = not pair.reached_in_training.any() and not (pair.final_success > 0).any()
         why = (" (no seed of either reached the flag, in training or evaluation: their returns are the action cost alone, so this "
                "compares how hard they push, not how they explore)") if none_reached else ""

@@ -26,6 +26,7 @@ import numpy as np
 import pandas as pd
 
 from ..runner import TrialSpec
+from ..status import FINISHED
 from .loader import load_trials
 from .stats import km_median, wilson_interval
 
@@ -40,7 +41,7 @@ def load_explore(specs: list[TrialSpec]) -> tuple[pd.DataFrame, pd.DataFrame]:
     for s, row in zip(specs, trials.itertuples()):
         rec = {"final_success": np.nan, "eval_episodes": int(s.config["eval_episodes"]), "total_steps": int(s.config["total_steps"]),
                "first_success_step": np.nan, "reached_in_training": False, "training_known": False, "train_successes": np.nan}
-        if row.status == "finished":
+        if row.status == FINISHED:
             ev, meta = row.record.evaluations, row.record.meta
             if "success_rate" in ev and len(ev):
                 rec["final_success"] = float(ev["success_rate"].iloc[-1])
@@ -58,7 +59,7 @@ def summarise_success(trials: pd.DataFrame, variants: list[str]) -> pd.DataFrame
     seeds that reached the goal in training, median first success among them, KM median, censoring step."""
     rows = []
     for variant in variants:
-        g = trials[(trials.variant == variant) & (trials.status == "finished")]
+        g = trials[(trials.variant == variant) & (trials.status == FINISHED)]
         has = g.final_success.notna()
         n, fs = int(has.sum()), g.final_success[has]
         solved = int((fs >= SOLVED_FRACTION).sum())
@@ -83,7 +84,7 @@ def load_visits(trials: pd.DataFrame, variants: list[str]) -> dict[str, dict]:
     out = {}
     for variant in variants:
         total, edges, n = None, None, 0
-        for r in trials[(trials.variant == variant) & (trials.status == "finished")].itertuples():
+        for r in trials[(trials.variant == variant) & (trials.status == FINISHED)].itertuples():
             z = r.record.visits
             if z is None:
                 continue
@@ -99,7 +100,7 @@ def load_visits(trials: pd.DataFrame, variants: list[str]) -> dict[str, dict]:
 def load_head_spread(trials: pd.DataFrame) -> pd.DataFrame:
     """Rows (variant, seed, step, head_spread) from the metrics.csv of every finished trial that logs it."""
     frames = []
-    for r in trials[trials.status == "finished"].itertuples():
+    for r in trials[trials.status == FINISHED].itertuples():
         m = r.record.metrics
         if m is not None and "head_spread" in m:
             m = m[["step", "head_spread"]].dropna()
@@ -113,7 +114,7 @@ def exploration_per_run(trials: pd.DataFrame, spread: pd.DataFrame | None = None
     its logged head_spread (NaN where the algorithm logs none). `spread`: `load_head_spread(trials)`, if already read."""
     spread = (load_head_spread(trials) if spread is None else spread).groupby(["variant", "seed"]).head_spread.mean()
     rows = []
-    for r in trials[trials.status == "finished"].itertuples():
+    for r in trials[trials.status == FINISHED].itertuples():
         z = r.record.visits
         if z is None:
             continue

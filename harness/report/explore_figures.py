@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from ..status import FINISHED
 from .stats import bootstrap_ci, kaplan_meier
 
 VARIABLE_NAMES = {"MountainCarContinuous": ("position", "velocity")}
@@ -49,7 +50,7 @@ def first_success_plot(trials: pd.DataFrame, variants: list[str]):
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.0, 3.6))
     for i, variant in enumerate(variants):
-        g = trials[(trials.variant == variant) & (trials.status == "finished") & trials.training_known]
+        g = trials[(trials.variant == variant) & (trials.status == FINISHED) & trials.training_known]
         if g.empty:
             continue
         times = [float(t) if r else float(T) for t, r, T in zip(g.first_success_step, g.reached_in_training, g.total_steps)]

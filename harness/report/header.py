@@ -14,8 +14,8 @@ import numpy as np
 import pandas as pd
 
 from ..rundir import pid_alive, run_commits
+from ..status import FAILED, FINISHED, INTERRUPTED, RUNNING, SAYS_FINISHED_NOT_COUNTED
 from . import sittings
-from .loader import NOT_COUNTED
 
 BUDGET_NOTE = {
     "smoke": "Seconds of training, for tests only: these numbers are not evidence of anything.",
@@ -55,8 +55,8 @@ def resolve_history(history: list[dict]) -> list[dict]:
     a machine's end), so it reads `interrupted`."""
     out = []
     for h in history:
-        if h.get("status") == "running" and not pid_alive(h.get("pid"), h.get("started")):
-            h = {**h, "status": "interrupted"}
+        if h.get("status") == RUNNING and not pid_alive(h.get("pid"), h.get("started")):
+            h = {**h, "status": INTERRUPTED}
         out.append(h)
     return out
 
@@ -93,9 +93,9 @@ def _trained_count(h: dict, credited: int | None):
 
 def _command_line(h: dict, credited: int | None = None) -> str:
     """One recorded command: its wall time, parallel jobs, what it trained, and how it ended."""
-    status = h.get("status", "finished")
+    status = h.get("status", FINISHED)
     when = f", finished {h['finished'].replace('T', ' ').rstrip('Z')} UTC" if h.get("finished") else ""
-    if status != "finished":
+    if status != FINISHED:
         when = f", {status} (wall time as last recorded)"
     n = _trained_count(h, credited)
     trained = f", {n} trials trained" if n else ""
@@ -109,7 +109,7 @@ def trained_runs(trials: pd.DataFrame | None) -> list[dict]:
     if trials is None or "record" not in trials:
         return []
     return [{**(r.record.meta or {}), "trial_id": r.run_dir, "trial": getattr(r, "trial", None)} for r in trials.itertuples()
-            if r.status == "finished" and r.record is not None]
+            if r.status == FINISHED and r.record is not None]
 
 
 def report_commands(run_info: dict, targets: tuple[str, ...]) -> list[dict]:
@@ -194,8 +194,8 @@ def metas_of(trials: pd.DataFrame | None) -> list[dict]:
 
 def trial_lines(trials: pd.DataFrame, unit: str) -> list[str]:
     """How many trials, finished, failed, missing and not counted, and the training time summed over them."""
-    n_fin, n_fail = int((trials.status == "finished").sum()), int((trials.status == "failed").sum())
-    n_out = int(trials.status.isin(NOT_COUNTED).sum())  # say finished, fail a check: listed under "Runs not counted"
+    n_fin, n_fail = int((trials.status == FINISHED).sum()), int((trials.status == FAILED).sum())
+    n_out = int(trials.status.isin(SAYS_FINISHED_NOT_COUNTED).sum())  # say finished, fail a check: listed under "Runs not counted"
     counts = (f"- {unit}: {len(trials)} ({n_fin} finished, {n_fail} failed, {len(trials) - n_fin - n_fail - n_out} missing"
               + (f", {n_out} not counted: see \"Runs not counted\"" if n_out else "") + ")")
     copied = trials.copied_from.notna() if "copied_from" in trials else pd.Series(False, index=trials.index)

@@ -10,12 +10,12 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from ..records import ALTERED, derived, load_record
+from ..records import derived, load_record
 from ..runner import TrialSpec
+from ..status import ALTERED, FAILED, FINISHED, NOT_COUNTED
 from .stats import bootstrap_ci, iqm
 
 LAST_K = 5  # the ablation metric: mean of the last five evaluations
-NOT_COUNTED = ("not counted", "altered")  # trial statuses of runs that say finished but are not counted (see harness.records)
 TRIAL_COLUMNS = ["trial", "experiment", "env", "variant", "seed", "status", "error", "wall_time_s", "commit", "diverged", "copied_from",
                  "final_return", "last5_return", "run_dir", "algo", "n_heads", "beta", "record"]
 CURVE_COLUMNS = ["step", "mean_return", "std_return", "env", "variant", "seed"]
@@ -23,7 +23,7 @@ CURVE_COLUMNS = ["step", "mean_return", "std_return", "env", "variant", "seed"]
 
 def _trial_row(s: TrialSpec, rec) -> dict:
     meta = rec.meta or {}
-    status = rec.status if not rec.flagged else ALTERED if rec.status == ALTERED else NOT_COUNTED[0]
+    status = rec.status if not rec.flagged else ALTERED if rec.status == ALTERED else NOT_COUNTED
     error = rec.problem if rec.flagged or rec.meta is None and rec.problems else meta.get("error")
     fields = derived(rec.config if rec.counted else s.config)  # a run not counted: the trial's planned values
     return {"trial": s.trial_id, "experiment": s.experiment, "env": s.env, "variant": s.variant, "seed": s.seed, "status": status,
@@ -41,7 +41,7 @@ def load_trials(specs: list[TrialSpec]) -> tuple[pd.DataFrame, pd.DataFrame]:
     for s in specs:
         rec = load_record(s.run_dir, s.config)
         row = _trial_row(s, rec)
-        ev = rec.evaluations if row["status"] == "finished" else None
+        ev = rec.evaluations if row["status"] == FINISHED else None
         if ev is not None and len(ev):
             row["final_return"] = float(ev["mean_return"].iloc[-1])
             row["last5_return"] = float(ev["mean_return"].iloc[-LAST_K:].mean())
@@ -55,9 +55,9 @@ def summarise(trials: pd.DataFrame, value: str = "final_return") -> pd.DataFrame
     """Per (env, variant): trials finished/failed, mean, 95% bootstrap CI, IQM and best of `value`."""
     rows = []
     for (env, variant), g in trials.groupby(["env", "variant"], sort=False):
-        v = g.loc[g.status == "finished", value].dropna().to_numpy()
+        v = g.loc[g.status == FINISHED, value].dropna().to_numpy()
         lo, hi = bootstrap_ci(v)
-        rows.append({"env": env, "variant": variant, "finished": len(v), "failed": int((g.status == "failed").sum()),
+        rows.append({"env": env, "variant": variant, "finished": len(v), "failed": int((g.status == FAILED).sum()),
                      "mean": float(v.mean()) if len(v) else np.nan, "ci_low": lo, "ci_high": hi,
                      "iqm": iqm(v), "best": float(v.max()) if len(v) else np.nan})
     return pd.DataFrame(rows)
@@ -67,7 +67,7 @@ def last_k_scores(curves: pd.DataFrame, trials: pd.DataFrame) -> pd.DataFrame:
     """The ablation metric per finished run (mean of the last LAST_K evaluations), as `evidence.run_scores`' frame, with
     `norm` equal to the raw score (one env: a rank test needs no scale)."""
     scores = []
-    for r in trials[trials.status == "finished"].itertuples():
+    for r in trials[trials.status == FINISHED].itertuples():
         c = curves[(curves.env == r.env) & (curves.variant == r.variant) & (curves.seed == r.seed)]
         if len(c):
             scores.append({"env": r.env, "variant": r.variant, "seed": r.seed, "score": float(r.last5_return), "norm": float(r.last5_return)})

@@ -3,6 +3,7 @@ trial-to-trial spread? The yaml pairs them (`pairs: [[low, full], ...]`, by vari
 
 from __future__ import annotations
 
+from ..status import FINISHED
 from . import figures, header
 from .loader import LAST_K, summarise
 from .sections import failures_section, summary_table
@@ -12,7 +13,7 @@ from .text import fmt
 
 def _pair_row(trials, env: str, low: str, full: str) -> str:
     def finished(v: str):
-        return trials[(trials.env == env) & (trials.variant == v) & (trials.status == "finished")].last5_return.dropna()
+        return trials[(trials.env == env) & (trials.variant == v) & (trials.status == FINISHED)].last5_return.dropna()
 
     f32, b16 = finished(full), finished(low)
     if f32.empty or b16.empty:

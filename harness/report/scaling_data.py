@@ -29,6 +29,7 @@ import numpy as np
 import pandas as pd
 
 from .. import success
+from ..status import FINISHED, NOT_COUNTED
 from . import survival
 from .claims import Decision, title
 
@@ -79,10 +80,10 @@ def run_table(trials: pd.DataFrame, scales: Mapping[str, float]) -> tuple[pd.Dat
     marked `not counted`, its reason as `error`, so that the report's failures section names it)."""
     trials = trials.copy()
     rows = []
-    for i, r in trials[trials.status == "finished"].iterrows():
+    for i, r in trials[trials.status == FINISHED].iterrows():
         row = _run_row(r, float(scales[r.env]))
         if isinstance(row, str):
-            trials.loc[i, ["status", "error"]] = ["not counted", row]
+            trials.loc[i, ["status", "error"]] = [NOT_COUNTED, row]
         else:
             rows.append(row)
     return pd.DataFrame(rows, columns=RUN_COLUMNS), trials

@@ -7,8 +7,9 @@ import numpy as np
 import pandas as pd
 
 from ..rundir import DIVERGENCE_RULE
+from ..status import FINISHED, SAYS_FINISHED_NOT_COUNTED
 from . import stats
-from .loader import NOT_COUNTED, config_value
+from .loader import config_value
 from .text import fmt
 
 EXACT_RULE = ("decided by an exact two-sided rank test at alpha = 0.05 (`harness/report/evidence.py`): on one env, Mann-Whitney U "
@@ -34,8 +35,8 @@ def _cell(text, width: int) -> str:
 def failures_section(trials: pd.DataFrame) -> str:
     """The trials not counted: failed or missing ones, then (their own section) runs that say finished but fail a check of
     `harness.records`, each with its one-line problem."""
-    flagged = trials.status.isin(NOT_COUNTED)
-    bad, out = trials[(trials.status != "finished") & ~flagged], trials[flagged]
+    flagged = trials.status.isin(SAYS_FINISHED_NOT_COUNTED)
+    bad, out = trials[(trials.status != FINISHED) & ~flagged], trials[flagged]
     lines = []
     if not bad.empty:
         lines += ["## Failed or missing trials", "", "| trial | status | error |", "|---|---|---|"]

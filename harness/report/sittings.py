@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from datetime import datetime, timedelta
 
 from ..rundir import run_commits
+from ..status import FINISHED
 
 GAP_S = 300.0
 RESUME_S = 30.0
@@ -90,7 +91,7 @@ class Sitting:
 
 
 def _trained(r: dict) -> bool:
-    return not r.get("copied_from") and r.get("status", "finished") == "finished"
+    return not r.get("copied_from") and r.get("status", FINISHED) == FINISHED
 
 
 def _dated(r: dict) -> list[Attempt]:
@@ -99,7 +100,7 @@ def _dated(r: dict) -> list[Attempt]:
     for a in r.get("attempts") or []:
         start, end = _time(a.get("started")), _time(a.get("ended"))
         if isinstance(a, dict) and start is not None and end is not None:
-            out.append(Attempt(r["trial_id"], start, end, str(a.get("commit") or "unknown"), a.get("status") == "finished", 0.0, r.get("trial")))
+            out.append(Attempt(r["trial_id"], start, end, str(a.get("commit") or "unknown"), a.get("status") == FINISHED, 0.0, r.get("trial")))
     return out
 
 

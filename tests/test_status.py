@@ -1,0 +1,108 @@
+"""One status vocabulary (`harness.status`): every module says a run's status in its words, a zombie is dead, and the
+planner and the records name each state on disk with one of them."""
+
+from __future__ import annotations
+
+import ast
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from harness import status
+from harness.records import load_record
+from harness.rundir import CHECKPOINT, CONFIG, META
+from harness.runner import TrialSpec, status_of
+from harness.status import pid_alive
+
+ROOT = Path(__file__).resolve().parents[1]
+WORDS = set(status.WRITTEN) | set(status.READ)
+
+
+def _literal_status_words(path: Path, root: Path = ROOT) -> list[str]:
+    """Places in a module where a status word is spelled as a literal in a comparison or a `.get("status", default)`."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        consts = []
+        if isinstance(node, ast.Compare):
+            for side in [node.left, *node.comparators]:
+                elts = side.elts if isinstance(side, (ast.Tuple, ast.List, ast.Set)) else [side]
+                consts += [e for e in elts if isinstance(e, ast.Constant)]
+        elif isinstance(node, ast.Call) and getattr(node.func, "attr", None) == "get" and len(node.args) == 2:
+            if isinstance(node.args[0], ast.Constant) and node.args[0].value == "status" and isinstance(node.args[1], ast.Constant):
+                consts.append(node.args[1])
+        found += [f"{path.relative_to(root)}:{c.lineno} {c.value!r}" for c in consts if c.value in WORDS]
+    return found
+
+
+def test_no_module_spells_a_status_word_of_its_own():
+    """A status is compared against `harness.status`'s constants only: a new word, or a word spelled another way, cannot
+    slip into one module unseen."""
+    modules = [p for d in ("harness", "sweeps") for p in sorted((ROOT / d).rglob("*.py")) if p.name != "status.py"]
+    assert len(modules) > 30
+    assert [hit for p in modules for hit in _literal_status_words(p)] == []
+
+
+def test_the_scan_sees_a_literal_status_word(tmp_path):
+    """The scan above is not blind: it finds each form it looks for."""
+    (tmp_path / "m.py").write_text('if s == "finished" or s in ("altered", "x"):\n    meta.get("status", "running")\n')
+    hits = _literal_status_words(tmp_path / "m.py", tmp_path)
+    assert [h.split(" ", 1)[1] for h in hits] == ["'finished'", "'altered'", "'running'"]
+
+
+def test_a_zombie_is_dead():
+    """A child that has exited but was never reaped still answers `kill -0`; it is not alive."""
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    for _ in range(200):
+        state = Path(f"/proc/{child.pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        if state == "Z":
+            break
+        time.sleep(0.05)
+    else:
+        pytest.fail("the child never became a zombie")
+    try:
+        assert not pid_alive(child.pid)
+    finally:
+        child.wait()
+    me = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        assert pid_alive(me.pid)
+    finally:
+        me.kill()
+        me.wait()
+
+
+def _spec(run_dir: Path, config: dict) -> TrialSpec:
+    return TrialSpec(trial_id="t", experiment="e", variant="v", env="env", seed=0, config={**config, "run_dir": str(run_dir)})
+
+
+@pytest.mark.parametrize(
+    "meta, checkpoint, other_config, expected",
+    [
+        (None, False, False, status.MISSING),
+        ({"status": "running", "pid": 2**22 + 4321}, False, False, status.INTERRUPTED),
+        ({"status": "running", "pid": 2**22 + 4321}, True, False, status.RESUMABLE),
+        ({"status": "failed"}, False, False, status.FAILED),
+        ({"status": "stopped"}, False, False, status.STOPPED),
+        ({}, False, False, status.UNKNOWN),
+        ({"status": "failed"}, False, True, status.STALE),
+        ({"status": "finished"}, False, False, status.NOT_COUNTED),  # no evaluations.csv: its files are not whole
+    ],
+)
+def test_planner_and_records_name_each_state_in_the_vocabulary(tmp_path, meta, checkpoint, other_config, expected):
+    import yaml
+
+    config = {"seed": 0, "total_steps": 10, "algo": {"name": "td3"}, "env": {"id": "X-v0"}}
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    if meta is not None:
+        (run_dir / META).write_text(json.dumps(meta))
+        stored = {**config, "run_dir": str(run_dir)}
+        (run_dir / CONFIG).write_text(yaml.safe_dump({**stored, "seed": 1} if other_config else stored))
+    if checkpoint:
+        (run_dir / CHECKPOINT).write_bytes(b"")
+    assert status_of(_spec(run_dir, config)) == expected
+    assert load_record(run_dir, {**config, "run_dir": str(run_dir)}).status in WORDS
