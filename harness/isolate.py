@@ -3,6 +3,7 @@ not share its process with the caller or with the work before it (torch settings
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 from concurrent.futures import ProcessPoolExecutor
@@ -22,28 +23,87 @@ def in_fresh_process(fn, *args, threads: int = 1):
 
 
 _watching = False
+PARENT_GONE_GRACE_S = 60.0  # an orphaned worker's trial gets this long to record itself interrupted before the worker exits
 
 
-def exit_with_parent(launcher_pid: int | None = None, poll_s: float = 1.0) -> None:
-    """In a worker: exit at once when the process that started it dies (SIGKILL leaves no chance to tell us).
+def exit_with_parent(launcher_pid: int | None = None, poll_s: float = 1.0, grace_s: float = PARENT_GONE_GRACE_S) -> None:
+    """In a worker: end at once when the process that started it dies (SIGKILL leaves no chance to tell us).
 
-    Without this a killed `reproduce` leaves its trial workers training on, then idle, forever. The trial
-    loses only the steps since its last checkpoint (every file is written atomically), and the next run of the
-    same command resumes it. Polls the parent pid from a daemon thread; idempotent. Does nothing in the launching
-    process itself (`launcher_pid`), which may outlive its shell on purpose (nohup)."""
+    Without this a killed `reproduce` leaves its trial workers training on, then idle, forever. The worker sends itself
+    SIGTERM, so a trial in it ends as on SIGTERM (`harness.trials.sigterm_interrupts`: meta.json says `interrupted`, not
+    `running`), then exits after `grace_s` at the latest. The trial loses only the steps since its last checkpoint
+    (every file is written atomically), and the next run of the same command resumes it. Polls the parent pid from a
+    daemon thread; idempotent. Does nothing in the launching process itself (`launcher_pid`), which may outlive its
+    shell on purpose (nohup)."""
     global _watching
     if _watching or os.getpid() == launcher_pid:
         return
+    import signal
     import threading
     import time
 
     parent = os.getppid()
 
     def watch() -> None:
-        while True:
+        while os.getppid() == parent:
             time.sleep(poll_s)
-            if os.getppid() != parent:
-                os._exit(70)
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(grace_s)
+        os._exit(70)
 
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
     _watching = True
+
+
+TRIALS_RECORD_S = 60.0  # how long a launcher told SIGTERM waits for its trials to record themselves interrupted
+
+
+def _live_trial_pids(run_dirs) -> dict:
+    """{run dir: pid} of every run that a live process of this host (not this one) trains now, from their meta.json."""
+    from .rundir import read_meta
+    from .status import RUNNING, effective_status, host_name
+
+    live = {}
+    for run_dir in run_dirs:
+        meta = read_meta(run_dir)
+        if (meta and effective_status(meta) == RUNNING and meta.get("host") == host_name()
+                and meta.get("pid") not in (None, os.getpid())):
+            live[run_dir] = int(meta["pid"])
+    return live
+
+
+@contextlib.contextmanager
+def sigterm_reaches_trials(run_dirs, wait_s: float = TRIALS_RECORD_S):
+    """While inside (main thread only): SIGTERM to this launcher is passed on to every trial process it runs on this host
+    (by the pid in their meta.json), and this process waits up to `wait_s` for each to record itself `interrupted` before
+    the handler it replaced runs (Ctrl-C's way: `harness.trials.sigterm_interrupts`). Without it joblib's teardown kills
+    the workers without a word, and their meta.json says `running` for a dead run. A second SIGTERM is ignored meanwhile."""
+    import signal
+    import threading
+    import time
+
+    if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGTERM) == signal.SIG_IGN:
+        yield
+        return
+    previous = signal.getsignal(signal.SIGTERM)
+
+    def handler(signum, frame):
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        live = _live_trial_pids(run_dirs)
+        for pid in live.values():
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.kill(pid, signal.SIGTERM)
+        deadline = time.monotonic() + wait_s
+        while time.monotonic() < deadline and _live_trial_pids(live):
+            time.sleep(0.1)
+        if callable(previous):
+            previous(signum, frame)
+            return
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the default: end as SIGTERM ends a process
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)

@@ -246,7 +246,7 @@ def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", schedul
     a finished one of theirs is copied from it instead of trained again."""
     from joblib import Parallel, delayed
 
-    from .isolate import in_fresh_process
+    from .isolate import in_fresh_process, sigterm_reaches_trials
 
     refuse_stale(specs)
     todo = run_order([s for s in specs if status_of(s) != FINISHED])
@@ -261,7 +261,7 @@ def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", schedul
     one = _run_one
     if backend == "loky" and jobs == 1:  # joblib would run n_jobs=1 in this process: still one process per trial
         one = functools.partial(in_fresh_process, _run_one)
-    with _Progress(todo, progress) as bar, backend_context(backend, jobs, scheduler):
+    with _Progress(todo, progress) as bar, backend_context(backend, jobs, scheduler), sigterm_reaches_trials([s.run_dir for s in todo]):
         for row in Parallel(return_as="generator_unordered")(delayed(one)(s) for s in todo):
             results += [row, *_copy_finished_twins(row, twins)]
             bar.finished(row)

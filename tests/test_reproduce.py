@@ -83,7 +83,11 @@ def test_killed_multi_trial_job_rerun_loses_and_duplicates_nothing(tmp_path):
     _wait_for(finished, 300, first)
     first.send_signal(signal.SIGKILL)
     first.wait()
-    time.sleep(1.0)  # orphaned workers notice their parent is gone
+    on_disk = lambda: [json.loads(p.read_text()).get("status") for p in out.glob("runs/**/meta.json")]  # noqa: E731
+    end = time.time() + 90  # orphaned workers notice their parent is gone, and their trials record themselves
+    while "running" in on_disk() and time.time() < end:
+        time.sleep(0.2)
+    assert "running" not in on_disk(), on_disk()  # not one dead run says it is training
     second = _cli(*args)
     assert second.wait(timeout=600) == 0, second.stderr.read()
     metas = sorted(out.glob("runs/fig2/*/*/*/meta.json"))
@@ -110,6 +114,25 @@ def test_ctrl_c_with_one_job_stops_at_once_keeps_runs_and_resumes(tmp_path):
     err = first.stderr.read()
     assert "interrupted: finished runs are kept" in err and "Traceback" not in err
     assert "interrupted" in status() and "running" not in status()
+    second = _cli(*args)
+    assert second.wait(timeout=600) == 0, second.stderr.read()
+    assert status() == ["finished"] * 4
+
+
+@pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
+def test_sigterm_to_the_launcher_alone_leaves_no_run_saying_running(tmp_path):
+    """SIGTERM to `reproduce --jobs 2` itself (as a scheduler sends it, not to the process group): the launcher passes it
+    on to its trials and waits for them, so every run that was training says `interrupted` on disk, none `running`
+    (joblib's teardown alone would kill the workers without a word). The same command then finishes every trial."""
+    out = tmp_path / "out"
+    args = ["reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--jobs", "2", "algo.hidden=[32,32]", "algo.buffer_size=1000"]
+    first = _cli(*args, start_new_session=True)
+    status = lambda: [json.loads(p.read_text()).get("status") for p in out.glob("runs/fig2/*/*/*/meta.json")]  # noqa: E731
+    _wait_for(lambda: status().count("running") == 2, 300, first)
+    first.send_signal(signal.SIGTERM)
+    assert first.wait(timeout=120) == 143
+    assert "Traceback" not in first.stderr.read()
+    assert "running" not in status() and "interrupted" in status(), status()
     second = _cli(*args)
     assert second.wait(timeout=600) == 0, second.stderr.read()
     assert status() == ["finished"] * 4
