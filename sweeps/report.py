@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from harness.io import atomic_write_text
-from harness.report import provenance_block
+from harness.report import provenance_block, writer
+from harness.report.spec import Rendered
 from harness.report.text import fmt as _fmt
 from harness.status import FINISHED, NOT_COUNTED
 
@@ -140,8 +140,9 @@ def _draw_lines(ax, done: pd.DataFrame, settings: SweepSettings, log: bool) -> N
         ax.axvline(value, color="0.4", linestyle=":", label=label or f"{space.param} = {value:g}")
 
 
-def figure(trials: pd.DataFrame, settings: SweepSettings, path: Path) -> Path:
-    from harness.report.figures import plt, save
+def figure(trials: pd.DataFrame, settings: SweepSettings):
+    """The objective against the swept value (a matplotlib figure; the reports' writer saves it)."""
+    from harness.report.figures import plt
 
     space = settings.space
     log = space.axis.get("scale") == "log"
@@ -154,7 +155,7 @@ def figure(trials: pd.DataFrame, settings: SweepSettings, path: Path) -> Path:
     ax.set_ylabel("objective: mean of last 5 evaluations")
     ax.set_title(f"{space.title}, {settings.env}, budget {settings.budget}", fontsize=9)
     ax.legend(fontsize=7)
-    return save(fig, path)
+    return fig
 
 
 # --- the report -----------------------------------------------------------------------------------------------------
@@ -197,21 +198,23 @@ def _table(trials: pd.DataFrame, param: str) -> list[str]:
     return lines
 
 
-def write_report(study, settings: SweepSettings, out: Path, run_info: dict) -> Path:
+def render(study, settings: SweepSettings, run_info: dict) -> tuple[str, Rendered]:
+    """(output name, the report): markdown, the figure and every trial as CSV, drawn from the study and its runs; no file
+    is written here (`write_report` writes it with the reports' one writer)."""
     param = settings.space.param
     trials = trials_frame(study, settings)
     runs, not_counted = check_runs(trials, settings)
-    out = Path(out)
-    csv_path = out / "sweeps" / f"{settings.study_name}.csv"
-    atomic_write_text(csv_path, trials.to_csv(index=False))
-    fig_path = figure(trials, settings, out / "figures" / f"sweep_{settings.sweep}.png")
+    csv_rel, fig_rel = f"sweeps/{settings.study_name}.csv", f"figures/sweep_{settings.sweep}.png"
     lines = [provenance_block(f"Sweep: {settings.space.title}", settings.budget, runs, run_info, _facts(trials, settings), unit="seed runs"),
              *_best(trials[trials.state == "COMPLETE"], settings)]
     if not_counted:
         lines += ["## Runs not counted", "", "Their trials' objectives are left out of the best and the figure:", "", *not_counted, ""]
-    lines += [f"![objective against {param}](figures/{fig_path.name})", "", "## All trials", "", *_table(trials, param),
-              "", f"Every trial as CSV: `{csv_path.relative_to(out)}`. Open the study in optuna-dashboard: "
+    lines += [f"![objective against {param}]({fig_rel})", "", "## All trials", "", *_table(trials, param),
+              "", f"Every trial as CSV: `{csv_rel}`. Open the study in optuna-dashboard: "
               f"`pip install optuna-dashboard && optuna-dashboard {settings.storage}`.", ""]
-    path = out / f"sweep_{settings.sweep}.md"
-    atomic_write_text(path, "\n".join(lines))
-    return path
+    return f"sweep_{settings.sweep}", Rendered("\n".join(lines), {csv_rel: trials.to_csv(index=False), fig_rel: figure(trials, settings)})
+
+
+def write_report(study, settings: SweepSettings, out: Path, run_info: dict) -> Path:
+    """Render the sweep's report and write it (every path checked first, the markdown last); returns its path."""
+    return writer.write(Path(out), [render(study, settings, run_info)])[0]

@@ -7,6 +7,10 @@ A report kind is a module with `render(records, spec) -> Rendered` (markdown and
 claims may name and the `METRICS` they may compare; an experiment yaml names its kind (`report:`). `spec_for` reads what a
 report needs besides its runs (the yaml, its normalisation reference, the budget), `load` reads the runs, and
 `writer.write` writes what `render` returned.
+
+Two reports are not drawn from an experiment's runs, and follow the same pattern outside `KINDS`: the benchmark's
+(`harness.report.bench.render(result)`) and a sweep's (`sweeps.report.render(study, settings, run_info)`, which reads its
+runs through `harness.records` as these do). Each returns a `Rendered`, and `writer.write` writes it.
 """
 
 from __future__ import annotations
