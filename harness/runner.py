@@ -248,14 +248,7 @@ def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", schedul
 
     from .isolate import in_fresh_process, sigterm_reaches_trials
 
-    refuse_stale(specs)
-    todo = run_order([s for s in specs if status_of(s) != FINISHED])
-    results = [{"trial_id": s.trial_id, "status": FINISHED, "error": None, "seconds": 0.0} for s in specs if s not in todo]
-    todo, twins = dedupe(todo, [*sources, *specs])  # the same config in two experiments (fig2 N=10 = fig3 N=10) trains once
-    for s in todo:
-        s.launcher_pid = os.getpid()
-    for s in [t for t in twins if status_of(twins[t][0]) == FINISHED]:
-        results.append(_copy_twin(*twins.pop(s)))
+    todo, twins, results = _todo(specs, sources)
     if not todo:
         return results
     one = _run_one
@@ -266,6 +259,20 @@ def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", schedul
             results += [row, *_copy_finished_twins(row, twins)]
             bar.finished(row)
     return results
+
+
+def _todo(specs: list[TrialSpec], sources: list[TrialSpec]) -> tuple[list[TrialSpec], dict, list[dict]]:
+    """(trials to train, in run order, each told this launcher's pid; their twins still to copy; the result rows of the
+    trials already finished, or copied now from a finished twin). Refuses a stale run dir first."""
+    refuse_stale(specs)
+    todo = run_order([s for s in specs if status_of(s) != FINISHED])
+    results = [{"trial_id": s.trial_id, "status": FINISHED, "error": None, "seconds": 0.0} for s in specs if s not in todo]
+    todo, twins = dedupe(todo, [*sources, *specs])  # the same config in two experiments (fig2 N=10 = fig3 N=10) trains once
+    for s in todo:
+        s.launcher_pid = os.getpid()
+    for s in [t for t in twins if status_of(twins[t][0]) == FINISHED]:
+        results.append(_copy_twin(*twins.pop(s)))
+    return todo, twins, results
 
 
 def _config_key(spec: TrialSpec) -> str:
