@@ -1,7 +1,9 @@
 """The run directory: its file names, its identity, its manifest, and the checks that make it trustworthy.
 
 Every module that reads or writes a run directory takes its names and rules from here (`harness.train` writes one,
-`harness.runner` plans over them, the reports read them), so what a run directory is lives in one place:
+`harness.runner` plans over them, the reports read them), so what a run directory is lives in one place. Beside it:
+meta.json's fields as a trial writes them (`harness.run_meta`), the status words (`harness.status`), and how a trial
+claims the folder (`harness.run_claim`: checked, locked, cleared of a killed writer's temporaries).
 
   config.yaml        the fully resolved config; `comparable_config` of it is the run's identity
   evaluations.csv    EVAL_COLUMNS (+ success_rate for a success env)

@@ -21,14 +21,13 @@ seeded episodes on a fresh env (`harness.episodes`), so evaluations are comparab
 
 from __future__ import annotations
 
-import contextlib
 import errno
 import math
 import os
 import sys
 import time
 from collections.abc import Mapping
-from datetime import datetime, timezone
+from datetime import datetime
 from pathlib import Path
 
 import yaml
@@ -36,17 +35,18 @@ from omegaconf import DictConfig, OmegaConf
 
 import algorithms
 
-from . import provenance, rundir
+from . import run_meta, rundir
 from .agent_file import CHECKPOINT_FORMAT, atomic_torch_save, read_checkpoint, save_agent, tensors_for_weights_only
 from .config import ConfigError, validate
 from .envs import make_env
 from .episodes import TRAIN_STREAM, episode_seed, evaluate, evaluate_episodes
-from .io import atomic_write_json, atomic_write_text, json_text
+from .io import atomic_write_text
 from .outside import SB3Trial
 from .outside_config import OUTSIDE_ALGOS
 from .run_claim import check_run_dir, held_run, remove_leftover_temporaries, run_lock
-from .rundir import AGENT, CHECKPOINT, CONFIG, DIVERGENCE_FACTOR, EVAL_COLUMNS, EVALUATIONS, META, METRICS, PROGRESS, VISITS, comparable_config
-from .status import FINISHED, RUNNING
+from .run_meta import NO_ROOM
+from .rundir import AGENT, CHECKPOINT, CONFIG, DIVERGENCE_FACTOR, EVAL_COLUMNS, PROGRESS, VISITS, comparable_config
+from .status import FINISHED
 from .success import RULES, SuccessLog, end_step, solved_rule, success_rule
 from .trials import (
     SUCCESS_COLUMN,
@@ -71,7 +71,6 @@ __all__ = [  # the trial, and names callers import from here that live in harnes
 
 SUCCESS_RULES = tuple(RULES)  # env.success (harness.success): terminated, is_success
 LOGGERS = ("none", "tensorboard")
-NO_ROOM = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)  # a full disk, a full quota, the file-size limit: resumable once freed
 TRIALS = dict.fromkeys(OUTSIDE_ALGOS, SB3Trial)  # algo name -> its trial, where it is not ours (`Trial`)
 
 
@@ -316,16 +315,15 @@ def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None, on_evalua
     old, meta = held_run(cfg, run_dir)
     if old is not None and _finished_and_whole(cfg, run_dir, meta):
         return run_dir
-    meta = _start(cfg, run_dir, rundir.earlier_attempts(meta, run_dir))
+    atomic_write_text(run_dir / CONFIG, yaml.safe_dump(cfg, sort_keys=False))
+    meta = run_meta.write_running(cfg, run_dir, rundir.earlier_attempts(meta, run_dir), resolve_device(cfg["device"]))
     trial = None
     try:
         trial = TRIALS.get(cfg["algo"]["name"], Trial)(cfg, run_dir, cfg["progress"] if progress is None else progress, on_evaluation)
         trial.run()
         _finish(trial, run_dir, meta)
     except BaseException as e:
-        meta.update(status=_failure_status(e), error=f"{type(e).__name__}: {e}", failed_at_step=trial.step if trial else 0)
-        _end_attempt(meta["attempts"], trial, meta["status"], _now())
-        _write_meta_anyway(run_dir / META, meta)
+        run_meta.write_ended(run_dir, meta, trial, e)
         raise
     trial.checkpoint_path.unlink(missing_ok=True)  # the run is complete; its files are the record
     return run_dir
@@ -343,63 +341,11 @@ def _finished_and_whole(cfg: dict, run_dir: Path, meta: dict | None) -> bool:
     return False
 
 
-def _start(cfg: dict, run_dir: Path, earlier: list[dict]) -> dict:
-    """Write config.yaml and meta.json `running` (this process's attempt after the `earlier` ones); returns the meta."""
-    atomic_write_text(run_dir / CONFIG, yaml.safe_dump(cfg, sort_keys=False))
-    device = resolve_device(cfg["device"])
-    commit, started = provenance.git_commit(), _now()
-    attempt = {"commit": commit, "started": started, "from_step": None}  # completed when this process ends (see _end_attempt)
-    meta = {"status": RUNNING, "seed": cfg["seed"], "algo": cfg["algo"]["name"], "env": cfg["env"]["id"],
-            "commit": commit, "versions": provenance.versions(), "machine": provenance.machine(device),
-            "threads": cfg["threads"], "flush_denormal": True, "started": started,
-            "pid": os.getpid(), "host": rundir.host_name(), "attempts": [*earlier, attempt]}
-    atomic_write_json(run_dir / META, meta)
-    return meta
-
-
 def _finish(trial, run_dir: Path, meta: dict) -> None:
-    """The finished record: metrics.csv, what the run learned, and meta.json with its manifest, sealed."""
+    """The finished record: metrics.csv, what the run learned, then meta.json finished and sealed (`harness.run_meta`)."""
     write_metrics(run_dir, trial.metrics)
     own = trial.save_result()
-    finished = {"status": FINISHED, "wall_time_s": round(trial.wall, 3), "steps": trial.step, "episodes": trial.episode,
-                "diverged": trial.diverged, "finished": _now(), **trial.finished_fields()}
-    _end_attempt(meta["attempts"], trial, "finished", finished["finished"])
-    finished["manifest"] = rundir.manifest_of(run_dir, [CONFIG, EVALUATIONS, METRICS, *own])  # what a reader checks the run against
-    atomic_write_json(run_dir / META, rundir.sealed({**meta, **finished}))
-
-
-def _now() -> str:
-    return datetime.now(timezone.utc).isoformat(timespec="seconds")
-
-
-def _end_attempt(attempts: list[dict], trial, status: str, ended: str) -> None:
-    """Complete this process's entry of meta.json's `attempts`: how it ended, the step it began at and the step it reached.
-    A process killed without a word (SIGKILL) leaves its entry without them: unknown, and reported so."""
-    attempts[-1].update(ended=ended, status=status, from_step=trial.start_step if trial is not None else None,
-                        to_step=trial.step if trial is not None else None)
-
-
-def _failure_status(e: BaseException) -> str:
-    """meta.json's status for a run that ended by `e`: Ctrl-C, SIGTERM and no room to write (NO_ROOM) leave it resumable
-    (`interrupted`), a callback's stop is `stopped`, anything else `failed`."""
-    if isinstance(e, KeyboardInterrupt) or (isinstance(e, OSError) and e.errno in NO_ROOM):
-        return "interrupted"
-    return "stopped" if isinstance(e, TrialStopped) else "failed"
-
-
-def _write_meta_anyway(path: Path, meta: dict) -> None:
-    """meta.json, atomically if the disk allows; on a full disk in place (the old file's blocks are freed as it is truncated, so
-    a file of about its size fits). If even that fails it keeps `running` with this process's pid, which readers take for
-    `interrupted` once the process has ended (`harness.rundir.effective_status`)."""
-    try:
-        atomic_write_json(path, meta)
-        return
-    except OSError as e:
-        if e.errno not in NO_ROOM:
-            raise
-    with contextlib.suppress(OSError):
-        with open(path, "w") as f:
-            f.write(json_text(meta))
+    run_meta.write_finished(run_dir, meta, trial, own)
 
 
 def _check_logger(logger: str) -> None:

@@ -317,13 +317,14 @@ def _fail_on_call(n: int, real):
 
 @pytest.mark.parametrize("meta_too", [False, True], ids=["checkpoint", "checkpoint_and_meta"])
 def test_a_full_disk_is_one_line_leaves_interrupted_and_the_run_resumes(tmp_path, capsys, monkeypatch, reference, meta_too):
+    import harness.run_meta as run_meta
     import harness.train as train
 
     run_dir = tmp_path / "run"
     monkeypatch.setattr(train, "atomic_torch_save", _fail_on_call(3, train.atomic_torch_save))  # the third checkpoint
     if meta_too:  # not even meta.json can be replaced atomically: it is rewritten in place
-        real_json = train.atomic_write_json
-        monkeypatch.setattr(train, "atomic_write_json", lambda path, obj: (
+        real_json = run_meta.atomic_write_json
+        monkeypatch.setattr(run_meta, "atomic_write_json", lambda path, obj: (
             _raise(OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))) if obj.get("status") != "running" else real_json(path, obj)))
     err = _one_line_error(capsys, ["train", *LONGER, f"run_dir={run_dir}"])
     assert "no space left on device" in err and "checkpoint.pt" in err and "resumes from its last checkpoint" in err
