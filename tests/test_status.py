@@ -23,7 +23,8 @@ WORDS = set(status.WRITTEN) | set(status.READ)
 
 
 def _literal_status_words(path: Path, root: Path = ROOT) -> list[str]:
-    """Places in a module where a status word is spelled as a literal in a comparison or a `.get("status", default)`."""
+    """Places in a module where a status word is spelled as a literal: compared, a `.get("status", default)`, returned,
+    or given as `status=` or a dict's "status"."""
     found = []
     for node in ast.walk(ast.parse(path.read_text())):
         consts = []
@@ -34,6 +35,13 @@ def _literal_status_words(path: Path, root: Path = ROOT) -> list[str]:
         elif isinstance(node, ast.Call) and getattr(node.func, "attr", None) == "get" and len(node.args) == 2:
             if isinstance(node.args[0], ast.Constant) and node.args[0].value == "status" and isinstance(node.args[1], ast.Constant):
                 consts.append(node.args[1])
+        elif isinstance(node, ast.Return) and isinstance(node.value, ast.Constant):
+            consts.append(node.value)
+        elif isinstance(node, ast.keyword) and node.arg == "status" and isinstance(node.value, ast.Constant):
+            consts.append(node.value)
+        elif isinstance(node, ast.Dict):
+            consts += [v for k, v in zip(node.keys, node.values) if isinstance(k, ast.Constant) and k.value == "status"
+                       and isinstance(v, ast.Constant)]
         found += [f"{path.relative_to(root)}:{c.lineno} {c.value!r}" for c in consts if c.value in WORDS]
     return found
 
@@ -48,9 +56,11 @@ def test_no_module_spells_a_status_word_of_its_own():
 
 def test_the_scan_sees_a_literal_status_word(tmp_path):
     """The scan above is not blind: it finds each form it looks for."""
-    (tmp_path / "m.py").write_text('if s == "finished" or s in ("altered", "x"):\n    meta.get("status", "running")\n')
+    (tmp_path / "m.py").write_text('if s == "finished" or s in ("altered", "x"):\n    meta.get("status", "running")\n'
+                                   'def f():\n    g(status="failed", row={"status": "stopped"})\n    return "resumable"\n')
     hits = _literal_status_words(tmp_path / "m.py", tmp_path)
-    assert [h.split(" ", 1)[1] for h in hits] == ["'finished'", "'altered'", "'running'"]
+    assert sorted(h.split(" ", 1)[1] for h in hits) == sorted(["'finished'", "'altered'", "'running'", "'failed'", "'stopped'",
+                                                                "'resumable'"])
 
 
 def test_a_zombie_is_dead():
