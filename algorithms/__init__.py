@@ -78,7 +78,10 @@ def get(name: str) -> type[Agent]:
     """The algorithm class registered under `name`; an unknown name lists the known ones."""
     registry = _registry()
     if name not in registry:
-        raise ConfigError(f"algo={name!r}: unknown algorithm; known are {', '.join(sorted(registry))}")
+        plugins = os.environ.get(PLUGINS, "")
+        where = (f"{PLUGINS}={plugins!r} did not register it" if plugins
+                 else f"an algorithm of your own is registered by a module named in {PLUGINS} (docs/extending.md)")
+        raise ConfigError(f"algo={name!r}: unknown algorithm; known are {', '.join(sorted(registry))} ({where})")
     return registry[name]
 
 

@@ -178,7 +178,7 @@ def _check_keys(base: DictConfig, values: list[str]) -> None:
             continue
         parent, _, leaf = key.rpartition(".")
         node = OmegaConf.select(base, parent) if parent else base
-        if not isinstance(node, DictConfig) or leaf not in node:
+        if not isinstance(node, DictConfig) or leaf not in node.keys():  # keys(): `in` is False for a key whose value is ???
             known = sorted(node.keys()) if isinstance(node, DictConfig) else []
             close = difflib.get_close_matches(leaf, known, n=1)
             hint = f"did you mean {parent + '.' if parent else ''}{close[0]}? " if close else ""
@@ -230,7 +230,7 @@ def validate(cfg: DictConfig) -> None:
     success_rule(container)
     solved_rule(container)
 
-    check_env_id(env["id"])
+    check_env_id(env["id"], tuple(o for o in group_options("env") if o != "gym"))  # gym: the file behind env=<any id>
     obs_dim, act_dim = check_env_spaces(env["id"])
     check_memory(container["algo"], obs_dim, act_dim, run.device)
 

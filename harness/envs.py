@@ -43,7 +43,7 @@ def _register_bullet() -> None:
             import pybullet_envs_gymnasium  # noqa: F401  (registers the *BulletEnv-v0 ids)
 
 
-def check_env_id(env_id: str) -> None:
+def check_env_id(env_id: str, aliases: tuple[str, ...] = ("halfcheetah", "ant", "walker2d", "hopper", "pendulum")) -> None:
     """Fail before any work when `env_id` is not a registered Gymnasium id (`module:Id` imports `module` first)."""
     if ":" in env_id:
         module, _, bare = env_id.partition(":")
@@ -58,7 +58,8 @@ def check_env_id(env_id: str) -> None:
         _register_bullet()
         close = difflib.get_close_matches(env_id, list(gym.registry), n=3)
         hint = (f"; did you mean {', '.join(close)}?" if close
-                else "; use an alias (halfcheetah, ant, walker2d, hopper, pendulum) or a registered Gymnasium id")
+                else f"; use an alias (env={' | '.join(aliases)}), a registered Gymnasium id, or module:Id for an env "
+                     "that a module of yours registers on import")
         raise ConfigError(f"env={env_id!r}: not a registered Gymnasium id{hint}")
 
 

@@ -211,11 +211,33 @@ def budget_config(budget: str) -> DictConfig:
     return _budget(budget)
 
 
-def reference(name: str) -> DictConfig:
-    """`conf/reference/<name>.yaml` (or an extra conf folder's): published returns an experiment's normalisation uses."""
+def shown(path: Path) -> str:
+    """A config file's path as an error names it: relative to the working folder where it lies under it, else absolute."""
+    path = Path(path).resolve()
+    try:
+        return str(path.relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
+
+
+def where(name: str) -> str:
+    """The file of experiment `name` as an error names it (a shipped one, or one from HARNESS_EXTRA_CONF)."""
+    return shown(catalogue()[name].path)
+
+
+def reference_path(name: str) -> Path | None:
+    """The file `reference(name)` reads, None if there is none."""
     for folder in conf_dirs():
         path = folder / "reference" / f"{name}.yaml"
         if path.exists():
-            return OmegaConf.load(path)
+            return path
+    return None
+
+
+def reference(name: str) -> DictConfig:
+    """`conf/reference/<name>.yaml` (or an extra conf folder's): published returns an experiment's normalisation uses."""
+    path = reference_path(name)
+    if path is not None:
+        return OmegaConf.load(path)
     known = ", ".join(sorted({p.stem for d in conf_dirs() for p in (d / "reference").glob("*.yaml")}))
     raise ConfigError(f"normalisation={name!r}: no such reference in {', '.join(str(d / 'reference') for d in conf_dirs())}; known are {known}")

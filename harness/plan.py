@@ -138,7 +138,7 @@ def owned_keys(target: str, budget: str) -> dict[str, tuple[str, str | None]]:
                 key = harness_config.override_key(str(o))
                 if key not in run_keys and key not in owned:
                     owned[key] = (f"set per variant by experiment {name} (its variant {label!r} sets {o}; "
-                                  f"harness/conf/experiment/{name}.yaml)", None)
+                                  f"{experiment.where(name)})", None)
     return owned
 
 
@@ -163,12 +163,12 @@ def check_references(spec: Spec) -> None:
     """An experiment that refuses raw returns (`unnormalised: refuse`) has a reference for every env it runs."""
     for name, exp in spec.experiments.items():
         if exp.get("unnormalised", "raw") not in ("raw", "refuse"):
-            raise ConfigError(f"harness/conf/experiment/{name}.yaml: unnormalised={exp.unnormalised!r}: allowed are raw, refuse")
+            raise ConfigError(f"{experiment.where(name)}: unnormalised={exp.unnormalised!r}: allowed are raw, refuse")
         ref = spec.references.get(name)
         high = dict(ref.high) if ref is not None and ref.get("high") else {}
         missing = [e for e in exp.get("envs") or [] if e not in high]
         if missing and exp.get("unnormalised", "raw") == "refuse":
-            where = f"harness/conf/reference/{exp.normalisation}.yaml" if ref is not None else "no normalisation reference"
+            where = experiment.shown(experiment.reference_path(str(exp.normalisation))) if ref is not None else "no normalisation reference"
             raise ConfigError(f"experiment {name}: env {missing[0]!r} has no high in {where}; add one (and where it comes from), "
                               "or set unnormalised: raw to report raw returns")
 

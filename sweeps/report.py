@@ -15,7 +15,7 @@ from harness.report.spec import Rendered
 from harness.report.text import fmt as _fmt
 from harness.status import FINISHED, NOT_COUNTED
 
-from .study import SweepSettings, resolve_run_dir
+from .study import LAST_K, SweepSettings, resolve_run_dir
 
 COLUMNS = ["number", "state", "value", "last_intermediate", "seed_values", "duration_s", "run_dirs", "note"]
 TRIAL_NOT_COUNTED = "NOT_COUNTED"  # the Optuna state column's word for a trial whose runs fail a check of harness.records, or were trained with another swept value
@@ -159,7 +159,7 @@ def figure(trials: pd.DataFrame, settings: SweepSettings):
 
 
 # --- the report -----------------------------------------------------------------------------------------------------
-def _facts(trials: pd.DataFrame, settings: SweepSettings) -> list[str]:
+def _facts(trials: pd.DataFrame, settings: SweepSettings, runs: pd.DataFrame) -> list[str]:
     space = settings.space
     counts = trials.state.value_counts().to_dict()
     lines = [f"- study `{settings.study_name}` in `{settings.storage}`; env `{settings.env}`; {settings.trials} trials requested, "
@@ -169,7 +169,17 @@ def _facts(trials: pd.DataFrame, settings: SweepSettings) -> list[str]:
              f"- base config: `{' '.join(space.base)}`; pruner `{settings.pruner if space.grid is None else 'none (grid)'}`"]
     if settings.overrides:
         lines.append(f"- the command's overrides, in every run: `{' '.join(settings.overrides)}`")
-    return [*lines, "- objective (the paper's Fig. 3 metric): mean of the last five evaluations of each seed, averaged over seeds"]
+    return [*lines, "- objective (the paper's Fig. 3 metric): mean of the last five evaluations of each seed, averaged over seeds"
+            + _short_runs_note(runs)]
+
+
+def _short_runs_note(runs: pd.DataFrame) -> str:
+    """Where the runs have five evaluations or fewer, the objective is the mean of all of them, step 0's included: said."""
+    lengths = [len(r.evaluations) for r in runs.record if r is not None and r.counted and r.evaluations is not None]
+    if not lengths or min(lengths) > LAST_K:
+        return ""
+    return (f"; these runs have {min(lengths)}{'' if min(lengths) == max(lengths) else f' to {max(lengths)}'} evaluations, "
+            f"so it is the mean of {'all of them' if max(lengths) <= LAST_K else 'the last five or all'}, the untrained step 0 included")
 
 
 def _best(done: pd.DataFrame, settings: SweepSettings) -> list[str]:
@@ -205,7 +215,7 @@ def render(study, settings: SweepSettings, run_info: dict) -> tuple[str, Rendere
     trials = trials_frame(study, settings)
     runs, not_counted = check_runs(trials, settings)
     csv_rel, fig_rel = f"sweeps/{settings.study_name}.csv", f"figures/sweep_{settings.sweep}.png"
-    lines = [provenance_block(f"Sweep: {settings.space.title}", settings.budget, runs, run_info, _facts(trials, settings), unit="seed runs"),
+    lines = [provenance_block(f"Sweep: {settings.space.title}", settings.budget, runs, run_info, _facts(trials, settings, runs), unit="seed runs"),
              *_best(trials[trials.state == "COMPLETE"], settings)]
     if not_counted:
         lines += ["## Runs not counted", "", "Their trials' objectives are left out of the best and the figure:", "", *not_counted, ""]

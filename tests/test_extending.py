@@ -59,6 +59,30 @@ def test_an_experiment_with_a_claim_on_an_env_with_no_reference_runs_at_the_smok
     assert (out / "figures" / "reach.png").stat().st_size > 1000 and (out / "reach_scores.csv").exists()
 
 
+def test_the_reference_block_normalises_the_recipes_env_and_a_refusal_names_the_reference_file(tmp_path, monkeypatch, capsys):
+    """The page's reference, used by its experiment with `unnormalised: refuse`: the plan finds the env's high (it is
+    keyed by the env as the experiment names it); keyed otherwise, the refusal names the reference file where it lies."""
+    conf, code = tmp_path / "conf", tmp_path / "code"
+    (conf / "experiment").mkdir(parents=True)
+    (conf / "reference").mkdir()
+    code.mkdir()
+    exp = yaml.safe_load(blocks("yaml")[0])
+    exp.update(normalisation="my_reference", unnormalised="refuse")
+    (conf / "experiment" / "reach.yaml").write_text(yaml.safe_dump(exp))
+    (code / "reach_env.py").write_text(blocks("python")[0])
+    reference = blocks("yaml")[1]
+    assert reference.startswith("# reference/my_reference.yaml")
+    monkeypatch.setenv(experiment.EXTRA, str(conf))
+    monkeypatch.syspath_prepend(str(code))
+    (conf / "reference" / "my_reference.yaml").write_text(reference)
+    args = ["reproduce", "reach", "--budget", "smoke", "--out", str(tmp_path / "out"), "--dry-run"]
+    assert main(args) == 0, capsys.readouterr().err
+    (conf / "reference" / "my_reference.yaml").write_text(reference.replace('"reach_env:ReachBox-v0"', "ReachBox-v0"))
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "has no high in" in err and str(conf / "reference" / "my_reference.yaml") in err and not (tmp_path / "out").exists()
+
+
 TOY_EXPERIMENT = """\
 title: "Toy: TD3 with its actor updated at every step"
 report: returns

@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 
 from algorithms.config import ConfigError
 
+from .. import experiment as experiments
+
 PAIR_KEYS = ("a", "b", "a_base", "b_base")
 DIRECTIONS = ("greater", "less")
 ENDS = ("largest", "smallest")  # a side named by its place on a panel's axis, not by key
@@ -65,7 +67,7 @@ def flip(verdict: str, claim: Mapping) -> str:
 
 # --- checks the plan runs before any work --------------------------------------------------------------------------------
 def _where(experiment: str, i: int, section: str) -> str:
-    return f"harness/conf/experiment/{experiment}.yaml: {section}[{i}]"
+    return f"{experiments.where(experiment)}: {section}[{i}]"
 
 
 def check(experiment: str, claims, section: str, tests: Mapping[str, Test], metrics: tuple[str, ...],

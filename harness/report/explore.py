@@ -14,6 +14,7 @@ import math
 import numpy as np
 import pandas as pd
 
+from .. import experiment
 from ..runner import TrialSpec
 from ..status import FINISHED
 from . import evidence, figures, header, stats, survival
@@ -369,5 +370,5 @@ def check(spec: Spec) -> None:
     exp = spec.experiment
     ref = exp.get("outside_reference")
     if ref is not None and env_facts(exp, ref["env_id"]).get("reward_threshold") is None:
-        raise ConfigError(f"harness/conf/experiment/{spec.name}.yaml: env_facts.{ref['env_id']}.reward_threshold: missing; the "
+        raise ConfigError(f"{experiment.where(spec.name)}: env_facts.{ref['env_id']}.reward_threshold: missing; the "
                           "outside reference needs it (the return the task counts as solved)")

@@ -15,6 +15,7 @@ import math
 
 import pandas as pd
 
+from .. import experiment
 from . import header, survival
 from .claims import decide
 from .scaling_data import ALPHA, METRICS, TESTS, run_table, summary
@@ -163,7 +164,7 @@ def check(spec: Spec) -> None:
     from algorithms.config import ConfigError
 
     exp = spec.experiment
-    where = f"harness/conf/experiment/{spec.name}.yaml: scale"
+    where = f"{experiment.where(spec.name)}: scale"
     scale = exp.get("scale")
     if scale is None:
         raise ConfigError(f"{where}: missing; a scaling report needs scale.name, .values, .episode_steps and .random_success_base")
