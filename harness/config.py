@@ -55,7 +55,7 @@ class RunConfig:
 
 
 EXTRA_CONF = "HARNESS_EXTRA_CONF"  # folders laid out like harness/conf (algo/, env/, experiment/, ...), separated by ':'
-CONF_GROUPS_FROM_EXTRA = ("algo", "env")  # the config groups a folder of HARNESS_EXTRA_CONF may add options to
+CONF_GROUPS_FROM_EXTRA = ("algo", "env", "sweep")  # the folders of HARNESS_EXTRA_CONF that may add options (sweep: `python -m sweeps NAME`)
 
 
 def conf_dirs() -> tuple[Path, ...]:
@@ -66,7 +66,7 @@ def conf_dirs() -> tuple[Path, ...]:
 
 def group_files(group: str) -> dict[str, Path]:
     """Every option of a config group (name -> its yaml): the shipped ones, then those of HARNESS_EXTRA_CONF's folders
-    (algo and env only); a name that two folders define is refused, not silently shadowed."""
+    (algo, env and sweep only); a name that two folders define is refused, not silently shadowed."""
     files: dict[str, Path] = {}
     for folder in conf_dirs() if group in CONF_GROUPS_FROM_EXTRA else (CONF_DIR,):
         for path in sorted((folder / group).glob("*.yaml")):

@@ -28,9 +28,9 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from algorithms.config import ConfigError
-from harness.config import CONF_DIR
+from harness.config import CONF_DIR, group_files
 
-SPACE_DIR = CONF_DIR / "sweep"
+SPACE_DIR = CONF_DIR / "sweep"  # the shipped sweeps (a HARNESS_EXTRA_CONF folder may add its own sweep/)
 KINDS = ("float", "int", "grid")
 PRUNERS = ("median", "none")
 
@@ -147,14 +147,14 @@ def _plain(v):
 
 # --- reading a space file -----------------------------------------------------------------------------------------
 def space_names() -> list[str]:
-    """The sweeps `python -m sweeps NAME` knows: the yaml files of harness/conf/sweep."""
-    return sorted(p.stem for p in SPACE_DIR.glob("*.yaml"))
+    """The sweeps `python -m sweeps NAME` knows: the yaml files of harness/conf/sweep and of each HARNESS_EXTRA_CONF's sweep/."""
+    return sorted(group_files("sweep"))
 
 
 def space_path(name: str) -> Path:
     """The yaml file of sweep `name`: a file of the sweep folder, or a path to a .yaml file."""
     if name in space_names():
-        return SPACE_DIR / f"{name}.yaml"
+        return group_files("sweep")[name]
     known = f"known are {', '.join(space_names())}, or the path of a space .yaml file"
     if name.endswith((".yaml", ".yml")):
         if Path(name).is_file():
@@ -283,7 +283,7 @@ def range_options() -> dict[str, str]:
     found = {}
     for name in space_names():
         try:
-            option = OmegaConf.load(SPACE_DIR / f"{name}.yaml").get("range_option")
+            option = OmegaConf.load(space_path(name)).get("range_option")
         except Exception:  # a broken file is reported when its sweep is chosen, not by every other sweep
             continue
         if isinstance(option, str) and option.startswith("--"):

@@ -237,6 +237,21 @@ def test_a_sweep_over_another_algorithms_key_is_one_yaml_file_and_its_report_fin
     assert "- seed runs: 2 (2 finished, 0 failed, 0 missing" in again and "Runs not counted" not in again
 
 
+def test_a_sweep_in_an_extra_conf_folder_is_known_by_name_and_a_clash_with_a_shipped_one_is_refused(tmp_path, monkeypatch):
+    """HARNESS_EXTRA_CONF's sweep/ adds sweeps as its algo/ and env/ add options: `python -m sweeps tau` finds tau.yaml."""
+    from harness.config import EXTRA_CONF
+    from sweeps.spaces import get_space, space_names, space_path
+
+    (tmp_path / "sweep").mkdir()
+    (tmp_path / "sweep" / "tau.yaml").write_text(TAU_SPACE)
+    monkeypatch.setenv(EXTRA_CONF, str(tmp_path))
+    assert "tau" in space_names() and {"beta", "n"} <= set(space_names())
+    assert space_path("tau") == tmp_path / "sweep" / "tau.yaml" and get_space("tau").key == "algo.tau"
+    (tmp_path / "sweep" / "beta.yaml").write_text(TAU_SPACE)
+    with pytest.raises(ConfigError, match=r"defines sweep 'beta', which .*harness/conf/sweep/beta.yaml already defines"):
+        space_names()
+
+
 def _made_study(tmp_path: Path, *args: str):
     """A study prepared as `python -m sweeps` does (settings stored, first points queued), without training."""
     from sweeps.__main__ import parse, settings_from
