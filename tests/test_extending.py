@@ -137,6 +137,32 @@ def test_an_algorithm_registered_from_outside_the_package_trains_reports_and_swe
     assert "# Sweep: Target smoothing tau (TD3 every step)" in (tmp_path / "out" / "sweep_tau.md").read_text()
 
 
+def test_the_hyperparameter_recipe_adds_a_checked_key_that_the_memory_check_counts(tmp_path):
+    """The page's third block, in a process of its own (registering pollutes the registry): the new key is checked by its
+    rule in one line, and the memory check counts its critics."""
+    (tmp_path / "ensemble.py").write_text(blocks("python")[2])
+    probe = """
+import algorithms, ensemble
+from algorithms.config import ConfigError
+from harness import config as hc
+algo = {**hc.to_container(hc.load(["algo=td3"]))["algo"], "name": "ensemble_td3"}
+cls = algorithms.get("ensemble_td3")
+assert cls.critic_members(algorithms.make_config("ensemble_td3", {**algo, "n_critics": 3})) == 3
+small, large = (cls.memory_bytes(algorithms.make_config("ensemble_td3", {**algo, "n_critics": n}), 17, 6) for n in (2, 6))
+assert large["networks"] > small["networks"], (small, large)
+for bad in ({**algo, "n_critics": 1}, algo):
+    try:
+        algorithms.make_config("ensemble_td3", bad)
+    except ConfigError as e:
+        print("refused:", e)
+"""
+    env = {**os.environ, "PYTHONPATH": f"{tmp_path}:{Path(__file__).resolve().parents[1]}"}
+    res = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.splitlines() == ["refused: algo.n_critics=1: allowed is a whole number >= 2",
+                                       "refused: algo.n_critics: missing; every value must come from the config file"], res.stdout
+
+
 def test_a_name_that_is_already_taken_is_refused_for_a_class_and_for_a_yaml(tmp_path, monkeypatch):
     from algorithms.config import ConfigError
     from algorithms.td3 import TD3
