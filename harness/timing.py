@@ -1,6 +1,11 @@
 """A runtime experiment's records (Table 1): each variant profiled in its own process, one after another, so that timings
 share the machine with no other work. A profile is `<out>/runs/<experiment>/<variant>/profile.json` (and
-`profile.round<k>.json` for its later rounds); a rerun reuses the profiles on disk instead of timing again."""
+`profile.round<k>.json` for its later rounds); a rerun reuses the profiles on disk instead of timing again.
+
+A profile is sealed as a finished run's meta.json is (`rundir.sealed`: the sha256 of its fields), and read only after
+`read_profile` has checked it: it parses, its seal holds, every time in it is a finite positive number, and it is the
+profile of its variant (the keys the variant sets have its values). Anything else is refused in one line naming the file,
+never counted."""
 
 from __future__ import annotations
 
@@ -13,7 +18,7 @@ from . import config as harness_config
 from . import experiment
 from .config import ConfigError
 from .io import atomic_write_json
-from .rundir import PROFILE, comparable_config
+from .rundir import PROFILE, SEAL, comparable_config, meta_digest, sealed
 from .runner import TrialSpec, slug
 
 
@@ -45,9 +50,44 @@ def _round_path(spec: TrialSpec, r: int) -> Path:
     return spec.run_dir / (PROFILE if r == 0 else f"profile.round{r + 1}.json")
 
 
+TIMES = ("training_ms", "inference_ms")
+_REDO = "delete it to profile that variant again"
+
+
+def _select(cfg: dict, dotted: str):
+    for part in dotted.split("."):
+        cfg = cfg.get(part) if isinstance(cfg, dict) else None
+    return cfg
+
+
+def read_profile(path: Path, cfg: dict, variant_keys: tuple[str, ...] = ()) -> dict:
+    """The profile at `path`, checked before it is believed (see the module's docstring). `cfg`: the variant's config;
+    `variant_keys`: the config keys its variant sets (`algo` for `algo=...`), whose values the profile's config must have."""
+    try:
+        profile = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise ConfigError(f"{path}: unreadable ({type(e).__name__}: {str(e).splitlines()[0][:80]}); {_REDO}") from None
+    if not isinstance(profile, dict) or not isinstance(profile.get("config"), dict):
+        raise ConfigError(f"{path}: not a profile (no config in it); {_REDO}")
+    if SEAL not in profile:
+        raise ConfigError(f"{path}: has no seal (the sha256 of its fields; without it a time could be edited unseen); {_REDO}")
+    if profile[SEAL] != meta_digest(profile):
+        raise ConfigError(f"{path}: its fields no longer give its seal (edited after it was written?); {_REDO}")
+    for key in TIMES:
+        stats = profile.get(key)
+        values = [stats.get(k) if isinstance(stats, dict) else None for k in ("mean", "std", "median")]
+        if not all(isinstance(v, (int, float)) and np.isfinite(v) for v in values) or values[0] <= 0 or values[2] <= 0 or values[1] < 0:
+            raise ConfigError(f"{path}: {key} is {stats!r}: expected finite mean and median > 0 and std >= 0; {_REDO}")
+    for key in variant_keys:
+        mine, theirs = _select(profile["config"], key if key != "algo" else "algo.name"), _select(cfg, key if key != "algo" else "algo.name")
+        if mine != theirs:
+            raise ConfigError(f"{path}: the profile of another variant ({key}={mine!r}, this variant's: {theirs!r}); {_REDO}")
+    return profile
+
+
 def _is_stale(path: Path, cfg: dict) -> bool:
     """A profile on disk of another config (compared as trials compare theirs)."""
-    return path.exists() and comparable_config(json.loads(path.read_text()).get("config") or {}) != comparable_config(cfg)
+    return path.exists() and comparable_config(read_profile(path, cfg).get("config") or {}) != comparable_config(cfg)
 
 
 def _protocol(name: str, budget: str) -> tuple[int, int, int]:
@@ -72,6 +112,7 @@ def run_profiles(name: str, budget: str, specs: list[TrialSpec], report_only: bo
     from .isolate import in_fresh_process
 
     rounds, iterations, actions = _protocol(name, budget)
+    variants = experiment.load(name, budget).variants
     per_round: dict[str, list[dict]] = {s.variant: [] for s in specs}
     for r in range(rounds):
         for spec in specs:
@@ -80,9 +121,10 @@ def run_profiles(name: str, budget: str, specs: list[TrialSpec], report_only: bo
                 raise ConfigError(f"run_dir={spec.config['run_dir']!r}: holds a profile with a different config; choose another --out or delete it")
             if not path.exists() and not report_only:
                 print(f"{name}: profiling {spec.variant}, round {r + 1} of {rounds} ({iterations} iterations, {actions} actions)", flush=True)
-                atomic_write_json(path, in_fresh_process(_profile_job, spec.config, iterations, actions))
+                atomic_write_json(path, sealed(in_fresh_process(_profile_job, spec.config, iterations, actions)))
             if path.exists():
-                per_round[spec.variant].append(json.loads(path.read_text()))
+                keys = tuple(harness_config.override_key(str(o)) for o in variants[spec.variant])
+                per_round[spec.variant].append(read_profile(path, spec.config, keys))
     return {v: merge_rounds(rs) for v, rs in per_round.items() if rs}
 
 

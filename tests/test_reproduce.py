@@ -19,6 +19,7 @@ from harness import config as harness_config
 from harness import report
 from harness.io import atomic_write_text
 from harness.report.stats import bootstrap_ci, iqm
+from harness.rundir import sealed
 from harness.runner import TrialSpec, expand, run_trials
 from tests.conftest import default_sigint
 
@@ -425,11 +426,44 @@ def test_table1_profiles_each_variant_once_and_reports_ratios_with_provenance(tm
     assert "- wall time of the command: n/a, re-rendered from existing runs (`" in (out / "table1.md").read_text()  # no borrowed time
     td3_path = out / "runs" / "table1" / "td3" / "profile.json"
     td3["config"]["budget"]["reproduce"]["fig2_envs"] = ["hopper"]  # another budget plan: not a different profile
-    td3_path.write_text(json.dumps(td3))
-    assert main(args) == 0 and json.loads(td3_path.read_text()) == td3
+    td3_path.write_text(json.dumps(sealed(td3)))
+    assert main(args) == 0 and json.loads(td3_path.read_text()) == sealed(td3)
     td3["config"]["algo"]["tau"] = 0.5  # a different algorithm config: refused, not overwritten
-    td3_path.write_text(json.dumps(td3))
-    assert main(args) == 2 and json.loads(td3_path.read_text()) == td3
+    td3_path.write_text(json.dumps(sealed(td3)))
+    assert main(args) == 2 and json.loads(td3_path.read_text()) == sealed(td3)
+
+
+@pytest.mark.slow  # > 10 s: profiles every variant
+def test_a_tampered_cut_or_swapped_profile_is_refused_in_one_line_naming_it(tmp_path, capsys):
+    """Table 1 reads its timings only from profiles whose seal holds, whose times are finite and positive, and which are
+    their variant's: an edited time, a NaN, a cut file or another variant's profile is refused (exit 2), even by
+    --report-only (which accepts a profile of another config), and the report is not rewritten."""
+    from harness.__main__ import main
+
+    out = tmp_path / "out"
+    args = ["reproduce", "table1", "--budget", "smoke", "--out", str(out), "algo.hidden=[32,32]", "algo.buffer_size=2000"]
+    assert main(args) == 0
+    report = (out / "table1.md").read_bytes()
+    runs = out / "runs" / "table1"
+    td3_path, original = runs / "td3" / "profile.json", (runs / "td3" / "profile.json").read_text()
+    td3 = json.loads(original)
+    nan = {**td3, "training_ms": {**td3["training_ms"], "mean": float("nan")}}
+    cases = {
+        "edited": (json.dumps({**td3, "training_ms": {**td3["training_ms"], "mean": 500.0}}), "no longer give its seal"),
+        "unsealed": (json.dumps({k: v for k, v in td3.items() if k != "seal"}), "has no seal"),
+        "nan": (json.dumps(sealed(nan)), "training_ms is"),
+        "cut": (original[:300], "unreadable (JSONDecodeError"),
+        "swapped": ((runs / "multi_td3_n_10" / "profile.json").read_text(), "the profile of another variant (algo='multi_td3'"),
+    }
+    for case, (text, message) in cases.items():
+        td3_path.write_text(text)
+        capsys.readouterr()
+        assert main([*args, "--report-only"]) == 2, case
+        err = capsys.readouterr().err
+        assert str(td3_path) in err and message in err and len(err.strip().splitlines()) == 1, (case, err)
+        assert (out / "table1.md").read_bytes() == report
+    td3_path.write_text(original)
+    assert main([*args, "--report-only"]) == 0
 
 
 def test_dry_run_counts_only_the_steps_left_to_train(tmp_path, capsys, monkeypatch):
