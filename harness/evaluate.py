@@ -33,7 +33,7 @@ from .envs import make_env
 from .episodes import EVAL_STREAM, Episode, episode_seed, run_episodes
 from .outside_config import OUTSIDE_ALGOS
 from .render import one_line
-from .rundir import AGENT, CHECKPOINT, CONFIG, EVALUATIONS, SB3_MODEL, comparable_config, read_config, read_evaluation_rows, read_meta, verify_manifest
+from .rundir import AGENT, CHECKPOINT, CONFIG, EVALUATIONS, META, SB3_MODEL, comparable_config, read_config, read_evaluation_rows, read_meta, verify_manifest
 from .status import FINISHED, MISSING, RUNNING, UNKNOWN, effective_status
 from .trials import torch_settings
 
@@ -109,6 +109,9 @@ class LoadedRun:
     @property
     def note(self) -> str:
         total = self.cfg.get("total_steps")
+        if self.source == AGENT and self.status == MISSING:
+            return (f"agent.pt at step {self.step} with no {META} beside it: not a checked record (no manifest to check it "
+                    f"against; only that it is the agent of the run {CONFIG} names)")
         if self.source == AGENT:
             return f"finished run, agent.pt at step {self.step}"
         of = f" of {total}" if total else ""
@@ -182,7 +185,7 @@ def _finished_run(run_dir: Path, cfg: dict, meta: dict | None) -> LoadedRun:
         raise ConfigError(f"{path}: the agent of another run than the one {CONFIG} names ({differences}); evaluate replays a run's "
                           "own agent")
     step = int((meta or {}).get("steps") or cfg.get("total_steps") or 0)
-    return LoadedRun(agent, cfg, run_dir, AGENT, step, FINISHED)
+    return LoadedRun(agent, cfg, run_dir, AGENT, step, FINISHED if meta is not None else MISSING)
 
 
 def _checkpoint_run(run_dir: Path, cfg: dict, status: str) -> LoadedRun:

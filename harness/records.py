@@ -177,7 +177,7 @@ def _check_config(config: dict, expected: Mapping, problems: list[str]) -> None:
 
 def _read_evaluations(path: Path, config: Mapping | None, finished: bool, problems: list[str], end: int | None = None) -> pd.DataFrame | None:
     if not path.exists():
-        if finished:
+        if finished and not any(p.startswith(f"{EVALUATIONS}: missing") for p in problems):  # the manifest check may have said it
             problems.append(f"{EVALUATIONS}: missing")
         return None
     text = _whole_lines(path, problems)
@@ -243,7 +243,7 @@ def _end_of(config: Mapping | None, meta: Mapping | None) -> tuple[int, str] | N
 
 def _read_metrics(path: Path, finished: bool, problems: list[str]) -> pd.DataFrame | None:
     if not path.exists():
-        if finished:
+        if finished and not any(p.startswith(f"{METRICS}: missing") for p in problems):
             problems.append(f"{METRICS}: missing")
         return None
     text = _whole_lines(path, problems)

@@ -459,6 +459,14 @@ def test_a_foreign_agent_is_refused(bad, tmp_path, hopper):
         r"\(config.yaml: 'multi_td3'\), seed=5 \(config.yaml: 0\)")
 
 
+def test_an_agent_without_its_meta_json_is_evaluated_but_not_called_a_finished_run(tmp_path, hopper, capsys):
+    """No meta.json: no manifest to check the agent against, so the output says so instead of "finished run"."""
+    unsealed = _copy(hopper, tmp_path / "unsealed", drop="meta.json")
+    rc, out, err = cli([unsealed, "--episodes", 1], capsys)
+    assert rc == 0, err
+    assert "with no meta.json beside it: not a checked record" in out and "finished run" not in out
+
+
 def test_a_corrupted_agent_is_refused(bad, tmp_path, hopper):
     sealed = _copy(hopper, tmp_path / "sealed")
     _flip_a_weight(sealed / "agent.pt")

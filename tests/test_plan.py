@@ -244,7 +244,9 @@ def _stamped(tmp_path: Path, name: str, budget: str = "smoke") -> Path:
 
 @pytest.mark.parametrize("text,what", [('{"history": [{"command": "python -m harness reproduce fig2"', "not valid JSON"),
                                        ("[1, 2]", "not a reproduce.json"), ('{"history": [3]}', "not a reproduce.json"),
-                                       (b"\xff\xfe\x00garbage", "unreadable")])
+                                       (b"\xff\xfe\x00garbage", "unreadable"),
+                                       ('{"history": [{"command": "c", "wall_time_s": -5}]}', "history[0].wall_time_s=-5: a wall time"),
+                                       ('{"history": [{"command": "c", "wall_time_s": NaN}]}', "history[0].wall_time_s=nan: a wall time")])
 def test_a_broken_reproduce_json_is_one_line_with_the_way_out_before_any_training(tmp_path, capsys, text, what):
     out = _stamped(tmp_path, "o")
     path = out / "reproduce.json"

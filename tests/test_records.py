@@ -222,6 +222,22 @@ def test_an_altered_run_is_listed_by_the_report(tmp_path):
     assert "metrics.csv: sha256 differs" in report.failures_section(trials)
 
 
+def test_an_altered_meta_json_lends_the_header_neither_its_wall_time_nor_its_commit(tmp_path):
+    """A run whose meta.json fields were edited (its seal broken) is not counted, and the header's training time and
+    commits are those of the runs whose records hold: an edited wall_time_s or commit shows nowhere."""
+    from harness.report import header
+
+    specs = _synthetic_fig2(tmp_path)
+    meta_path = specs[1].run_dir / "meta.json"
+    meta = json.loads(meta_path.read_text())
+    meta_path.write_text(json.dumps({**meta, "wall_time_s": 3600.0 * 1000, "commit": "deadbeef"}))
+    _, trials = report.load_trials(specs)
+    assert trials.status.tolist().count("altered") == 1
+    time_line = header.trial_lines(trials, "trials")[1]
+    assert time_line.startswith(f"- training wall time: {(len(specs) - 1) * 1.0 / 3600:.2f} h") and "1 altered run(s)" in time_line
+    assert "deadbeef" not in header.run_commits_of(trials) and "abc" in header.run_commits_of(trials)
+
+
 def test_running_with_a_dead_pid_is_interrupted(copy_of):
     run_dir, cfg = copy_of
     meta = json.loads((run_dir / "meta.json").read_text())

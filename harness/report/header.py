@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from ..rundir import pid_alive, run_commits
-from ..status import FAILED, FINISHED, INTERRUPTED, RUNNING, SAYS_FINISHED_NOT_COUNTED
+from ..status import ALTERED, FAILED, FINISHED, INTERRUPTED, RUNNING, SAYS_FINISHED_NOT_COUNTED
 from . import sittings
 
 BUDGET_NOTE = {
@@ -180,7 +180,10 @@ def _has_records(trials: pd.DataFrame | None) -> bool:
 
 
 def run_commits_of(trials: pd.DataFrame | None) -> list[str]:
-    """Every attempt's commit of every trial (`rundir.run_commits`), else meta.json's one commit per trial."""
+    """Every attempt's commit of every trial (`rundir.run_commits`), else meta.json's one commit per trial; an `altered`
+    run's meta.json (its seal broken) is not believed, so its commits are left out."""
+    if trials is not None and len(trials):
+        trials = trials[trials.status != ALTERED]
     if _has_records(trials):
         return [c for r in trials.itertuples() for c in (run_commits(r.record.meta) if r.record is not None else [r.commit])]
     return list(trials.commit.dropna()) if trials is not None and len(trials) else []
@@ -201,7 +204,9 @@ def trial_lines(trials: pd.DataFrame, unit: str) -> list[str]:
     copied = trials.copied_from.notna() if "copied_from" in trials else pd.Series(False, index=trials.index)
     note = (f"; {int(copied.sum())} finished trials are copies of an identical run (same config and seed, `copied_from` in"
             " their meta.json), trained once and not counted again") if copied.any() else ""
-    return [counts, f"- training wall time: {trials.wall_time_s[~copied].sum() / 3600:.2f} h summed over {unit}{note}"]
+    altered = trials.status == ALTERED  # its meta.json's seal is broken: its recorded wall time is not believed
+    note += f"; the {int(altered.sum())} altered run(s)' recorded times left out" if altered.any() else ""
+    return [counts, f"- training wall time: {trials.wall_time_s[~copied & ~altered].sum() / 3600:.2f} h summed over {unit}{note}"]
 
 
 def block(title: str, budget: str, note: str, ctx: Context, trials: pd.DataFrame | None, extra: list[str] = (), unit: str = "trials",
