@@ -62,12 +62,17 @@ def read_run_info(path: Path) -> dict:
         raise _refuse(path, "not a reproduce.json (expected an object whose history is a list of commands)")
     if "history" not in info and "command" in info and not isinstance(info.get("wall_time_s"), (int, float)):
         raise _refuse(path, "not a reproduce.json (its command has no wall_time_s number)")
+    _check_wall_times(path, history, info)
+    return info
+
+
+def _check_wall_times(path: Path, history: list[dict], info: dict) -> None:
+    """Every recorded wall time is a finite number of seconds >= 0; else one line naming the entry."""
     for i, h in enumerate([*history, info]):
         wall = h.get("wall_time_s")
         if wall is not None and (isinstance(wall, bool) or not isinstance(wall, (int, float)) or not math.isfinite(wall) or wall < 0):
             where = f"history[{i}]" if i < len(history) else "its last command"
             raise _refuse(path, f"{where}.wall_time_s={wall!r}: a wall time is a finite number of seconds >= 0 (edited?)")
-    return info
 
 
 @contextlib.contextmanager

@@ -74,15 +74,21 @@ def read_profile(path: Path, cfg: dict, variant_keys: tuple[str, ...] = ()) -> d
     if profile[SEAL] != meta_digest(profile):
         raise ConfigError(f"{path}: its fields no longer give its seal (edited after it was written?); {_REDO}")
     for key in TIMES:
-        stats = profile.get(key)
-        values = [stats.get(k) if isinstance(stats, dict) else None for k in ("mean", "std", "median")]
-        if not all(isinstance(v, (int, float)) and np.isfinite(v) for v in values) or values[0] <= 0 or values[2] <= 0 or values[1] < 0:
-            raise ConfigError(f"{path}: {key} is {stats!r}: expected finite mean and median > 0 and std >= 0; {_REDO}")
+        _check_times(path, key, profile.get(key))
     for key in variant_keys:
-        mine, theirs = _select(profile["config"], key if key != "algo" else "algo.name"), _select(cfg, key if key != "algo" else "algo.name")
+        dotted = "algo.name" if key == "algo" else key
+        mine, theirs = _select(profile["config"], dotted), _select(cfg, dotted)
         if mine != theirs:
             raise ConfigError(f"{path}: the profile of another variant ({key}={mine!r}, this variant's: {theirs!r}); {_REDO}")
     return profile
+
+
+def _check_times(path: Path, key: str, stats) -> None:
+    """A profile's timing `key`: finite mean and median > 0, std >= 0; else one line naming the file."""
+    values = [stats.get(k) if isinstance(stats, dict) else None for k in ("mean", "std", "median")]
+    finite = all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) for v in values)
+    if not finite or values[0] <= 0 or values[2] <= 0 or values[1] < 0:
+        raise ConfigError(f"{path}: {key} is {stats!r}: expected finite mean and median > 0 and std >= 0; {_REDO}")
 
 
 def _is_stale(path: Path, cfg: dict) -> bool:
