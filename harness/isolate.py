@@ -23,20 +23,25 @@ def in_fresh_process(fn, *args, threads: int = 1):
 
 
 _watching = False
-PARENT_GONE_GRACE_S = 60.0  # an orphaned worker's trial gets this long to record itself interrupted before the worker exits
+_current_run_dir: list = [None]  # the run dir of the trial this worker trains now (`exit_with_parent` watches it)
+PARENT_GONE_GRACE_S = 30.0  # at most this long for an orphaned worker's trial to record itself interrupted
 
 
-def exit_with_parent(launcher_pid: int | None = None, poll_s: float = 1.0, grace_s: float = PARENT_GONE_GRACE_S) -> None:
+def exit_with_parent(launcher_pid: int | None = None, run_dir=None, poll_s: float = 1.0, grace_s: float = PARENT_GONE_GRACE_S) -> None:
     """In a worker: end at once when the process that started it dies (SIGKILL leaves no chance to tell us).
 
     Without this a killed `reproduce` leaves its trial workers training on, then idle, forever. The worker sends itself
     SIGTERM, so a trial in it ends as on SIGTERM (`harness.trials.sigterm_interrupts`: meta.json says `interrupted`, not
-    `running`), then exits after `grace_s` at the latest. The trial loses only the steps since its last checkpoint
-    (every file is written atomically), and the next run of the same command resumes it. Polls the parent pid from a
-    daemon thread; idempotent. Does nothing in the launching process itself (`launcher_pid`), which may outlive its
-    shell on purpose (nohup)."""
+    `running`), and exits as soon as `run_dir`'s meta.json no longer says this process is training it (`grace_s` at
+    most). The trial loses only the steps since its last checkpoint (every file is written atomically), and the next run
+    of the same command resumes it. Polls the parent pid from a daemon thread, started once per worker (each call names
+    the trial's run dir). Does nothing in the launching process itself (`launcher_pid`), which may outlive its shell on
+    purpose (nohup)."""
     global _watching
-    if _watching or os.getpid() == launcher_pid:
+    if os.getpid() == launcher_pid:
+        return
+    _current_run_dir[0] = run_dir
+    if _watching:
         return
     import signal
     import threading
@@ -44,11 +49,23 @@ def exit_with_parent(launcher_pid: int | None = None, poll_s: float = 1.0, grace
 
     parent = os.getppid()
 
+    def still_recording() -> bool:
+        from .rundir import read_meta
+        from .status import RUNNING
+
+        try:
+            meta = read_meta(_current_run_dir[0]) if _current_run_dir[0] is not None else None
+        except Exception:  # an unreadable meta.json: nothing more to wait for
+            return False
+        return bool(meta) and meta.get("status") == RUNNING and meta.get("pid") == os.getpid()
+
     def watch() -> None:
         while os.getppid() == parent:
             time.sleep(poll_s)
         os.kill(os.getpid(), signal.SIGTERM)
-        time.sleep(grace_s)
+        deadline = time.monotonic() + grace_s
+        while time.monotonic() < deadline and still_recording():
+            time.sleep(0.1)
         os._exit(70)
 
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()

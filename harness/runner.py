@@ -116,7 +116,7 @@ def _run_one(spec: TrialSpec) -> dict:
     from .isolate import exit_with_parent
     from .train import run_trial
 
-    exit_with_parent(spec.launcher_pid)
+    exit_with_parent(spec.launcher_pid, spec.run_dir)
     t0 = time.perf_counter()
     try:
         run_trial(spec.config, progress=False)

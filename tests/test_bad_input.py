@@ -29,7 +29,7 @@ CASES = [  # (command, argv, the message: the key or option, its value, and what
     # train: config values, keys, envs, devices, paths
     ("train", ["algo=td4", *SMOKE], f"algo='td4': unknown algo; known are {ALGOS}"),
     ("train", ["env=CartPole-v1", *SMOKE], "env='CartPole-v1': its action space is Discrete(2); allowed are envs with a flat Box action space"),
-    ("train", ["env=NoSuchEnv-v0", *SMOKE], "env='NoSuchEnv-v0': not a registered Gymnasium id; use an alias (halfcheetah"),
+    ("train", ["env=NoSuchEnv-v0", *SMOKE], "env='NoSuchEnv-v0': not a registered Gymnasium id; use an alias (env=ant | "),
     ("train", ["device=cuda:99", *SMOKE], CUDA_99),
     ("train", ["device=tpu", *SMOKE], "device='tpu': allowed is cpu, cuda, cuda:<index> or auto"),
     ("train", ["seed=-1", *SMOKE], "seed=-1: allowed is a whole number in [0, 2^32)"),

@@ -488,6 +488,6 @@ def test_dry_run_counts_only_the_steps_left_to_train(tmp_path, capsys, monkeypat
     only = [a for s in specs for a in ("--only", s.trial_id)]
     assert main(["reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--dry-run", "--jobs", "1", "--seeds", "2", *only, *SMALL]) == 0
     text = capsys.readouterr().out
-    assert re.search(rf"{re.escape(new.trial_id)}\s+new\s+~\s*{(total - warm) / 60:.1f} min\n", text), text
+    assert re.search(rf"{re.escape(new.trial_id)}\s+missing\s+~\s*{(total - warm) / 60:.1f} min\n", text), text
     assert re.search(rf"{re.escape(resumable.trial_id)}\s+resumable\s+~\s*{(total - at) / 60:.1f} min \(from its checkpoint at step {at:,}\)", text), text
     assert f"estimated wall time: ~{(2 * total - warm - at) / 60:.1f} min" in text
