@@ -106,12 +106,17 @@ def sigterm_reaches_trials(run_dirs, wait_s: float = TRIALS_RECORD_S):
 
     def handler(signum, frame):
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        live = _live_trial_pids(run_dirs)
-        for pid in live.values():
-            with contextlib.suppress(ProcessLookupError, PermissionError):
-                os.kill(pid, signal.SIGTERM)
-        deadline = time.monotonic() + wait_s
-        while time.monotonic() < deadline and _live_trial_pids(live):
+        signalled: set[int] = set()
+        deadline, quiet_since = time.monotonic() + wait_s, None
+        while time.monotonic() < deadline:  # until no trial has trained for a second: one that a worker began meanwhile is told too
+            live = set(_live_trial_pids(run_dirs).values())
+            for pid in live - signalled:
+                with contextlib.suppress(ProcessLookupError, PermissionError):
+                    os.kill(pid, signal.SIGTERM)
+                signalled.add(pid)
+            quiet_since = None if live else quiet_since or time.monotonic()
+            if quiet_since is not None and time.monotonic() - quiet_since >= 1.0:
+                break
             time.sleep(0.1)
         if callable(previous):
             previous(signum, frame)

@@ -22,7 +22,7 @@ from . import config as harness_config
 from . import experiment
 from .config import ConfigError
 from .rundir import CHECKPOINT, PROGRESS, comparable_config, copy_run, finished_files_problem, read_config, read_meta, verify_manifest
-from .status import ALTERED, FAILED, FINISHED, MISSING, NOT_COUNTED, RESUMABLE, RUNNING, STALE, effective_status
+from .status import ALTERED, FAILED, FINISHED, INTERRUPTED, MISSING, NOT_COUNTED, RESUMABLE, RUNNING, STALE, effective_status
 from .success import end_step
 
 
@@ -109,6 +109,9 @@ def _profiled(name: str) -> bool:
     return experiment.catalogue()[name].kind == "runtime"
 
 
+_TERMINATED = [False]  # set in a worker whose trial a SIGTERM (or Ctrl-C) ended
+
+
 def _run_one(spec: TrialSpec) -> dict:
     """Worker body: one trial in its own process, one torch thread; never raises. The row says whether this process
     trained the run (`trained`: meta.json's pid is its own), so a command is credited only with what it trained."""
@@ -117,10 +120,16 @@ def _run_one(spec: TrialSpec) -> dict:
     from .train import run_trial
 
     exit_with_parent(spec.launcher_pid, spec.run_dir)
+    if _TERMINATED[0]:  # this worker was told SIGTERM during an earlier trial: it starts no other
+        return {"trial_id": spec.trial_id, "status": INTERRUPTED, "error": "not started: the launcher was terminated",
+                "seconds": 0.0, "trained": False}
     t0 = time.perf_counter()
     try:
         run_trial(spec.config, progress=False)
         status, error = FINISHED, None
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM (passed on by the launcher): recorded; the queued trials are not started
+        _TERMINATED[0] = True
+        raise
     except Exception as e:  # recorded in meta.json by run_trial; reported, not raised
         status, error = FAILED, f"{type(e).__name__}: {e}"
     meta = read_meta(spec.run_dir) or {}
