@@ -82,7 +82,10 @@ def _live_trial_pids(run_dirs) -> dict:
 
     live = {}
     for run_dir in run_dirs:
-        meta = read_meta(run_dir)
+        try:
+            meta = read_meta(run_dir)
+        except Exception:  # an unreadable meta.json (its reader's one-line error): no live trial to tell there
+            continue
         if (meta and effective_status(meta) == RUNNING and meta.get("host") == host_name()
                 and meta.get("pid") not in (None, os.getpid())):
             live[run_dir] = int(meta["pid"])
