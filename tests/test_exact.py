@@ -175,8 +175,8 @@ def test_gain_difference_keeps_its_default_and_takes_more_resamples():
     mats = [evidence.score_matrix(norm, v, ["e"]) for v in ("A", "A0", "B", "B0")]
     default = evidence.gain_difference(norm, "A", "A0", "B", "B0", ["e"])
     iv = stats.gain_difference_ci(*mats, reps=evidence.REPS, seed=0)
-    assert default == (iv.point, iv.low, iv.high)
+    assert default[:3] == (iv.point, iv.low, iv.high)
     more = evidence.gain_difference(norm, "A", "A0", "B", "B0", ["e"], reps=evidence.GAIN_REPS)
-    assert evidence.GAIN_REPS >= 10_000 and more[0] == default[0] and more[1:] != default[1:]
+    assert evidence.GAIN_REPS >= 10_000 and more[0] == default[0] and more[1:3] != default[1:3]
     big = stats.gain_difference_ci(*mats, reps=evidence.GAIN_REPS, seed=0)
-    assert more == (big.point, big.low, big.high)
+    assert more[:3] == (big.point, big.low, big.high)

@@ -21,19 +21,23 @@ exact rank test has p <= 0.095 (tests/test_exact.py measures 9.5% on identical d
 Y" by an exact two-sided rank test at ALPHA instead (`exact_test`: Mann-Whitney U on one env, the sum of per-env U permuted
 within env over several): supported when p <= ALPHA and P(X > Y) > 0.5, contradicted when p <= ALPHA and P(X > Y) < 0.5,
 undecided otherwise (`verdict_exact`), with P(X > Y) and its bootstrap CI beside it as the effect size. A difference of gains
-keeps its bootstrap interval, with GAIN_REPS samples when it decides (`gain_difference(..., reps=GAIN_REPS)`).
+keeps its bootstrap interval, with GAIN_REPS samples when it decides (`gain_difference(..., reps=GAIN_REPS)`): no exact
+distribution-free test of a difference of differences exists (under "no difference of gains" the four variants' runs are
+not exchangeable), so its p beside the interval is the bootstrap's achieved significance level, not an exact p, and it
+stays outside the Holm family of exact tests.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
 
 from ..status import FINISHED
-from . import power, stats
+from . import power, power_gain, stats
 
 FINAL_EVALS = 3
 REPS = 2000
@@ -122,15 +126,37 @@ def verdict_poi(iv: stats.Interval | None) -> str:
     return "undecided"
 
 
-def gain_difference(norm: pd.DataFrame, x: str, x_base: str, y: str, y_base: str, envs: list[str],
-                    reps: int = REPS) -> tuple[float, float, float] | None:
-    """IQM(x) - IQM(x_base) - (IQM(y) - IQM(y_base)) over `envs`, with a 95% stratified bootstrap interval of `reps` samples
-    (`stats.gain_difference_ci`, seed 0). Deciding a claim on it wants reps >= GAIN_REPS."""
+class GainDifference(NamedTuple):
+    point: float
+    low: float
+    high: float
+    pvalue: float  # the bootstrap's two-sided achieved significance level of d = 0 (`stats.bootstrap_asl`), not exact
+
+
+def gain_matrices(norm: pd.DataFrame, x: str, x_base: str, y: str, y_base: str, envs: list[str]) -> list | None:
+    """The four [runs, envs] score matrices of a difference of gains, or None when one has fewer than MIN_RUNS runs."""
     mats = [score_matrix(norm, v, envs) for v in (x, x_base, y, y_base)]
-    if any(m is None or len(m) < MIN_RUNS for m in mats):
+    return None if any(m is None or len(m) < MIN_RUNS for m in mats) else mats
+
+
+def gain_difference(norm: pd.DataFrame, x: str, x_base: str, y: str, y_base: str, envs: list[str],
+                    reps: int = REPS) -> GainDifference | None:
+    """IQM(x) - IQM(x_base) - (IQM(y) - IQM(y_base)) over `envs`, with a 95% stratified bootstrap interval of `reps` samples
+    (`stats.gain_difference_samples`, seed 0) and the same samples' p. Deciding a claim on it wants reps >= GAIN_REPS."""
+    mats = gain_matrices(norm, x, x_base, y, y_base, envs)
+    if mats is None:
         return None
-    iv = stats.gain_difference_ci(*mats, reps=reps, seed=0)
-    return iv.point, iv.low, iv.high
+    point, boot = stats.gain_difference_samples(*mats, reps=reps, seed=0)
+    iv = stats.percentile_interval(point, boot)
+    return GainDifference(iv.point, iv.low, iv.high, stats.bootstrap_asl(boot))
+
+
+def gain_what_it_would_take(mats: list, g: GainDifference) -> str | None:
+    """For an undecided difference of gains: the runs of each variant its interval test would need to decide it with 80%
+    power if d is the observed one, or either end of its interval (`power_gain.runs_needed_line`, by simulation)."""
+    if verdict_interval(g.low, g.high) != "undecided":
+        return None
+    return "  - " + power_gain.runs_needed_line(mats, g.point, (g.low, g.high), min_runs=MIN_RUNS)
 
 
 def verdict_interval(lo: float, hi: float, null: float = 0.0) -> str:

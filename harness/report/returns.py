@@ -76,15 +76,20 @@ def gain_difference(claim, data: Data) -> Decision:
     on = _envs(claim, data, *(claim[k] for k in keys))
     if len(on) > 1 and not data.pooled:
         return Decision([f"- {t}: undecided (raw returns of several envs share no scale: no normalisation reference for them)"])
-    g = evidence.gain_difference(data.norm, claim.a, claim.a_base, claim.b, claim.b_base, on, reps=evidence.GAIN_REPS) if on else None
-    if g is None:
+    mats = evidence.gain_matrices(data.norm, claim.a, claim.a_base, claim.b, claim.b_base, on) if on else None
+    if mats is None:
         return Decision([f"- {t}: undecided (fewer than {evidence.MIN_RUNS} runs per algorithm)"])
+    g = evidence.gain_difference(data.norm, claim.a, claim.a_base, claim.b, claim.b_base, on, reps=evidence.GAIN_REPS)
     formula = claim.get("formula") or f"(IQM({claim.a}) - IQM({claim.a_base})) - (IQM({claim.b}) - IQM({claim.b_base}))"
-    return Decision([f"- {t}: **{flip(evidence.verdict_interval(g[1], g[2]), claim)}** "
-                     f"(a difference of gains has no rank test: decided by its 95% stratified bootstrap CI, {evidence.GAIN_REPS:,} "
-                     f"samples, supported above 0, contradicted below; not in the Holm family). "
-                     f"{formula} = {g[0]:+.3f} "
-                     f"[95% CI {g[1]:+.3f}, {g[2]:+.3f}] in {'normalised score' if data.pooled else 'return'}, over {', '.join(on)}"])
+    line = (f"- {t}: **{flip(evidence.verdict_interval(g.low, g.high), claim)}** "
+            f"(a difference of gains has no exact rank test: decided by its 95% stratified bootstrap CI, {evidence.GAIN_REPS:,} "
+            f"samples, supported above 0, contradicted below; its bootstrap p (twice the smaller share of samples on either "
+            f"side of 0) is not exact, so it is not in the Holm family). "
+            f"{formula} = {g.point:+.3f} "
+            f"[95% CI {g.low:+.3f}, {g.high:+.3f}] in {'normalised score' if data.pooled else 'return'}, over {', '.join(on)}; "
+            f"bootstrap p = {g.pvalue:.3g}")
+    take = evidence.gain_what_it_would_take(mats, g)
+    return Decision([line, *([take] if take else [])])
 
 
 def outside_check(claim, data: Data) -> Decision:

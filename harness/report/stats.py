@@ -52,7 +52,7 @@ level 5%, so claims are decided by exact permutation tests of the rank statistic
 here `rank_test_tasks` on [runs, tasks] matrices, one stratum per task), with `holm` over a family of them and P(X > Y)
 as the effect size. Counts of seeds and first-success times (`counts`, re-exported here): `wilson_interval`,
 `fisher_one_sided` / `fisher_verdict`, `smallest_decisive_count`, `kaplan_meier` / `km_median`. And `gain_difference_ci`,
-the bootstrap interval of a difference of IQM gains.
+the bootstrap interval of a difference of IQM gains (`gain_difference_samples`, its values; `bootstrap_asl`, their p).
 """
 
 from __future__ import annotations
@@ -73,7 +73,7 @@ __all__ = [
     "average_score_distribution", "stratified_bootstrap", "aggregate_metrics", "probability_of_improvement_ci",
     "pairwise_probability_of_improvement", "performance_profile", "tau_grid", "ALPHA", "rank_test", "stratified_rank_test",
     "rank_test_tasks", "holm", "wilson_interval", "fisher_one_sided", "fisher_verdict", "smallest_decisive_count", "kaplan_meier",
-    "km_median", "gain_difference_ci",
+    "km_median", "gain_difference_ci", "gain_difference_samples", "percentile_interval", "bootstrap_asl",
 ]
 
 METRICS = ("iqm", "mean", "median", "optimality_gap")
@@ -394,13 +394,14 @@ def rank_test_tasks(scores_x, scores_y) -> tuple[float, float]:
 
 # --- a difference of gains ----------------------------------------------------------------------------------------------
 
-def gain_difference_ci(scores_x, scores_x_base, scores_y, scores_y_base, *, reps: int = 2000, level: float = 0.95,
-                       seed: int | np.random.Generator = 0) -> Interval:
-    """(IQM(x) - IQM(x_base)) - (IQM(y) - IQM(y_base)), IQMs over runs and tasks of [runs, tasks] matrices, with the
-    percentile interval of `reps` bootstrap values: each sample redraws each of the four matrices independently (stratified
-    by task). The draws: `default_rng(seed)` (an integer seed) and, sample after sample, one `stratified_bootstrap` of each
-    matrix in the order given, so a seed always gives the same interval whatever `reps` other calls use."""
-    _check_ci_args(reps, level, "percentile")
+def gain_difference_samples(scores_x, scores_x_base, scores_y, scores_y_base, *, reps: int = 2000,
+                            seed: int | np.random.Generator = 0) -> tuple[float, np.ndarray]:
+    """(IQM(x) - IQM(x_base)) - (IQM(y) - IQM(y_base)), IQMs over runs and tasks of [runs, tasks] matrices, and `reps`
+    bootstrap values of it: each sample redraws each of the four matrices independently (stratified by task). The draws:
+    `default_rng(seed)` (an integer seed) and, sample after sample, one `stratified_bootstrap` of each matrix in the order
+    given, so a seed always gives the same samples whatever `reps` other calls use (the first k of k' > k are the same)."""
+    if int(reps) < 1:
+        raise ValueError("reps must be at least 1")
     mats = [_matrix(m, name) for m, name in zip((scores_x, scores_x_base, scores_y, scores_y_base), ("x", "x_base", "y", "y_base"))]
     if len({m.shape[1] for m in mats}) != 1:
         raise ValueError(f"all four matrices must have the same tasks, got {[m.shape[1] for m in mats]} columns")
@@ -410,8 +411,31 @@ def gain_difference_ci(scores_x, scores_x_base, scores_y, scores_y_base, *, reps
         for m, out in zip(mats, samples):
             out[b] = stratified_bootstrap(m, 1, rng)[0]
     a, b_, c, d = (_iqm_b(s) for s in samples)
-    boot = (a - b_) - (c - d)
     point = (aggregate_iqm(mats[0]) - aggregate_iqm(mats[1])) - (aggregate_iqm(mats[2]) - aggregate_iqm(mats[3]))
+    return float(point), (a - b_) - (c - d)
+
+
+def percentile_interval(point: float, boot: np.ndarray, level: float = 0.95) -> Interval:
+    """The percentile interval of bootstrap values `boot` around `point` (numpy's default linear interpolation)."""
     tail = round((1.0 - level) / 2, 12)  # 0.025 exactly at level 0.95 (1 - 0.95 is 0.050000000000000044 in floating point)
     lo, hi = np.quantile(boot, [tail, 1.0 - tail])
     return Interval(float(point), float(lo), float(hi))
+
+
+def bootstrap_asl(boot: np.ndarray, null: float = 0.0) -> float:
+    """The two-sided achieved significance level of a percentile-bootstrap test of `null` (Efron & Tibshirani 1993, 16.4):
+    twice the smaller share of bootstrap values on either side of it (ties count on both), at most 1. Not an exact p: the
+    bootstrap's own approximation, and its Monte-Carlo error, stay in it."""
+    boot = np.asarray(boot, dtype=float)
+    if boot.size == 0 or not np.isfinite(boot).all():
+        raise ValueError("bootstrap values: need a non-empty, finite array")
+    return float(min(1.0, 2.0 * min(np.mean(boot <= null), np.mean(boot >= null))))
+
+
+def gain_difference_ci(scores_x, scores_x_base, scores_y, scores_y_base, *, reps: int = 2000, level: float = 0.95,
+                       seed: int | np.random.Generator = 0) -> Interval:
+    """(IQM(x) - IQM(x_base)) - (IQM(y) - IQM(y_base)) with the percentile interval of `reps` bootstrap values
+    (`gain_difference_samples`, the same seed rule)."""
+    _check_ci_args(reps, level, "percentile")
+    point, boot = gain_difference_samples(scores_x, scores_x_base, scores_y, scores_y_base, reps=reps, seed=seed)
+    return percentile_interval(point, boot, level)
