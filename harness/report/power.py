@@ -150,7 +150,13 @@ def runs_needed(scores_x, scores_y, target: float | None = None, *, power: float
     def enough(n: int) -> bool:
         return power_at(models, delta, n, alpha=alpha, draws=draws) >= power
 
-    lo, hi = 1, 2  # lo: known not enough (1 a side never decides), hi: the candidate
+    return first_enough(enough, 2, max_runs)  # 1 a side never decides
+
+
+def first_enough(enough, start: int, max_runs: int) -> int | None:
+    """The fewest n in [start, max_runs] with enough(n), taken to be monotone: start, then doubling, then bisection between
+    the last size that was not enough and the first that was; None when max_runs is not enough."""
+    lo, hi = start - 1, start  # lo: taken as not enough, hi: the candidate
     while not enough(hi):
         lo, hi = hi, min(hi * 2, max_runs)
         if lo == max_runs:

@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.stats
 
-from .power import MAX_RUNS, POWER, _bandwidth
+from .power import MAX_RUNS, POWER, _bandwidth, first_enough
 
 __all__ = ["SIMS", "REPS", "POPULATION", "model_sides", "model_difference", "power_at", "runs_needed", "runs_needed_line"]
 
@@ -113,15 +113,7 @@ def runs_needed(mats, target: float, *, power: float = POWER, sims: int = SIMS, 
     def enough(n: int) -> bool:
         return power_at(sides, shift, n, sims=sims, reps=reps, seed=seed) >= power
 
-    lo, hi = max(1, min_runs - 1), max(2, min_runs)  # lo: taken as not enough (the reports do not decide below min_runs)
-    while not enough(hi):
-        lo, hi = hi, min(hi * 2, max_runs)
-        if lo == max_runs:
-            return None
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        lo, hi = (lo, mid) if enough(mid) else (mid, hi)
-    return hi
+    return first_enough(enough, max(2, min_runs), max_runs)  # the reports do not decide below min_runs
 
 
 def runs_needed_line(mats, observed: float, ci: tuple[float, float], *, sims: int = SIMS, reps: int = REPS,
