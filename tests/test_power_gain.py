@@ -12,8 +12,12 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
+import scipy.optimize
+import scipy.special
+import scipy.stats
 
 from harness.report import evidence, power_gain, stats
+from harness.report.power import first_enough
 
 
 def four(rng, means=(0.6, 0.5, 0.5, 0.5), sd=0.05, runs=5):
@@ -84,11 +88,84 @@ def test_runs_needed_is_the_first_size_with_enough_power_and_none_without_an_eff
     assert n is not None and 5 <= n <= 40
     shift = d - power_gain.model_difference(sides, 0)
     assert power_gain.power_at(sides, shift, n, **kw) >= 0.8
-    if n > 5:
-        assert power_gain.power_at(sides, shift, n - 1, **kw) < 0.8 or power_gain.power_at(sides, shift, (n + 4) // 2, **kw) < 0.8
     assert power_gain.runs_needed(mats, 0.0, min_runs=5, max_runs=16, **kw) is None  # no effect: never 80%
     assert power_gain.runs_needed(mats, 10 * d, min_runs=5, max_runs=40, **kw) == 5  # a huge effect: the fewest allowed
     line = power_gain.runs_needed_line(mats, d, (d - 0.05, d + 0.05), min_runs=5, max_runs=16, **kw)
     assert "runs of each of the four variants" in line and "more than 16" in line
     with pytest.raises(ValueError, match="four finite"):
         power_gain.model_sides([mats[0], mats[1], mats[2], np.array([[np.inf], [0.1]])])
+
+
+def test_the_search_finds_the_first_size_that_is_enough():
+    for start in (2, 5):
+        for k in range(start, 103):
+            assert first_enough(lambda n, k=k: n >= k, start, 100) == (k if k <= 100 else None)
+
+
+def test_the_p_and_the_interval_agree_up_to_one_sample():
+    """p < 0.05 implies the 95% percentile interval excludes 0; an interval excluding 0 implies p <= 0.05 + 2 / B."""
+    rng = np.random.default_rng(11)
+    for _ in range(3000):
+        b = int(rng.integers(200, 3000))
+        boot = rng.normal(rng.normal(0, 0.05), 0.025, b).round(int(rng.integers(2, 6)))  # rounding: ties and exact zeros
+        iv = stats.percentile_interval(0.0, boot)
+        p = stats.bootstrap_asl(boot)
+        decided = iv.low > 0 or iv.high < 0
+        assert (not p < 0.05) or decided
+        assert (not decided) or p <= 0.05 + 2 / b
+
+
+# Several tasks, distinct means per side (from a review: the one-task tests above could not see a wrong column, runs
+# resampled jointly over tasks, or a model of task 0 only).
+MEANS = np.array([[0.9, 0.3, 0.1], [0.2, 0.6, 0.4], [0.6, 0.1, 0.8], [0.1, 0.5, 0.3]])  # X, X0, Y, Y0 per task
+
+
+def test_decided_replays_the_reports_interval_on_several_tasks():
+    """_decided against stats.percentile_interval of d from the same index draws, rebuilt with the report's own
+    stratified indexing (x[idx, arange(tasks)]) and _iqm_b: catches a flipped sign, a wrong column, runs resampled jointly."""
+    rng = np.random.default_rng(0)
+    sims, n, T, reps = 8, 5, 3, 200
+    data = [MEANS[k] + (0.05 + 0.1 * k) * rng.standard_normal((sims, n, T)) for k in range(4)]
+    fast = power_gain._decided(data, reps, np.random.default_rng(42))
+    replay = np.random.default_rng(42)
+    idx = [replay.integers(0, n, size=(sims, reps, n, T)) for _ in range(4)]  # one chunk: the same draws in the same order
+    ref = []
+    for s in range(sims):
+        iqm = [stats._iqm_b(data[k][s][idx[k][s], np.arange(T)]) for k in range(4)]
+        iv = stats.percentile_interval(0.0, (iqm[0] - iqm[1]) - (iqm[2] - iqm[3]))
+        ref.append(iv.low > 0 or iv.high < 0)
+    assert 0 < sum(ref) < sims  # mixed outcomes, so an error would show
+    assert fast.tolist() == ref
+
+
+def _mixture_iqm(side):
+    """Exact IQM of the equal-task-weight mixture of Gaussians N(x_i, h_t^2): 2 * integral of x dF over [q25, q75]."""
+    mu = np.concatenate([xs for xs, _ in side])
+    h = np.concatenate([np.full(xs.size, hh) for xs, hh in side])
+    w = np.concatenate([np.full(xs.size, 1.0 / (xs.size * len(side))) for xs, _ in side])
+    cdf = lambda x: float(np.sum(w * scipy.special.ndtr((x - mu) / h)))
+    lo, hi = mu.min() - 10 * h.max(), mu.max() + 10 * h.max()
+    a, b = (scipy.optimize.brentq(lambda x, q=q: cdf(x) - q, lo, hi, xtol=1e-13) for q in (0.25, 0.75))
+    za, zb = (a - mu) / h, (b - mu) / h
+    pdf = scipy.stats.norm.pdf
+    return 2 * float(np.sum(w * (mu * (scipy.special.ndtr(zb) - scipy.special.ndtr(za)) - h * (pdf(zb) - pdf(za)))))
+
+
+def test_model_difference_is_the_mixtures_population_d_on_several_tasks():
+    rng = np.random.default_rng(1)
+    mats = [MEANS[k] + (0.05 + 0.05 * k) * rng.standard_normal((5, 3)) for k in range(4)]
+    sides = power_gain.model_sides(mats)
+    iq = [_mixture_iqm(s) for s in sides]
+    exact = (iq[0] - iq[1]) - (iq[2] - iq[3])
+    assert abs(power_gain.model_difference(sides) - exact) < 5e-3
+
+
+def test_at_a_target_of_zero_the_test_decides_about_5_percent():
+    """The shift, end to end: the model shifted to d = 0 is decided at about the test's nominal level (not at the power of
+    the unshifted d, which is near 1 here)."""
+    rng = np.random.default_rng(2)
+    mats = [MEANS[k] + 0.05 * rng.standard_normal((5, 3)) for k in range(4)]
+    sides = power_gain.model_sides(mats)
+    assert power_gain.power_at(sides, 0.0, 10, sims=100, reps=200) > 0.9  # unshifted: |d| ~ 0.3 over sd 0.05
+    shift = 0.0 - power_gain.model_difference(sides)
+    assert power_gain.power_at(sides, shift, 10, sims=400, reps=300, seed=3) < 0.12

@@ -154,7 +154,7 @@ def gain_difference(norm: pd.DataFrame, x: str, x_base: str, y: str, y_base: str
 def gain_what_it_would_take(mats: list, g: GainDifference) -> str | None:
     """For an undecided difference of gains: the runs of each variant its interval test would need to decide it with 80%
     power if d is the observed one, or either end of its interval (`power_gain.runs_needed_line`, by simulation)."""
-    if verdict_interval(g.low, g.high) != "undecided":
+    if verdict_interval(g.low, g.high) != "undecided" or g.low == g.high:  # equal ends: no spread to model
         return None
     return "  - " + power_gain.runs_needed_line(mats, g.point, (g.low, g.high), min_runs=MIN_RUNS)
 

@@ -102,13 +102,9 @@ def power_at(sides, shift: float, n: int, *, sims: int = SIMS, reps: int = REPS,
     return float(np.mean(_decided(data, reps, rng)))
 
 
-def runs_needed(mats, target: float, *, power: float = POWER, sims: int = SIMS, reps: int = REPS, min_runs: int = 2,
-                max_runs: int = MAX_RUNS, seed: int = 0) -> int | None:
-    """The fewest runs a side, at least `min_runs` (the fewest the reports decide with), with which the interval test
-    decides the difference of gains with probability >= `power` when the true d is `target`; None past `max_runs`.
-    `mats`: the four [runs, tasks] score matrices, X, X0, Y, Y0."""
-    sides = model_sides(mats)
-    shift = float(target) - model_difference(sides, seed)
+def _runs_needed(sides, model_d: float, target: float, *, power: float, sims: int, reps: int, min_runs: int,
+                 max_runs: int, seed: int) -> int | None:
+    shift = float(target) - model_d
 
     def enough(n: int) -> bool:
         return power_at(sides, shift, n, sims=sims, reps=reps, seed=seed) >= power
@@ -116,12 +112,30 @@ def runs_needed(mats, target: float, *, power: float = POWER, sims: int = SIMS, 
     return first_enough(enough, max(2, min_runs), max_runs)  # the reports do not decide below min_runs
 
 
+def runs_needed(mats, target: float, *, power: float = POWER, sims: int = SIMS, reps: int = REPS, min_runs: int = 2,
+                max_runs: int = MAX_RUNS, seed: int = 0) -> int | None:
+    """The fewest runs a side, at least `min_runs` (the fewest the reports decide with), with which the interval test
+    decides the difference of gains with probability >= `power` when the true d is `target`; None past `max_runs`.
+    `mats`: the four [runs, tasks] score matrices, X, X0, Y, Y0."""
+    sides = model_sides(mats)
+    return _runs_needed(sides, model_difference(sides, seed), target, power=power, sims=sims, reps=reps,
+                        min_runs=min_runs, max_runs=max_runs, seed=seed)
+
+
 def runs_needed_line(mats, observed: float, ci: tuple[float, float], *, sims: int = SIMS, reps: int = REPS,
                      min_runs: int = 2, max_runs: int = MAX_RUNS, seed: int = 0) -> str:
-    """One report line: the runs a side the interval test needs (80% power) at the observed d and at its interval's ends."""
+    """One report line: the runs a side the interval test needs (80% power) at the observed d and at its interval's ends
+    (the model and its own d built once; a target repeated is simulated once)."""
+    sides = model_sides(mats)
+    model_d = model_difference(sides, seed)
+    answers: dict[float, str] = {}
+
     def one(d: float) -> str:
-        n = runs_needed(mats, d, sims=sims, reps=reps, min_runs=min_runs, max_runs=max_runs, seed=seed)
-        return f"more than {max_runs}" if n is None else f"{n}"
+        if d not in answers:
+            n = _runs_needed(sides, model_d, d, power=POWER, sims=sims, reps=reps, min_runs=min_runs, max_runs=max_runs,
+                             seed=seed)
+            answers[d] = f"more than {max_runs}" if n is None else f"{n}"
+        return answers[d]
 
     lo, hi = ci
     return (f"what it would take: {one(observed)} runs of each of the four variants to decide at {POWER:.0%} power if the "

@@ -87,9 +87,14 @@ def gain_difference(claim, data: Data) -> Decision:
             f"side of 0) is not exact, so it is not in the Holm family). "
             f"{formula} = {g.point:+.3f} "
             f"[95% CI {g.low:+.3f}, {g.high:+.3f}] in {'normalised score' if data.pooled else 'return'}, over {', '.join(on)}; "
-            f"bootstrap p = {g.pvalue:.3g}")
+            f"bootstrap p {_bootstrap_p(g.pvalue)}")
     take = evidence.gain_what_it_would_take(mats, g)
     return Decision([line, *([take] if take else [])])
+
+
+def _bootstrap_p(p: float) -> str:
+    """`= 0.0212`, or `< 0.0001` when every bootstrap sample lies on one side of 0 (the samples cannot say less)."""
+    return f"< {1 / evidence.GAIN_REPS:g}" if p == 0 else f"= {p:.3g}"
 
 
 def outside_check(claim, data: Data) -> Decision:

@@ -423,9 +423,10 @@ def percentile_interval(point: float, boot: np.ndarray, level: float = 0.95) -> 
 
 
 def bootstrap_asl(boot: np.ndarray, null: float = 0.0) -> float:
-    """The two-sided achieved significance level of a percentile-bootstrap test of `null` (Efron & Tibshirani 1993, 16.4):
-    twice the smaller share of bootstrap values on either side of it (ties count on both), at most 1. Not an exact p: the
-    bootstrap's own approximation, and its Monte-Carlo error, stay in it."""
+    """The two-sided achieved significance level of a percentile-bootstrap test of `null` (Efron & Tibshirani 1993,
+    ch. 15-16: the level at which the percentile interval just reaches the null): twice the smaller share of bootstrap
+    values on either side of it (ties count on both), at most 1. p < 0.05 exactly when the 95% interval excludes the null,
+    up to one sample. Not an exact p: the bootstrap's own approximation, and its Monte-Carlo error, stay in it."""
     boot = np.asarray(boot, dtype=float)
     if boot.size == 0 or not np.isfinite(boot).all():
         raise ValueError("bootstrap values: need a non-empty, finite array")
