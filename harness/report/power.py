@@ -31,7 +31,8 @@ import scipy.signal
 import scipy.special
 import scipy.stats
 
-__all__ = ["POWER", "MAX_RUNS", "SIMS", "mwu_null", "decision_distance", "shift_for", "power_at", "runs_needed", "runs_needed_line"]
+__all__ = ["POWER", "MAX_RUNS", "SIMS", "mwu_null", "decision_distance", "silverman_bandwidth", "shift_for", "power_at", "runs_needed",
+           "runs_needed_line", "first_enough"]
 
 POWER = 0.8
 MAX_RUNS = 100  # runs a side past which the answer is "more than this": few labs train more seeds of one variant
@@ -72,7 +73,9 @@ def decision_distance(n: int, tasks: int, alpha: float) -> float | None:
     return float(ds[ok[0]]) if ok.size else None
 
 
-def _bandwidth(a: np.ndarray, spread: float) -> float:
+def silverman_bandwidth(a: np.ndarray, spread: float) -> float:
+    """The smoothed bootstrap's kernel width for scores `a`: 0.9 min(sd, IQR / 1.34) n^(-1/5), or a kernel far narrower than
+    `spread` when every score is equal."""
     sd = a.std(ddof=1) if a.size > 1 else 0.0
     iqr = np.subtract(*np.percentile(a, [75, 25])) / 1.34
     h = 0.9 * min(v for v in (sd, iqr) if v > 0) * a.size ** -0.2 if max(sd, iqr) > 0 else 0.0
@@ -86,7 +89,7 @@ def _env_models(x: np.ndarray, y: np.ndarray) -> list[tuple]:
         xs, ys = x[:, t], y[:, t]
         pooled = np.concatenate([xs, ys])
         spread = float(pooled.std(ddof=1)) if pooled.size > 1 and pooled.std() > 0 else 1.0
-        models.append((xs, ys, _bandwidth(xs, spread), _bandwidth(ys, spread), spread))
+        models.append((xs, ys, silverman_bandwidth(xs, spread), silverman_bandwidth(ys, spread), spread))
     return models
 
 

@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.stats
 
-from .power import MAX_RUNS, POWER, _bandwidth, first_enough
+from .power import MAX_RUNS, POWER, first_enough, silverman_bandwidth
 
 __all__ = ["SIMS", "REPS", "POPULATION", "model_sides", "model_difference", "power_at", "runs_needed", "runs_needed_line"]
 
@@ -57,7 +57,7 @@ def model_sides(mats) -> list[list[tuple[np.ndarray, float]]]:
     for t in range(mats[0].shape[1]):
         pooled = np.concatenate([m[:, t] for m in mats])
         spreads.append(float(pooled.std(ddof=1)) if pooled.std() > 0 else 1.0)
-    return [[(m[:, t], _bandwidth(m[:, t], spread)) for t, spread in enumerate(spreads)] for m in mats]
+    return [[(m[:, t], silverman_bandwidth(m[:, t], spread)) for t, spread in enumerate(spreads)] for m in mats]
 
 
 def _draw(side: list[tuple[np.ndarray, float]], size: tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
