@@ -9,7 +9,7 @@ A yaml says what it is:
     panels:  (a `panels` report) the experiments whose runs it shows, one section each, under one claims check
 
 and what it runs: `variants` (key: overrides; the key is the variant's name in every table, never parsed), `envs`,
-`seeds`, `run_keys` (overrides every variant gets after its own), `grid` (one variant per value of one key), `outside`
+`seeds`, `first_seed` (the seeds are first_seed .. first_seed + seeds - 1; default 0), `run_keys` (overrides every variant gets after its own), `grid` (one variant per value of one key), `outside`
 (variants of an outside library, added where the budget names them), `variants_on` (env: the variants run there),
 `run_first`, and for the report its `claims` (`harness.report.claims`) and its `normalisation` reference
 (`conf/reference/<name>.yaml`).
@@ -204,6 +204,15 @@ def load(name: str, budget: str) -> DictConfig:
 def seeds(exp: DictConfig, budget: str) -> int:
     """Trials per variant: the experiment's own `seeds`, else the budget's `reproduce.trials`."""
     return int(exp.get("seeds") or _budget(budget).reproduce.trials)
+
+
+def first_seed(exp: DictConfig) -> int:
+    """The first seed of an experiment's trials (its `first_seed`, default 0): seeds first .. first + seeds - 1. A design
+    chosen from one set of runs takes fresh seeds for its evidence, so that the seeds that chose it are not its proof."""
+    first = exp.get("first_seed", 0)
+    if isinstance(first, bool) or not isinstance(first, int) or not 0 <= first < 1_000_000:
+        raise ConfigError(f"first_seed={first!r}: allowed is a whole number from 0 to 999999")
+    return first
 
 
 def budget_config(budget: str) -> DictConfig:

@@ -79,10 +79,10 @@ def trials_of(name: str, budget: str, out: Path, seeds: int | None = None, extra
     """Every trial of one experiment. `strict=False`: a trial whose config the extra overrides do not fit (another
     algorithm's key) is left out instead of refused: what another experiment's runs are, to copy from."""
     exp = experiment.load(name, budget)
-    n_seeds, priority = seeds or experiment.seeds(exp, budget), _priority(exp)
+    n_seeds, priority, first = seeds or experiment.seeds(exp, budget), _priority(exp), experiment.first_seed(exp)
     specs = []
     for env, variant, overrides in cells(name, exp):
-        for seed in range(n_seeds):
+        for seed in range(first, first + n_seeds):
             try:
                 specs.append(compose(name, env, variant, overrides, seed, budget, out, extra, priority[variant]))
             except ConfigError:

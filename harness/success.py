@@ -8,11 +8,15 @@ An env config says it with two optional keys (no key: the env has no notion of s
         is_success  an episode succeeds if its last step's info["is_success"] is true (Gymnasium's and Stable-Baselines3's
                     success flag; DeepSea's wrapper sets it when the episode found the treasure)
 
-    env.solved: {fraction: F, stop_after_greedy_successes: K}
+    env.solved: {fraction: F, stop_after_greedy_successes: K, after_warmup: W}
         bsuite's "solved": a run is solved at the first training episode e at which more than F of its e episodes so far
         succeeded (bsuite's DeepSea: F = 0.1, `avg_bad_episodes < 0.9`). With K (optional), a solved run stops once its
         greedy policy has succeeded in every episode of K evaluations in a row: its compute goes to the runs still
-        searching, and it counts as solved at the episode it solved. Needs env.success.
+        searching, and it counts as solved at the episode it solved. With W: true (optional, default false), the rule is
+        checked only at episodes that end after the warm-up (step > start_steps): the warm-up's episodes still count in
+        the fraction, but a run cannot be declared solved by the luck of its uniformly random warm-up actions (at DeepSea
+        depth 4 that luck alone solves a run with probability 0.60 within 1,000 episodes; checked after a 100-episode
+        warm-up, 0.12). Needs env.success.
 
 A success env's run writes success_rate into evaluations.csv and, once finished, into meta.json: `success_episodes`
 (the 1-based index of every training episode that succeeded: the raw record the solve metrics are recomputed from),
@@ -31,7 +35,7 @@ RULES = {
     "terminated": "an episode succeeds if the env terminates it before its time limit",
     "is_success": "an episode succeeds if its last step's info['is_success'] is true",
 }
-SOLVED_KEYS = ("fraction", "stop_after_greedy_successes")
+SOLVED_KEYS = ("fraction", "stop_after_greedy_successes", "after_warmup")
 
 
 def success_rule(cfg: Mapping) -> str | None:
@@ -54,24 +58,29 @@ def succeeded(rule: str, terminated: bool, info: Mapping | None) -> bool:
 class SolvedRule:
     fraction: float
     stop_after: int | None  # K greedy successes in a row after solving stop the run; None: never stop early
+    after_warmup: bool = False  # checked only at episodes ending after start_steps (the warm-up's luck cannot solve a run)
 
 
 def solved_rule(cfg: Mapping) -> SolvedRule | None:
-    """`env.solved` of a config, checked: a fraction in [0, 1), a whole K >= 1 if given, and env.success set."""
+    """`env.solved` of a config, checked: a fraction in [0, 1), a whole K >= 1 if given, after_warmup a boolean if given,
+    and env.success set."""
     solved = (cfg.get("env") or {}).get("solved")
     if solved is None:
         return None
     if not isinstance(solved, Mapping) or set(solved) - set(SOLVED_KEYS) or "fraction" not in solved:
         raise ConfigError(f"env.solved={solved!r}: allowed is a mapping with fraction (0 <= F < 1) and optionally "
-                          "stop_after_greedy_successes (a whole number >= 1)")
+                          "stop_after_greedy_successes (a whole number >= 1) and after_warmup (true or false)")
     fraction, k = solved["fraction"], solved.get("stop_after_greedy_successes")
     if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0 <= fraction < 1:
         raise ConfigError(f"env.solved.fraction={fraction!r}: allowed is a number with 0 <= fraction < 1")
     if k is not None and (isinstance(k, bool) or not isinstance(k, int) or k < 1):
         raise ConfigError(f"env.solved.stop_after_greedy_successes={k!r}: allowed is a whole number >= 1, or no key")
+    after = solved.get("after_warmup", False)
+    if not isinstance(after, bool):
+        raise ConfigError(f"env.solved.after_warmup={after!r}: allowed is true or false, or no key")
     if success_rule(cfg) is None:
         raise ConfigError("env.solved: needs env.success (terminated or is_success): solving counts successful episodes")
-    return SolvedRule(float(fraction), k)
+    return SolvedRule(float(fraction), k, after)
 
 
 @dataclass
@@ -84,6 +93,7 @@ class SuccessLog:
     first_success_step: int | None = None
     solved_episode: int | None = None
     unlisted: int = 0  # successes a checkpoint from before `success_episodes` counted without listing them
+    warmup_steps: int = 0  # start_steps: with solved.after_warmup, only episodes ending after it are checked
 
 
     def end_episode(self, episode: int, step: int, terminated: bool, info: Mapping | None) -> None:
@@ -92,7 +102,9 @@ class SuccessLog:
             self.success_episodes.append(episode)
             if self.first_success_step is None:
                 self.first_success_step = step
-        if self.solved is not None and self.solved_episode is None and len(self.success_episodes) > self.solved.fraction * episode:
+        if self.solved is None or self.solved_episode is not None or (self.solved.after_warmup and step <= self.warmup_steps):
+            return
+        if len(self.success_episodes) > self.solved.fraction * episode:
             self.solved_episode = episode
 
     def may_stop(self, evaluations: list[dict], success_column: str) -> bool:

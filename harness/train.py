@@ -100,7 +100,7 @@ class Trial:
         self.reward_abs_max = 0.0
         self.diverged: dict | None = None  # {step, q_mean, bound} the first time rundir.DIVERGENCE_RULE fires
         self.success = success_rule(cfg)  # env.success (harness.success): success_rate, and the training episodes' successes
-        self.successes = SuccessLog(self.success, solved_rule(cfg)) if self.success else None
+        self.successes = SuccessLog(self.success, solved_rule(cfg), warmup_steps=int(cfg["start_steps"])) if self.success else None
         self.stopped_solved: int | None = None  # the step a solved run stopped at (env.solved.stop_after_greedy_successes)
         self.visit_bounds = visit_bounds(self.env.observation_space)
         self.logger = cfg.get("logger", "none")

@@ -78,6 +78,23 @@ def test_the_success_log_solves_and_stops_as_the_rule_says():
     assert not log.may_stop(ev, "success_rate") and log.may_stop(ev + [{"success_rate": 1.0}], "success_rate")
 
 
+def test_the_success_log_checks_only_after_the_warmup_when_the_rule_says_so():
+    outcomes = [True, False, True] + [False] * 10 + [True] * 3  # lucky in a 5-episode warm-up of 4-step episodes
+    logs = {after: SuccessLog("is_success", SolvedRule(0.1, None, after), warmup_steps=20) for after in (False, True)}
+    for after, log in logs.items():
+        for episode, ok in enumerate(outcomes, start=1):
+            log.end_episode(episode, episode * 4, terminated=True, info={"is_success": ok})
+        assert log.solved_episode == survival.solve_episode(log.success_episodes, len(outcomes), 0.1, 5 if after else 0)
+    assert logs[False].solved_episode == 1  # the plain rule: solved by the warm-up's luck
+    assert logs[True].solved_episode == 6  # checked from episode 6 (step 24 > 20): 2 of 6 found it, still > 0.1
+
+
+def test_after_warmup_is_checked_as_a_boolean():
+    with pytest.raises(ConfigError, match="after_warmup='yes'"):
+        solved_rule({"env": {"success": "is_success", "solved": {"fraction": 0.1, "after_warmup": "yes"}}})
+    assert solved_rule({"env": {"success": "is_success", "solved": {"fraction": 0.1, "after_warmup": True}}}).after_warmup
+
+
 @pytest.mark.parametrize("solved,message", [
     ({"fraction": 1.5}, "env.solved.fraction=1.5: allowed is a number with 0 <= fraction < 1"),
     ({"fraction": 0.1, "stop_after_greedy_successes": 0}, "env.solved.stop_after_greedy_successes=0: allowed is a whole number >= 1"),

@@ -16,12 +16,13 @@ from harness.report import survival
 # ---- slow references, each written directly from its definition ---------------------------------------------------------
 
 
-def slow_solve_episode(successes, budget, fraction):
-    """Walk the episodes one by one, in exact rational arithmetic (the fraction as the decimal it was written as)."""
+def slow_solve_episode(successes, budget, fraction, after=0):
+    """Walk the episodes one by one, in exact rational arithmetic (the fraction as the decimal it was written as); the
+    episodes 1..after are counted but not checked."""
     hits, found, limit = set(successes), 0, Fraction(str(fraction))
     for e in range(1, budget + 1):
         found += e in hits
-        if Fraction(found, e) > limit:
+        if e > after and Fraction(found, e) > limit:
             return e
     return None
 
@@ -298,6 +299,44 @@ def test_random_agent_solve_probability_matches_enumeration_of_every_history():
             if slow_solve_episode(successes, episodes, fraction) is not None:
                 total += p ** len(successes) * (1 - p) ** (episodes - len(successes))
         assert survival.random_agent_solve_probability(depth, episodes, fraction) == pytest.approx(total, abs=1e-12)
+
+
+def test_solve_episode_checked_after_the_warmup_matches_the_slow_walk():
+    rng = np.random.default_rng(5)
+    for trial in range(3000):
+        budget = int(rng.integers(1, 60))
+        after = int(rng.integers(0, budget + 3))
+        successes = sorted(int(e) for e in np.nonzero(rng.random(budget) < rng.choice([0.05, 0.2, 0.5]))[0] + 1)
+        fraction = float(rng.choice([0.0, 0.1, 0.25]))
+        assert survival.solve_episode(successes, budget, fraction, after) == slow_solve_episode(successes, budget, fraction, after), \
+            (trial, successes, budget, after)
+    # luck in the warm-up: solved at episode 1 by the plain rule; checked after 10 episodes, 1 of 11 is not above 0.1
+    assert survival.solve_episode([1], 20, 0.1) == 1 and survival.solve_episode([1], 20, 0.1, after=10) is None
+    assert survival.solve_episode([1, 2], 20, 0.1, after=5) == 6  # 2 of 6 > 0.1 at the first checked episode, no success there
+    with pytest.raises(ValueError):
+        survival.solve_episode([1], 10, 0.1, after=-1)
+
+
+def test_random_agent_solve_probability_after_the_warmup_matches_enumeration():
+    for depth, episodes, fraction, after in [(1, 12, 0.1, 4), (2, 13, 0.1, 6), (3, 12, 0.25, 3), (2, 10, 0.0, 10), (1, 9, 0.2, 12)]:
+        p = 2.0**-depth
+        total = 0.0
+        for bits in itertools.product([0, 1], repeat=episodes):
+            successes = [i + 1 for i, b in enumerate(bits) if b]
+            if slow_solve_episode(successes, episodes, fraction, after) is not None:
+                total += p ** len(successes) * (1 - p) ** (episodes - len(successes))
+        assert survival.random_agent_solve_probability(depth, episodes, fraction, after) == pytest.approx(total, abs=1e-12), (depth, after)
+
+
+def test_random_agent_solve_probability_after_the_warmup_matches_simulated_agents():
+    rng = np.random.default_rng(12)
+    agents, episodes, after = 20_000, 1000, 100
+    found = rng.random((agents, episodes)) < 2.0**-4
+    ratio = np.cumsum(found, axis=1) / np.arange(1, episodes + 1)
+    solved = (ratio[:, after:] > 0.1).any(axis=1)
+    exact = survival.random_agent_solve_probability(4, episodes, 0.1, after)
+    assert 0.1 < exact < 0.14  # the issue's simulated 0.12 at depth 4, 100 warm-up episodes of 1,000
+    assert abs(solved.mean() - exact) < 4 * math.sqrt(exact * (1 - exact) / agents)
 
 
 def test_random_agent_solve_probability_matches_simulated_agents():

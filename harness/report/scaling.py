@@ -18,7 +18,7 @@ import pandas as pd
 from .. import experiment
 from . import header, survival
 from .claims import decide
-from .scaling_data import ALPHA, METRICS, TESTS, run_table, summary
+from .scaling_data import ALPHA, METRICS, TESTS, checked_after, run_table, summary
 from .scaling_figures import head_spread_plot, km_plot, scaling_plot
 from .sections import failures_section, holm_lines, note_lines
 from .spec import Records, Rendered, Spec
@@ -40,22 +40,30 @@ def _warmup(specs, env: str, steps: dict) -> int:
     return max((int(s.config["start_steps"]) // int(steps[env]) for s in specs if s.env == env), default=0)
 
 
+def _checked_after(specs, env: str, steps: dict) -> int:
+    return max((checked_after(s.config, int(steps[env])) for s in specs if s.env == env), default=0)
+
+
 def _design(spec: Spec, specs, envs: list[str], variants: list[str]) -> list[str]:
     scale = spec.experiment.scale
     steps, base, fraction = scale.episode_steps, float(scale.random_success_base), _fraction(specs)
     seeds = len({s.seed for s in specs})
+    after = any(_checked_after(specs, env, steps) for env in envs)
+    checked = ("checked only at the episodes after the warm-up (the warm-up's episodes count in the fraction, but its "
+               "luck cannot solve a run)" if after else "bsuite's rule, warm-up episodes included")
     lines = ["## Design", "", f"The task: {scale.env_about}.", "",
              f"A run is *solved* at the first training episode after which more than {fraction:.0%} of its episodes so far "
-             "found the reward (bsuite's rule, warm-up episodes included); a run never solved within its budget is censored "
+             f"found the reward ({checked}); a run never solved within its budget is censored "
              "there. Per scale, the budget in episodes, and what uniformly random actions (probability "
              f"{base:g}^{scale.name.split()[-1]} per episode) would achieve within it, in closed form:", "",
              f"| env | {scale.name} | episodes (warm-up of random actions) | random: P(one success at least) | random: P(solved) | "
              "random: P(solved within the warm-up) |", "|---|---|---|---|---|---|"]
     for env in envs:
         depth = float(scale["values"][env]) * math.log2(1 / base)
-        e, w = _episodes(specs, env, steps), _warmup(specs, env, steps)
+        e, w, a = _episodes(specs, env, steps), _warmup(specs, env, steps), _checked_after(specs, env, steps)
         lines.append(f"| {env} | {float(scale['values'][env]):g} | {e} ({w}) | {survival.random_agent_find_probability(depth, e):.3g} | "
-                     f"{survival.random_agent_solve_probability(depth, e, fraction):.3g} | {survival.random_agent_solve_probability(depth, w, fraction):.3g} |")
+                     f"{survival.random_agent_solve_probability(depth, e, fraction, a):.3g} | "
+                     f"{survival.random_agent_solve_probability(depth, w, fraction, a):.3g} |")
     zero, half = survival.detectable_rate(seeds, seeds, 0.0), survival.detectable_rate(seeds, seeds, 0.5)
     lines += ["", "Every variant's warm-up is uniformly random actions, so a run solved within it was solved by chance, whatever the "
               "variant: the last column is that chance.", "", f"Variants: {', '.join(variants)}; {seeds} seeds each at every scale.", "",
@@ -133,7 +141,7 @@ def render(records: Records, spec: Spec) -> Rendered:
     variants = list(dict.fromkeys(s.variant for s in specs))
     envs = list(dict.fromkeys(s.env for s in specs))
     scales = {e: float(exp.scale["values"][e]) for e in envs}
-    runs, trials = run_table(trials, scales)
+    runs, trials = run_table(trials, scales, {e: int(exp.scale.episode_steps[e]) for e in envs})
     table = summary(runs, variants, envs)
     claims = list(exp.get("claims") or [])
     claim_lines, family = decide(claims, TESTS, runs)

@@ -42,13 +42,13 @@ RUN_COLUMNS = ["env", "scale", "variant", "seed", "episodes", "solved", "time", 
                "stopped", "wall_time_s", "head_spread"]
 
 
-def _meta_problem(meta: Mapping, fraction: float) -> str | None:
+def _meta_problem(meta: Mapping, fraction: float, after: int = 0) -> str | None:
     listed, episodes = meta.get("success_episodes"), meta.get("episodes")
     if not isinstance(listed, list) or not isinstance(episodes, int):
         return "meta.json has no success_episodes list (a run from before the field, or not a success env's run)"
     if listed != sorted(set(listed)) or any(not isinstance(e, int) or not 1 <= e <= episodes for e in listed):
         return f"meta.json's success_episodes are not distinct episodes 1..{episodes} in order"
-    solve = survival.solve_episode(listed, episodes, fraction)
+    solve = survival.solve_episode(listed, episodes, fraction, after)
     if meta.get("solved_episode") != solve:
         return f"meta.json's solved_episode {meta.get('solved_episode')} differs from its success_episodes' {solve}"
     if meta.get("stopped_solved") is not None and solve is None:
@@ -56,16 +56,24 @@ def _meta_problem(meta: Mapping, fraction: float) -> str | None:
     return None
 
 
-def _run_row(r, scale: float) -> dict | str:
+def checked_after(config: Mapping, episode_steps: int) -> int:
+    """The episodes a run's solved rule does not check (`env.solved.after_warmup`): those ending within its warm-up of
+    start_steps, with episodes of `episode_steps` steps each (DeepSea's: its depth); 0 without after_warmup."""
+    rule = success.solved_rule(config)
+    return int(config["start_steps"]) // int(episode_steps) if rule is not None and rule.after_warmup else 0
+
+
+def _run_row(r, scale: float, episode_steps: int) -> dict | str:
     rec = r.record
     rule = success.solved_rule(rec.config or {})
     if rule is None:
         return "its config has no env.solved rule"
-    problem = _meta_problem(rec.meta, rule.fraction)
+    after = checked_after(rec.config, episode_steps)
+    problem = _meta_problem(rec.meta, rule.fraction, after)
     if problem:
         return problem
     meta, ev, metrics = rec.meta, rec.evaluations, rec.metrics
-    solve = survival.solve_episode(meta["success_episodes"], meta["episodes"], rule.fraction)
+    solve = survival.solve_episode(meta["success_episodes"], meta["episodes"], rule.fraction, after)
     spread = metrics["head_spread"].dropna() if metrics is not None and "head_spread" in metrics else pd.Series(dtype=float)
     return {"env": r.env, "scale": scale, "variant": r.variant, "seed": r.seed, "episodes": meta["episodes"],
             "solved": solve is not None, "time": float(solve if solve is not None else meta["episodes"]),
@@ -75,13 +83,13 @@ def _run_row(r, scale: float) -> dict | str:
             "head_spread": float(spread.mean()) if len(spread) else np.nan}
 
 
-def run_table(trials: pd.DataFrame, scales: Mapping[str, float]) -> tuple[pd.DataFrame, pd.DataFrame]:
+def run_table(trials: pd.DataFrame, scales: Mapping[str, float], episode_steps: Mapping[str, int]) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(runs: one row per counted run, RUN_COLUMNS; trials: the frame with every finished run this table cannot count
     marked `not counted`, its reason as `error`, so that the report's failures section names it)."""
     trials = trials.copy()
     rows = []
     for i, r in trials[trials.status == FINISHED].iterrows():
-        row = _run_row(r, float(scales[r.env]))
+        row = _run_row(r, float(scales[r.env]), int(episode_steps[r.env]))
         if isinstance(row, str):
             trials.loc[i, ["status", "error"]] = [NOT_COUNTED, row]
         else:

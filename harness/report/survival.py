@@ -56,24 +56,35 @@ def _success_array(success_episodes: Sequence[int]) -> np.ndarray:
     return episodes
 
 
-def solve_episode(success_episodes: Sequence[int], budget_episodes: int, fraction: float = SOLVE_FRACTION) -> int | None:
-    """The episode at which a run is solved: the first episode e (1-based, e <= `budget_episodes`) at which the number of
-    episodes 1..e that found the treasure, divided by e, exceeds `fraction` (strictly). None if no e within the budget
-    does: the run is censored at the budget. `success_episodes`: the sorted 1-based indices of the episodes that found it.
+def solve_episode(success_episodes: Sequence[int], budget_episodes: int, fraction: float = SOLVE_FRACTION,
+                  after: int = 0) -> int | None:
+    """The episode at which a run is solved: the first episode e (1-based, after < e <= `budget_episodes`) at which the
+    number of episodes 1..e that found the treasure, divided by e, exceeds `fraction` (strictly). None if no such e
+    exists: the run is censored at the budget. `success_episodes`: the sorted 1-based indices of the episodes that found
+    it. `after`: the episodes 1..after (the warm-up, with `env.solved.after_warmup`) count in the fraction but are not
+    checked; 0 checks from episode 1 (bsuite's rule).
 
-    Only the success episodes need checking. Write r(e) = found_e / e. Between two successes found_e is constant while e
-    grows, so r falls. Let e be the first episode with r(e) > fraction >= 0 and suppose no success happened at e. Then
-    found_e > 0 (else r(e) = 0), so e >= 2, found_{e-1} = found_e, and r(e-1) = found_e / (e-1) > found_e / e > fraction:
-    e was not the first, a contradiction. So e is a success episode: the i-th success s_i has found = i, and the answer is
-    the first s_i <= budget with i / s_i > fraction. (The division is correctly rounded, so when i / s_i equals the
-    fraction exactly, e.g. 1 / 10 against 0.1, both round to the same double and the strict test is False, as it should.)
+    Only e0 = after + 1 and the success episodes after it need checking. Write r(e) = found_e / e. Between two successes
+    found_e is constant while e grows, so r falls. Let e > e0 be the first checked episode with r(e) > fraction >= 0 and
+    suppose no success happened at e. Then found_e > 0 (else r(e) = 0), found_{e-1} = found_e, and r(e-1) = found_e /
+    (e-1) > found_e / e > fraction with e - 1 >= e0 checked: e was not the first, a contradiction. So e is e0 or a
+    success episode: the i-th success s_i has found = i, and the answer is e0 if r(e0) > fraction, else the first s_i
+    in (e0, budget] with i / s_i > fraction. (The division is correctly rounded, so when i / s_i equals the fraction
+    exactly, e.g. 1 / 10 against 0.1, both round to the same double and the strict test is False, as it should.)
     """
     if not 0 <= fraction < 1:
         raise ValueError(f"fraction={fraction}: must be in [0, 1)")
+    if after < 0:
+        raise ValueError(f"after={after}: must be >= 0")
     episodes = _success_array(success_episodes)
     episodes = episodes[episodes <= budget_episodes]
+    first = after + 1
+    if first > budget_episodes:
+        return None
+    if np.count_nonzero(episodes <= first) / first > fraction:
+        return first
     found = np.arange(1, episodes.size + 1)
-    hits = np.nonzero(found / episodes > fraction)[0]
+    hits = np.nonzero((episodes > first) & (found / episodes > fraction))[0]
     return int(episodes[hits[0]]) if hits.size else None
 
 
@@ -301,24 +312,30 @@ def random_agent_find_probability(depth: int, episodes: int) -> float:
     return float(-math.expm1(episodes * math.log1p(-_find_probability_per_episode(depth, episodes))))
 
 
-def random_agent_solve_probability(depth: int, episodes: int, fraction: float = SOLVE_FRACTION) -> float:
+def random_agent_solve_probability(depth: int, episodes: int, fraction: float = SOLVE_FRACTION, after: int = 0) -> float:
     """The exact probability that a uniformly random agent (each episode finds the treasure with probability 2^-depth,
-    independently) is solved, by the rule of `solve_episode`, within `episodes` episodes.
+    independently) is solved, by the rule of `solve_episode` (checked only after episode `after`), within `episodes`.
 
     Dynamic programming over (episode e, treasures found so far c) of the probability of not yet being solved: each
-    episode moves mass from c to c + 1 with probability 2^-depth; then the mass at counts with c / e > fraction is solved,
-    added to the answer and removed. A run not yet solved after episode e has c <= fraction * e <= fraction * episodes, so
-    counts 0 .. floor(fraction * episodes) + 1 suffice: the last one is solved as soon as it is reached."""
+    episode moves mass from c to c + 1 with probability 2^-depth; then, at a checked episode (e > after), the mass at
+    counts with c / e > fraction is solved, added to the answer and removed. Up to episode `after` nothing is removed,
+    so counts reach at most `after`; a run not yet solved after a checked episode e has c <= fraction * e <= fraction *
+    episodes. So counts 0 .. max(after, floor(fraction * episodes)) + 1 suffice: the last one is never reached before
+    the check starts and is solved as soon as it is reached after."""
     if not 0 <= fraction < 1:
         raise ValueError(f"fraction={fraction}: must be in [0, 1)")
+    if after < 0:
+        raise ValueError(f"after={after}: must be >= 0")
     p = _find_probability_per_episode(depth, episodes)
-    counts = np.arange(math.floor(fraction * episodes) + 2)
+    counts = np.arange(max(min(after, episodes), math.floor(fraction * episodes)) + 2)
     alive = np.zeros(counts.size)
     alive[0] = 1.0
     solved = 0.0
     for e in range(1, episodes + 1):
         alive[1:] = alive[1:] * (1 - p) + alive[:-1] * p  # right side read before the write: the previous episode's mass
         alive[0] *= 1 - p
+        if e <= after:
+            continue
         done = counts / e > fraction
         solved += float(alive[done].sum())
         alive[done] = 0.0

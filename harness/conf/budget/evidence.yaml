@@ -55,6 +55,9 @@ reproduce:
                              # every variant should solve (random actions solve depth 4 within the budget with
                              # probability 0.60) to two where dithering has well under a 10% chance (0.035 at 8, 0.009 at 10)
   deep_sea_seeds: 10         # per variant and depth: a solve count against 0 of 10 needs 4 of 10 for Fisher's p < 0.05
+  deep_sea_power_envs: [deep_sea_8, deep_sea_5]   # `reproduce deep_sea_power`: the primary depth first, then the control
+  deep_sea_power_seeds: 30   # seeds 10-39 a variant: power 0.71 for 0.2 v 0.5 solved (one-sided Fisher, alpha 0.05);
+                             # ~2.3 core-h by the committed depth-8 wall times (TD3 34 s, Multi-TD3 N=10 100 s a run)
 deep_sea:                  # DeepSea's steps in episodes (harness/conf/env/deep_sea_*.yaml: steps = episodes x depth)
   episodes: 1000             # per run, at every depth (1,000 x N steps); a solved run stops early (env.solved)
   warmup_episodes: 100       # 10% of the episodes, this budget's warm-up ratio: uniformly random actions
