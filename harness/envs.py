@@ -68,8 +68,10 @@ def check_env_spaces(env_id: str) -> tuple[int, int]:
     """Fail before any work when `env_id` is not continuous control: every algorithm here needs flat, bounded Box spaces.
     Returns (observation size, action size)."""
     env = make_env(env_id)
-    obs, act = env.observation_space, env.action_space
-    env.close()
+    try:
+        obs, act = env.observation_space, env.action_space
+    finally:
+        env.close()
     if not isinstance(act, gym.spaces.Box) or len(act.shape) != 1:
         raise ConfigError(f"env={env_id!r}: its action space is {act}; allowed are envs with a flat Box action space (continuous control)")
     if not (np.all(np.isfinite(act.low)) and np.all(np.isfinite(act.high))):
@@ -89,11 +91,22 @@ def make_env(env_id: str) -> gym.Env:
     """A fresh environment (with Gymnasium's TimeLimit, so truncation is reported apart from termination)."""
     check_env_id(env_id)
     env_id = env_id.rpartition(":")[2] if ":" in env_id else env_id
+    env = None
     try:
         with quiet_stdout():  # PyBullet connects (and prints) at the first reset; results use explicitly seeded resets only
             env = gym.make(env_id)
             env.reset(seed=0)
     except gym.error.DependencyNotInstalled as e:  # e.g. BipedalWalker-v3 without Box2D
+        _close_quietly(env)
         reason = str(e).strip().splitlines()[0].split(",")[0] if str(e).strip() else "a dependency is missing"
         raise ConfigError(f"env={env_id!r}: {reason}; install it: {_install_hint(str(e))}") from None
+    except BaseException:
+        _close_quietly(env)  # a reset that fails: what it opened (a PyBullet physics client) is closed now, not by the collector
+        raise
     return env
+
+
+def _close_quietly(env: gym.Env | None) -> None:
+    if env is not None:
+        with contextlib.suppress(Exception):
+            env.close()

@@ -1,7 +1,8 @@
 """Offscreen rendering of greedy rollouts to a GIF or MP4, on a machine without a display.
 
 PyBullet (`*BulletEnv-v0`): the env's own `rgb_array` rendering. Its physics client is `DIRECT` (no GUI, no
-OpenGL context), where PyBullet draws with its CPU renderer, TinyRenderer; nothing to install.
+OpenGL context), where PyBullet draws with its CPU renderer, TinyRenderer; nothing to install. The env's debug-camera
+move before each frame is dropped (`without_debug_camera`: pybullet asks client 0 for it, whichever client renders).
 MuJoCo (`-v5`): MuJoCo's offscreen renderer through an OpenGL platform chosen by `MUJOCO_GL`: `egl` (Debian:
 libegl1 libegl-mesa0 libgl1-mesa-dri, Mesa's software rasteriser where there is no GPU) or `osmesa` (libosmesa6).
 When the user has not set it, `MUJOCO_GL` is set here, before the first MuJoCo context is made, to the first
@@ -177,6 +178,7 @@ class RenderSpec:
                 env = gym.make(env_id, render_mode="rgb_array", **kwargs)
                 if self.backend == "bullet":
                     env.unwrapped._render_width, env.unwrapped._render_height = self.width, self.height
+                    without_debug_camera(env)
                 env.reset(seed=0)
                 frame = env.render()
                 if self.fast and self.backend == "mujoco":
@@ -206,6 +208,31 @@ class RenderSpec:
 
             frame = np.asarray(Image.fromarray(np.ascontiguousarray(frame, dtype=np.uint8)).resize((self.width, self.height), Image.BILINEAR))
         return np.ascontiguousarray(frame, dtype=np.uint8)
+
+
+class _NoDebugCamera:
+    """Stands in for pybullet_envs_gymnasium's `Camera` in an `rgb_array` env: `move_and_look_at` does nothing."""
+
+    def __init__(self, env):
+        self.env = env
+
+    def move_and_look_at(self, i, j, k, x, y, z) -> None:
+        pass
+
+
+def without_debug_camera(env) -> None:
+    """Let a PyBullet env render `rgb_array` frames whichever physics clients this process has connected.
+
+    pybullet_envs_gymnasium's `render()` calls the env's `camera_adjust` first, which moves the GUI's debug camera
+    (`Camera.move_and_look_at`: `getDebugVisualizerCamera`, then `resetDebugVisualizerCamera`). pybullet 3.2.7's
+    `getDebugVisualizerCamera` ignores `physicsClientId` and asks client 0, so an env rendered only while client 0 was
+    connected: with another env holding client 0, closing that env made the next frame fail ("Not connected to physics
+    server"). An `rgb_array` frame does not use the debug camera (its view is `_cam_dist`, `_cam_yaw`, `_cam_pitch`
+    about the robot), so the move is dropped: the same frames, byte for byte (tests/test_evaluate.py), and no call to
+    client 0."""
+    base = env.unwrapped
+    if hasattr(base, "camera") and hasattr(base.camera, "move_and_look_at"):
+        base.camera = _NoDebugCamera(base)
 
 
 def _no_shadows(env) -> None:

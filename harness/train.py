@@ -88,9 +88,14 @@ class Trial:
         self.env_id, self.seed = cfg["env"]["id"], int(cfg["seed"])
         self.device = resolve_device(cfg["device"])
         torch_settings(int(cfg["threads"]))
-        self.env = make_env(self.env_id)
-        self.agent = algorithms.make(cfg["algo"]["name"], self.env.observation_space, self.env.action_space,
-                                     cfg["algo"], self.seed, self.device, cfg["precision"])
+        self._open_env = None  # the env until `close` (harness.envs: a PyBullet env holds a physics client till then)
+        self.new_env()
+        try:
+            self.agent = algorithms.make(cfg["algo"]["name"], self.env.observation_space, self.env.action_space,
+                                         cfg["algo"], self.seed, self.device, cfg["precision"])
+        except BaseException:
+            self.close()
+            raise
         self.step, self.episode, self.wall = 0, 0, 0.0
         self.start_step: int | None = None  # where this process began (meta.json's attempts), once `run` has resumed
         self.evaluations: list[dict] = []
@@ -105,6 +110,27 @@ class Trial:
         self.visit_bounds = visit_bounds(self.env.observation_space)
         self.logger = cfg.get("logger", "none")
         self.tb = None  # harness.tblog.TensorBoardLog while run() runs, with logger=tensorboard
+
+    # --- the env ----------------------------------------------------------------------------------
+    def new_env(self) -> None:
+        """Close the env (if open) and make a fresh one."""
+        self.close()
+        self.env = self._open_env = make_env(self.env_id)
+
+    def close(self) -> None:
+        """Close the env now, not when the garbage collector finds it; idempotent, and `self.env` keeps its spaces.
+
+        A PyBullet env holds a physics client until closed, and clients are handed out lowest-free-first: a trial's env
+        that outlived it (one stopped by an exception) held the low ids, and freed them at a random later time."""
+        env, self._open_env = self._open_env, None
+        if env is not None:
+            env.close()
+
+    def __enter__(self) -> Trial:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
     # --- checkpoints ------------------------------------------------------------------------------
     @property
@@ -126,8 +152,7 @@ class Trial:
         self.save_visits()
         if self.tb is not None:
             self.tb.flush()  # what TensorBoard holds up to this step survives a crash (a resume purges what follows)
-        self.env.close()
-        self.env = make_env(self.env_id)  # see the module docstring: no env state crosses a checkpoint
+        self.new_env()  # see the module docstring: no env state crosses a checkpoint
 
     def load_checkpoint(self) -> None:
         path = self.checkpoint_path
@@ -211,7 +236,7 @@ class Trial:
             bar.update(1)
         self.wall = time.perf_counter() - t0
         bar.close()
-        self.env.close()
+        self.close()
         self.save_visits()
 
     def _evaluation_due(self, total: int, eval_every: int) -> bool:
@@ -320,13 +345,25 @@ def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None, on_evalua
     trial = None
     try:
         trial = TRIALS.get(cfg["algo"]["name"], Trial)(cfg, run_dir, cfg["progress"] if progress is None else progress, on_evaluation)
-        trial.run()
+        try:
+            trial.run()
+        finally:
+            close_trial(trial)  # on every way out (TrialStopped, Ctrl-C, a failure): no env outlives its trial
         _finish(trial, run_dir, meta)
     except BaseException as e:
         run_meta.write_ended(run_dir, meta, trial, e)
         raise
     trial.checkpoint_path.unlink(missing_ok=True)  # the run is complete; its files are the record
     return run_dir
+
+
+def close_trial(trial) -> None:
+    """Close a trial's env: `trial.close()` where it has one (`Trial`), else its `env` (an outside trial's)."""
+    close = getattr(trial, "close", None)
+    if callable(close):
+        close()
+    elif getattr(trial, "env", None) is not None:
+        trial.env.close()
 
 
 def _finished_and_whole(cfg: dict, run_dir: Path, meta: dict | None) -> bool:

@@ -164,8 +164,8 @@ def test_same_seed_same_numbers_other_seed_differs(hopper, capsys):
 
 def test_run_in_progress_evaluates_its_checkpoint(in_progress, capsys):
     cfg = yaml.safe_load((in_progress / "config.yaml").read_text())
-    trial = Trial(cfg, in_progress, progress=False)
-    trial.load_checkpoint()
+    with Trial(cfg, in_progress, progress=False) as trial:  # closes its env: a leaked one holds a PyBullet client
+        trial.load_checkpoint()
     mean, std = evaluate(trial.agent, cfg["env"]["id"], cfg["seed"], 2)
 
     rc, out, err = cli([in_progress, "--episodes", 2], capsys)
@@ -300,6 +300,62 @@ def test_mp4(hopper, tmp_path, capsys):
     with imageio.get_reader(video) as reader:
         assert reader.count_frames() == render.expected_frames(length, 1)
         assert reader.get_meta_data()["size"] == (320, 240)
+
+
+def test_bullet_video_renders_after_client_0_is_freed():
+    """Issue 34: pybullet 3.2.7's getDebugVisualizerCamera asks physics client 0 whatever client it names, and
+    pybullet_envs_gymnasium's render() asked it before every frame. A leaked env held client 0 while the video env
+    opened (on client 1); when the collector freed client 0, the next frame failed ("Not connected to physics server").
+    Hold client 0, open the video env, free client 0, render."""
+    spec = render.RenderSpec("HopperBulletEnv-v0", 160, 120)
+    holder = make_env("HopperBulletEnv-v0")
+    try:
+        assert holder.unwrapped.physicsClientId == 0, "client 0 was taken before this test began: an env left open"
+        video = spec.open()
+        assert video.unwrapped.physicsClientId > 0
+    finally:
+        holder.close()  # client 0 is free now
+    try:
+        frames = [spec.frame(video)]
+        for _ in range(2):
+            video.step(np.zeros(video.action_space.shape, np.float32))
+            frames.append(spec.frame(video))
+    finally:
+        render.close_env(video)
+    assert all(f.shape == (120, 160, 3) and f[60:].std() > 10 for f in frames)  # a scene, not a blank image
+
+
+@pytest.mark.parametrize("env_id", ["HopperBulletEnv-v0", "ReacherBulletEnv-v0"])  # a walker's camera, a manipulator's
+def test_bullet_frames_are_the_envs_own_byte_for_byte(env_id):
+    """The fix drops the debug camera's move before each frame (render.without_debug_camera). With client 0 connected,
+    where the env's own render() works, the video env's frames are those of the env as pybullet_envs_gymnasium makes
+    it, pixel for pixel, along a few steps."""
+    import gymnasium as gym
+    import pybullet
+
+    from harness.envs import quiet_stdout
+
+    spec = render.RenderSpec(env_id, 160, 120)
+    ours = spec.open()
+    with quiet_stdout():
+        theirs = gym.make(env_id, render_mode="rgb_array")
+        theirs.unwrapped._render_width, theirs.unwrapped._render_height = 160, 120
+        theirs.reset(seed=0)
+        theirs.render()  # as spec.open() renders a first frame
+    try:
+        assert pybullet.isConnected(0)
+        assert type(theirs.unwrapped.camera).__name__ == "Camera" and type(ours.unwrapped.camera).__name__ != "Camera"
+        rng = np.random.default_rng(0)
+        low, high = ours.action_space.low, ours.action_space.high
+        for _ in range(6):
+            a, b = spec.frame(ours), spec.frame(theirs)
+            assert a.std() > 10 and np.array_equal(a, b)
+            action = rng.uniform(low, high).astype(np.float32)
+            ours.step(action)
+            theirs.step(action)
+    finally:
+        render.close_env(ours)
+        render.close_env(theirs)
 
 
 # --- bad input ----------------------------------------------------------------------------------------
