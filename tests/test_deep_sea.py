@@ -17,7 +17,7 @@ import environments.deep_sea  # noqa: F401  (registers DeepSea-<N>-v0)
 from harness import config as harness_config
 from harness.config import ConfigError
 from harness.records import load_record
-from harness.report import scaling_data, survival
+from harness.report import scaling_data, stats, survival
 from harness.success import SolvedRule, SuccessLog, end_step, solved_rule
 from tests.test_reproduce import _cli, _past_checkpoint, _wait_for
 
@@ -201,10 +201,10 @@ def test_time_to_solve_claims_use_the_log_rank_and_fisher_p_values_per_env():
     a4, b4 = runs[(runs.env == "e4") & (runs.variant == "A")], runs[(runs.env == "e4") & (runs.variant == "B")]
     expected = survival.logrank_test(a4.time, a4.solved, b4.time, b4.solved, alternative="greater")["p"]
     assert d.family["x e4 episodes_to_solve"] == pytest.approx(expected)
-    assert d.family["x e4 solved"] == pytest.approx(survival.fisher_one_sided(3, 4, 1, 4))
-    assert d.family["x e6 solved"] == pytest.approx(survival.fisher_one_sided(1, 3, 0, 3))
+    assert d.family["x e4 solved"] == pytest.approx(stats.fisher_one_sided(3, 4, 1, 4))
+    assert d.family["x e6 solved"] == pytest.approx(stats.fisher_one_sided(1, 3, 0, 3))
     less = scaling_data.time_to_solve({**claim, "direction": "less"}, runs)
-    assert less.family["x e4 solved"] == pytest.approx(survival.fisher_one_sided(1, 4, 3, 4))
+    assert less.family["x e4 solved"] == pytest.approx(stats.fisher_one_sided(1, 4, 3, 4))
 
 
 def test_the_stratified_log_rank_is_the_permutation_within_each_env_by_brute_force():

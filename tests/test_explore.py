@@ -186,8 +186,8 @@ def test_verdicts_follow_one_sided_fisher_tests():
 
 def test_kaplan_meier_counts_censored_seeds_as_censored_not_as_events():
     times, observed = [100, 300, 300, 200], [True, False, False, True]  # two seeds never succeeded: censored at T = 300
-    steps, reached = kaplan_meier(times, observed)
-    assert steps.tolist() == [100, 200] and reached.tolist() == [0.25, 0.5]  # no event at 300
+    steps, surviving = kaplan_meier(times, observed)
+    assert steps.tolist() == [0, 100, 200] and (1 - surviving).tolist() == [0.0, 0.25, 0.5]  # no event at 300
     assert km_median(times, observed) == 200
     assert km_median([100, 300, 300], [True, False, False]) is None  # a third of the seeds: the median is never reached
 

@@ -11,7 +11,7 @@ import pytest
 import scipy.optimize
 import scipy.stats
 
-from harness.report import survival
+from harness.report import stats, survival
 
 # ---- slow references, each written directly from its definition ---------------------------------------------------------
 
@@ -102,7 +102,7 @@ def test_kaplan_meier_matches_scipy_ecdf():
         times, events = random_runs(rng, int(rng.integers(2, 25)))
         if not events.any():
             continue
-        t, s = survival.kaplan_meier(times, events)
+        t, s = stats.kaplan_meier(times, events)
         assert t[0] == 0 and s[0] == 1 and np.all(np.diff(t) > 0)
         assert set(t[1:]) == set(times[events])
         sf = scipy.stats.ecdf(scipy.stats.CensoredData(uncensored=times[events], right=times[~events])).sf
@@ -112,7 +112,7 @@ def test_kaplan_meier_matches_scipy_ecdf():
 
 
 def test_kaplan_meier_with_no_solved_run_stays_at_one():
-    t, s = survival.kaplan_meier([50, 50, 50], [False, False, False])
+    t, s = stats.kaplan_meier([50, 50, 50], [False, False, False])
     assert t.tolist() == [0.0] and s.tolist() == [1.0]
 
 
@@ -248,11 +248,11 @@ def hypergeometric_tail(solved_a, n_a, solved_b, n_b):
 def test_fisher_one_sided_matches_the_hypergeometric_tail():
     for n_a, n_b in [(10, 10), (5, 8), (3, 1)]:
         for xa, xb in itertools.product(range(n_a + 1), range(n_b + 1)):
-            assert survival.fisher_one_sided(xa, n_a, xb, n_b) == pytest.approx(hypergeometric_tail(xa, n_a, xb, n_b), rel=1e-9, abs=1e-15)
+            assert stats.fisher_one_sided(xa, n_a, xb, n_b) == pytest.approx(hypergeometric_tail(xa, n_a, xb, n_b), rel=1e-9, abs=1e-15)
 
 
 def test_fisher_at_10_v_10_against_none_needs_4_solved_runs():
-    significant = [x for x in range(11) if survival.fisher_one_sided(x, 10, 0, 10) < 0.05]
+    significant = [x for x in range(11) if stats.fisher_one_sided(x, 10, 0, 10) < 0.05]
     assert min(significant) == 4
 
 
@@ -377,3 +377,55 @@ def test_half_solve_depth_edge_cases():
     assert survival.half_solve_depth([5, 10, 20], [1.0, 0.9, 0.5]) == (None, survival.NOT_BELOW)
     with pytest.raises(ValueError):
         survival.half_solve_depth([10, 5], [0.9, 0.1])
+
+
+# ---- one owner of each statistic, and the bound of an undecided solve-rate verdict ---------------------------------------
+def test_each_count_statistic_has_one_definition_in_the_reports():
+    """fisher_one_sided, kaplan_meier, km_median, wilson_interval and difference_interval are defined once (counts.py);
+    survival and stats hand on that same function, so the explore and DeepSea reports cannot drift apart."""
+    import ast
+    from pathlib import Path
+
+    from harness.report import counts
+
+    folder = Path(counts.__file__).parent
+    for name in ("fisher_one_sided", "kaplan_meier", "km_median", "wilson_interval", "difference_interval"):
+        defined = [p.name for p in sorted(folder.glob("*.py"))
+                   if any(isinstance(n, ast.FunctionDef) and n.name == name for n in ast.walk(ast.parse(p.read_text())))]
+        assert defined == ["counts.py"], (name, defined)
+    assert survival.kaplan_meier is counts.kaplan_meier is stats.kaplan_meier
+    assert survival.fisher_one_sided is counts.fisher_one_sided is stats.fisher_one_sided
+
+
+def test_newcombe_interval_matches_the_published_examples():
+    """Newcombe (1998), Table II, method 10 (hybrid score, no continuity correction)."""
+    from harness.report.counts import difference_interval
+
+    d, low, high = difference_interval(56, 70, 48, 80)
+    assert d == pytest.approx(0.2) and (low, high) == pytest.approx((0.0524, 0.3339), abs=5e-5)
+    _, low, high = difference_interval(9, 10, 3, 10)
+    assert (low, high) == pytest.approx((0.1705, 0.8090), abs=5e-5)
+    _, low, high = difference_interval(0, 10, 0, 20)
+    assert (low, high) == pytest.approx((-0.1611, 0.2775), abs=5e-5)
+    assert all(math.isnan(x) for x in difference_interval(1, 0, 0, 5))
+
+
+def test_newcombe_interval_covers_the_true_difference_about_95_percent():
+    from harness.report.counts import difference_interval
+
+    rng = np.random.default_rng(21)
+    n, pa, pb, draws = 30, 0.5, 0.2, 4000
+    ka, kb = rng.binomial(n, pa, draws), rng.binomial(n, pb, draws)
+    covered = np.mean([lo <= pa - pb <= hi for lo, hi in (difference_interval(a, n, b, n)[1:] for a, b in zip(ka, kb))])
+    assert 0.93 < covered < 0.97
+
+
+def test_the_bound_of_an_undecided_verdict_says_what_it_rules_out_and_flags_disagreement():
+    from harness.report.counts import bound_text, fisher_verdict
+
+    _, p_more, p_less = fisher_verdict(2, 10, 2, 10)
+    text = bound_text(2, 10, 2, 10, p_more, p_less)
+    assert text.startswith("rules out a difference of solve rates (a - b) below -0.3") and "disagree" not in text
+    # 5 of 12 against 0 of 8: the interval excludes 0 (low +0.02), while the one-sided Fisher p is 0.051 (they disagree)
+    _, p_more, p_less = fisher_verdict(5, 12, 0, 8)
+    assert p_more > 0.05 and "disagree" in bound_text(5, 12, 0, 8, p_more, p_less)

@@ -54,7 +54,8 @@ def first_success_plot(trials: pd.DataFrame, variants: list[str]):
         if g.empty:
             continue
         times = [float(t) if r else float(T) for t, r, T in zip(g.first_success_step, g.reached_in_training, g.total_steps)]
-        steps, reached = kaplan_meier(times, list(g.reached_in_training))
+        t, s = kaplan_meier(times, list(g.reached_in_training))
+        steps, reached = t[1:], 1.0 - s[1:]  # the event times, and the fraction of seeds at the goal by each
         end = float(g.total_steps.max())
         xs = np.concatenate([[0.0], steps, [end]])
         ys = np.concatenate([[0.0], reached, [reached[-1] if len(reached) else 0.0]])

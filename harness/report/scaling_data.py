@@ -31,6 +31,7 @@ import pandas as pd
 from .. import success
 from ..status import FINISHED, NOT_COUNTED
 from . import survival
+from .counts import km_median
 from .claims import Decision, title
 
 ALPHA = 0.05
@@ -95,15 +96,6 @@ def run_table(trials: pd.DataFrame, scales: Mapping[str, float], episode_steps: 
         else:
             rows.append(row)
     return pd.DataFrame(rows, columns=RUN_COLUMNS), trials
-
-
-def km_median(times: np.ndarray, events: np.ndarray) -> float | None:
-    """The Kaplan-Meier median episodes to solve: the first event time at which the survival falls to 0.5 or below."""
-    if not events.any():
-        return None
-    t, s = survival.kaplan_meier(times, events)
-    below = np.nonzero(s <= 0.5)[0]
-    return float(t[below[0]]) if below.size else None
 
 
 def summary(runs: pd.DataFrame, variants: list[str], envs: list[str]) -> pd.DataFrame:

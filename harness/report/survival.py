@@ -12,10 +12,10 @@ False = censored then), and the variants are compared as survival curves, where 
 solved after t episodes":
 
 - `solve_episode`, `first_success_episode`: a run's time to event from the episodes that found the treasure.
-- `kaplan_meier`: the survival curve of one variant's runs.
+- `kaplan_meier`: the survival curve of one variant's runs (`counts.kaplan_meier`, re-exported: one owner).
 - `logrank_statistic`, `logrank_test`: do the runs of variant a get solved sooner than those of b? A permutation test of
   the log-rank statistic, exact (every relabelling of the pooled runs) when there are few enough relabellings.
-- `fisher_one_sided`, `fisher_power`, `detectable_rate`: the cruder "solved within the budget or not" comparison, its
+- `fisher_one_sided` (`counts`', re-exported), `fisher_power`, `detectable_rate`: the cruder "solved within the budget or not" comparison, its
   power, and the smallest solve rate it would detect.
 - `random_agent_find_probability`, `random_agent_solve_probability`: what a uniformly random agent achieves, the floor.
 - `half_solve_depth`: the depth at which a variant's fraction of solved runs first drops below one half.
@@ -32,6 +32,8 @@ from functools import lru_cache
 
 import numpy as np
 import scipy.stats
+
+from .counts import survival_data, fisher_one_sided, kaplan_meier  # the one owner of these (the explore report's too)
 
 __all__ = ["ALTERNATIVES", "BELOW_AT_SMALLEST", "INTERPOLATED", "NOT_BELOW", "SOLVE_FRACTION", "TIE_TOLERANCE", "detectable_rate",
            "first_success_episode", "fisher_one_sided", "fisher_power", "half_solve_depth", "kaplan_meier", "logrank_scores",
@@ -96,38 +98,12 @@ def first_success_episode(success_episodes: Sequence[int]) -> int | None:
 
 # ---- one variant: Kaplan-Meier ------------------------------------------------------------------------------------------
 
-def _survival_data(times, events) -> tuple[np.ndarray, np.ndarray]:
-    t = np.asarray(times, dtype=float).reshape(-1)
-    e = np.asarray(events).reshape(-1)
-    if t.shape != e.shape:
-        raise ValueError(f"{t.size} times but {e.size} event flags")
-    if e.dtype != bool and not np.isin(e, (0, 1)).all():
-        raise ValueError("events must be booleans: True = solved at that time, False = censored at that time")
-    if not np.all(np.isfinite(t)) or np.any(t < 0):
-        raise ValueError("times must be finite and >= 0")
-    return t, e.astype(bool)
-
-
 def _risk_table(times: np.ndarray, events: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The distinct event times (increasing), the runs at risk at each (time >= it: a run censored at an event time still
     counts as at risk then) and the events at each."""
     event_times, deaths = np.unique(times[events], return_counts=True)
     at_risk = times.size - np.searchsorted(np.sort(times), event_times, side="left")
     return event_times, at_risk, deaths
-
-
-def kaplan_meier(times, events) -> tuple[np.ndarray, np.ndarray]:
-    """The Kaplan-Meier estimate of S(t) = P(not yet solved after t episodes), as a right-continuous step function.
-
-    With the distinct event times t_1 < ... < t_m, d_j runs solved at t_j and n_j runs at risk then (time >= t_j, so a run
-    censored at t_j counts as at risk at t_j), S(t) = product over t_j <= t of (1 - d_j / n_j). Returned as arrays (t, s):
-    t = [0, t_1, ..., t_m], s = [1, S(t_1), ..., S(t_m)]; S(x) = s[k] for t[k] <= x < t[k+1] (and beyond t_m, up to the
-    last observed time). Censored times are not points of the curve. `events`: True = solved at that time, False = censored.
-    """
-    t, e = _survival_data(times, events)
-    event_times, at_risk, deaths = _risk_table(t, e)
-    surv = np.cumprod(1.0 - deaths / at_risk)
-    return np.concatenate([[0.0], event_times]), np.concatenate([[1.0], surv])
 
 
 # ---- two variants: the log-rank statistic and its permutation test ------------------------------------------------------
@@ -139,7 +115,7 @@ def logrank_scores(times, events) -> np.ndarray:
     Why: sum_j (O_a,j - n_a,j d_j / n_j) counts each run of a once as an event (O) and, for every event time t_j it was at
     risk at (t_j <= its time), once as d_j / n_j of expected events (E); so O_a - E_a = sum over runs of a of score_i. The
     scores depend on the pooled runs only, so every relabelling's statistic is a sum of n_a of them."""
-    t, e = _survival_data(times, events)
+    t, e = survival_data(times, events)
     event_times, at_risk, deaths = _risk_table(t, e)
     hazard = np.concatenate([[0.0], np.cumsum(deaths / at_risk)])
     return e.astype(float) - hazard[np.searchsorted(event_times, t, side="right")]
@@ -157,7 +133,7 @@ def logrank_statistic(times, events, group) -> float:
     runs, sum of (O_a,j - E_a,j), where O_a,j is the number of a's runs solved at t_j and E_a,j = n_a,j d_j / n_j the number
     expected under the null that labels do not matter (n_a,j of a's runs at risk among the n_j at risk, d_j solved then).
     Positive: a's runs are solved sooner than chance would have it."""
-    t, e = _survival_data(times, events)
+    t, e = survival_data(times, events)
     a = _group_array(group, t.size)
     event_times, at_risk, deaths = _risk_table(t, e)
     at_risk_a = (t[a][:, None] >= event_times[None, :]).sum(axis=0)
@@ -168,7 +144,7 @@ def logrank_statistic(times, events, group) -> float:
 def logrank_variance(times, events, group) -> float:
     """The hypergeometric variance of the log-rank statistic given the risk sets: over the distinct event times,
     sum of n_a,j n_b,j d_j (n_j - d_j) / (n_j^2 (n_j - 1)) (a term with n_j = 1 is 0)."""
-    t, e = _survival_data(times, events)
+    t, e = survival_data(times, events)
     a = _group_array(group, t.size)
     event_times, at_risk, deaths = _risk_table(t, e)
     at_risk_a = (t[a][:, None] >= event_times[None, :]).sum(axis=0)
@@ -207,8 +183,8 @@ def _monte_carlo_count(scores: np.ndarray, n_a: int, observed: float, alternativ
 
 
 def _pooled(times_a, events_a, times_b, events_b) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    ta, ea = _survival_data(times_a, events_a)
-    tb, eb = _survival_data(times_b, events_b)
+    ta, ea = survival_data(times_a, events_a)
+    tb, eb = survival_data(times_b, events_b)
     if ta.size < 1 or tb.size < 1:
         raise ValueError(f"{ta.size} v {tb.size} runs: need at least one run a side")
     group = np.concatenate([np.ones(ta.size, bool), np.zeros(tb.size, bool)])
@@ -252,15 +228,6 @@ def logrank_test(times_a, events_a, times_b, events_b, alternative: str = "great
 
 
 # ---- solved within the budget or not: Fisher's exact test and its power -------------------------------------------------
-
-def fisher_one_sided(solved_a: int, n_a: int, solved_b: int, n_b: int) -> float:
-    """One-sided p of Fisher's exact test that a's proportion of solved runs is greater than b's: given the total number
-    solved, the hypergeometric probability that a holds at least `solved_a` of them (scipy.stats.fisher_exact, "greater")."""
-    if not (0 <= solved_a <= n_a and 0 <= solved_b <= n_b):
-        raise ValueError(f"solved {solved_a} of {n_a}, {solved_b} of {n_b}: counts must be within 0..n")
-    table = [[solved_a, n_a - solved_a], [solved_b, n_b - solved_b]]
-    return float(scipy.stats.fisher_exact(table, alternative="greater").pvalue)
-
 
 @lru_cache(maxsize=64)
 def _rejections(n_a: int, n_b: int, alpha: float) -> np.ndarray:
