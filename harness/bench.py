@@ -5,8 +5,9 @@ the Table 1 protocol of `harness.profile`: a block of `iterations` training iter
 update) and of `actions` greedy actions on random states. The run makes `repeats` rounds, each measuring
 every case once, so a burst of load from a neighbour on a shared machine lands on one block of many cases
 rather than on every block of one case. A case's figure is the median of its block means; the spread is
-the min and max block mean. When `stable-baselines3` is installed its TD3 and DDPG (`conf/bench/sb3.yaml`) are
-timed the same way in the same rounds (`learn` for the iterations, `predict` for the actions). Round 1 also measures each case's
+the min and max block mean. Our cases, the series over N, the bf16 cases and the report's goals are data
+(`conf/bench/cases.yaml`: nothing here names an algorithm). When `stable-baselines3` is installed its TD3 and DDPG
+(`conf/bench/sb3.yaml`) are timed the same way in the same rounds (`learn` for the iterations, `predict` for the actions). Round 1 also measures each case's
 floor in its own process (`floor_of`): an estimate of what no implementation could go much below on this core,
 so that the report can say how close to the machine's limit each case runs.
 """
@@ -23,12 +24,98 @@ import yaml
 from .config import CONF_DIR, ConfigError
 
 SB3_CASES = CONF_DIR / "bench" / "sb3.yaml"  # the Stable-Baselines3 reference cases: label, SB3 class, its settings
+OUR_CASES = CONF_DIR / "bench" / "cases.yaml"  # our cases, the series over N, the bf16 cases, the report's goals
 
 
 def sb3_cases() -> dict[str, dict]:
     """{label: {"class": a stable_baselines3 class name, "net_arch": hidden widths, other keyword arguments}}, in the
     file's order (`conf/bench/sb3.yaml`)."""
     return yaml.safe_load(SB3_CASES.read_text())["cases"]
+
+
+SERIES_KEYS = ("overrides", "key", "letter", "acting", "expect", "color")
+GOAL_KEYS = ("what", "case", "over", "bound", "time")
+TIMES = ("training_ms", "inference_ms")
+
+
+def _spec_error(path: Path, key: str, allowed: str) -> ConfigError:
+    return ConfigError(f"{path}: {key}: allowed is {allowed}")
+
+
+def _overrides_ok(v) -> bool:
+    return isinstance(v, list) and all(isinstance(o, str) and "=" in o for o in v)
+
+
+def _check_series(path: Path, series) -> None:
+    if not isinstance(series, dict):
+        raise _spec_error(path, "series", "a mapping of label -> {" + ", ".join(SERIES_KEYS) + "}")
+    for label, s in series.items():
+        if not isinstance(s, dict) or sorted(s) != sorted(SERIES_KEYS):
+            raise _spec_error(path, f"series.{label}", "a mapping with exactly the keys " + ", ".join(SERIES_KEYS))
+        if not _overrides_ok(s["overrides"]) or not all(isinstance(s[k], str) and s[k] for k in SERIES_KEYS[1:]):
+            raise _spec_error(path, f"series.{label}", "overrides a list of key=value, every other key a non-empty string")
+
+
+def _goal_ok(g: dict) -> bool:
+    texts = isinstance(g["what"], str) and isinstance(g["case"], str) and (g["over"] is None or isinstance(g["over"], str))
+    return texts and isinstance(g["bound"], (int, float)) and not isinstance(g["bound"], bool) and g["time"] in TIMES
+
+
+def _check_goals(path: Path, goals) -> None:
+    if not isinstance(goals, list):
+        raise _spec_error(path, "goals", "a list of {" + ", ".join(GOAL_KEYS) + "}")
+    for i, g in enumerate(goals):
+        if not (isinstance(g, dict) and sorted(g) == sorted(GOAL_KEYS) and _goal_ok(g)):
+            raise _spec_error(path, f"goals[{i}]", "{what: text, case: a label, over: a label or null, bound: a number, "
+                              f"time: {' or '.join(TIMES)}}}")
+
+
+def _check_bf16(path: Path, spec: dict) -> None:
+    if not isinstance(spec["bf16"], list) or not all(isinstance(c, str) for c in spec["bf16"]):
+        raise _spec_error(path, "bf16", "a list of labels")
+    for c in spec["bf16"]:
+        _overrides_of(spec, c, path)
+
+
+def check_spec(spec, path: Path = OUR_CASES) -> dict:
+    """`conf/bench/cases.yaml`'s content, every key checked (one line naming the file, the key and what is allowed)."""
+    keys = ("cases", "series", "bf16", "baseline", "lines", "goals", "sb3_note")
+    if not isinstance(spec, dict) or sorted(spec) != sorted(keys):
+        raise _spec_error(path, "its top level", "a mapping with exactly the keys " + ", ".join(keys))
+    if not isinstance(spec["cases"], dict) or not all(_overrides_ok(v) for v in spec["cases"].values()):
+        raise _spec_error(path, "cases", "a mapping of label -> a list of key=value overrides")
+    _check_series(path, spec["series"])
+    _check_bf16(path, spec)
+    if not isinstance(spec["lines"], dict) or not all(isinstance(v, str) for v in spec["lines"].values()):
+        raise _spec_error(path, "lines", "a mapping of label -> a matplotlib line style")
+    _check_goals(path, spec["goals"])
+    if not isinstance(spec["baseline"], str) or not isinstance(spec["sb3_note"], str):
+        raise _spec_error(path, "baseline and sb3_note", "strings")
+    return spec
+
+
+def bench_spec(path: Path = OUR_CASES) -> dict:
+    """The bench's cases and the report's goals and series, checked (`check_spec`)."""
+    try:
+        spec = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as e:
+        raise ConfigError(f"{path}: not readable as yaml ({str(e).splitlines()[0]})") from None
+    return check_spec(spec, path)
+
+
+def series_label(label: str, letter: str, n: int) -> str:
+    return f"{label} {letter}={n}"
+
+
+def _overrides_of(spec: dict, label: str, path: Path = OUR_CASES) -> list[str]:
+    """The overrides of a case's label: one of `cases`, or `<series> <letter>=<n>` of a series."""
+    if label in spec["cases"]:
+        return list(spec["cases"][label])
+    for name, s in spec["series"].items():
+        prefix = f"{name} {s['letter']}="
+        if label.startswith(prefix) and label[len(prefix):].isdigit() and int(label[len(prefix):]) >= 1:
+            return [*s["overrides"], f"{s['key']}={int(label[len(prefix):])}"]
+    raise _spec_error(path, f"bf16: {label!r}", "a label of cases, or <series> <letter>=<n> of a series")
 
 
 def _summary(block_means_ms: list[float]) -> dict:
@@ -126,14 +213,15 @@ def bench_sb3(case: dict, env_id: str, iterations: int, actions: int, threads: i
     return {"training_ms": train * 1e3, "inference_ms": infer * 1e3, "version": sb3.__version__}
 
 
-def cases(n_values: list[int], precisions: list[str]) -> list[tuple[str, list[str]]]:
-    """(label, overrides) of every case: the four algorithms, Multi-TD3 and DBDDPG over N, bf16 where asked."""
-    out = [("TD3", ["algo=td3"]), ("DDPG", ["algo=ddpg"])]
-    out += [(f"Multi-TD3 N={n}", ["algo=multi_td3", f"algo.n_heads={n}"]) for n in n_values]
-    out += [(f"DBDDPG K={n}", ["algo=dbddpg", f"algo.n_heads={n}"]) for n in n_values]
+def cases(n_values: list[int], precisions: list[str], spec: dict | None = None) -> list[tuple[str, list[str]]]:
+    """(label, overrides) of every case of `spec` (default: `conf/bench/cases.yaml`): its cases, each series over the N
+    values, and its bf16 cases where asked."""
+    spec = bench_spec() if spec is None else spec
+    out = [(label, list(ov)) for label, ov in spec["cases"].items()]
+    for name, s in spec["series"].items():
+        out += [(series_label(name, s["letter"], n), [*s["overrides"], f"{s['key']}={n}"]) for n in n_values]
     if "bf16" in precisions:
-        bf = [("TD3", ["algo=td3"]), ("Multi-TD3 N=10", ["algo=multi_td3", "algo.n_heads=10"]), ("DBDDPG K=5", ["algo=dbddpg", "algo.n_heads=5"])]
-        out += [(f"{label} bf16", [*ov, "precision=bf16"]) for label, ov in bf]
+        out += [(f"{label} bf16", [*_overrides_of(spec, label), "precision=bf16"]) for label in spec["bf16"]]
     if "fp32" not in precisions:
         out = [c for c in out if c[0].endswith("bf16")]
     return out
@@ -147,7 +235,8 @@ def run_bench(args) -> int:
     from . import provenance
 
     n_values, precisions = _checked_args(args)
-    todo = cases(n_values, precisions)
+    spec = bench_spec()
+    todo = cases(n_values, precisions, spec)
     base = [f"env={args.env}", f"threads={args.threads}", f"device={args.device}", "seed=0", *args.overrides]
     configs = [(label, harness_config.to_container(harness_config.load([*ov, *base]))) for label, ov in todo]  # all checked first
     env_id = configs[0][1]["env"]["id"]
@@ -161,7 +250,7 @@ def run_bench(args) -> int:
     result = {"rows": rows, "env": env_id, "iterations": args.iterations, "actions": args.actions, "repeats": args.repeats,
               "threads": args.threads, "device": args.device, "sb3": sb3, "commit": provenance.git_commit(),
               "versions": provenance.versions(), "machine": provenance.machine(args.device), "cpu": provenance.cpu_model(),
-              "wall_time_s": time.perf_counter() - t0}
+              "wall_time_s": time.perf_counter() - t0, "spec": spec, "sb3_cases": sb3_cases()}
     _write(result, Path(args.out))
     return 0
 

@@ -1,5 +1,8 @@
 """`reports/bench.md` and `figures/bench_scaling.png` from one `python -m harness bench` result: `render(result)` draws and
-formats (no file I/O), `bench_report` writes what it returned with the reports' one writer."""
+formats (no file I/O), `bench_report` writes what it returned with the reports' one writer.
+
+The goals, the series over N, the baseline column and the bf16 pairs are data: the result's `spec`, the
+`conf/bench/cases.yaml` it was measured with (a result written before the bench kept it: the shipped file)."""
 
 from __future__ import annotations
 
@@ -9,14 +12,11 @@ import numpy as np
 
 from .spec import Rendered
 
-# (description, numerator case, denominator case or None for an absolute ms bound, bound, which time)
-GOALS = [
-    ("TD3 training iteration / SB3 TD3", "TD3", "SB3 TD3", 0.75, "training_ms"),
-    ("Multi-TD3 N=10 training iteration / SB3 TD3 (fp32)", "Multi-TD3 N=10", "SB3 TD3", 3.5, "training_ms"),
-    ("Multi-TD3 N=10 training iteration / SB3 TD3 (bf16)", "Multi-TD3 N=10 bf16", "SB3 TD3", 2.5, "training_ms"),
-    ("Multi-TD3 N=10 inference / our TD3 inference", "Multi-TD3 N=10", "TD3", 5.0, "inference_ms"),
-    ("Multi-TD3 N=10 inference (ms per action)", "Multi-TD3 N=10", None, 0.25, "inference_ms"),
-]
+
+def _spec(result: dict) -> dict:
+    from ..bench import bench_spec, check_spec
+
+    return check_spec(result["spec"]) if result.get("spec") is not None else bench_spec()
 
 
 def _by_case(result: dict) -> dict[str, dict]:
@@ -26,7 +26,8 @@ def _by_case(result: dict) -> dict[str, dict]:
 def goal_rows(result: dict) -> list[tuple[str, float, float, str]]:
     rows = _by_case(result)
     out = []
-    for desc, num, den, bound, key in GOALS:
+    for g in _spec(result)["goals"]:
+        desc, num, den, bound, key = g["what"], g["case"], g["over"], g["bound"], g["time"]
         if num not in rows or (den is not None and den not in rows):
             out.append((desc, np.nan, bound, "not measured in this run"))
             continue
@@ -56,9 +57,14 @@ def _fit(ns: list[int], ys: list[float], degree: int) -> tuple[np.ndarray, float
     return coef, 1.0 - ss_res / ss_tot if ss_tot > 0 else 1.0
 
 
+def _prefixes(result: dict) -> list[tuple[str, str, dict]]:
+    """(label prefix of its cases, series name, the series) of every series over N."""
+    return [(f"{name} {s['letter']}=", name, s) for name, s in _spec(result)["series"].items()]
+
+
 def scaling_lines(result: dict) -> list[str]:
     lines = []
-    for prefix, name in (("Multi-TD3 N=", "Multi-TD3"), ("DBDDPG K=", "DBDDPG")):
+    for prefix, name, _ in _prefixes(result):
         for key, what in (("training_ms", "training"), ("inference_ms", "inference")):
             ns, ys = _series(result, prefix, key)
             if len(ns) < 3:
@@ -115,16 +121,17 @@ def figure(result: dict):
     from .figures import plt
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    series, lines = _prefixes(result), _spec(result)["lines"]
     for ax, key, title in ((axes[0], "training_ms", "training: ms per iteration"), (axes[1], "inference_ms", "inference: ms per action")):
-        for prefix, label, color in (("Multi-TD3 N=", "Multi-TD3 (N heads)", "C0"), ("DBDDPG K=", "DBDDPG (K heads)", "C1")):
+        for prefix, name, s in series:
             ns, ys = _series(result, prefix, key)
             if ns:
-                ax.plot(ns, ys, "o-", color=color, label=label)
+                ax.plot(ns, ys, "o-", color=s["color"], label=f"{name} ({s['letter']} heads)")
         rows = _by_case(result)
-        for case, style in (("TD3", "--"), ("SB3 TD3", ":")):
+        for case, style in lines.items():
             if case in rows:
                 ax.axhline(rows[case][key]["median"], color="0.4", linestyle=style, label=case)
-        ax.set_xlabel("N (Multi-TD3) or K (DBDDPG)")
+        ax.set_xlabel(" or ".join(f"{s['letter']} ({name})" for _, name, s in series))
         ax.set_title(title, fontsize=9)
         ax.legend(fontsize=7)
     fig.suptitle(f"{result['env']}, {result['threads']} thread(s), {result['device']}: median of {result['repeats']} blocks", fontsize=9)
@@ -133,6 +140,7 @@ def figure(result: dict):
 
 def _header(result: dict) -> list[str]:
     v = result["versions"]
+    acting = "; ".join(f"{name}: {s['acting']}" for _, name, s in _prefixes(result))
     return ["# Speed: training and inference cost per algorithm, beside Stable-Baselines3", "",
             f"- command: `python -m harness bench` ({result['iterations']} iterations and {result['actions']} actions per block; "
             f"{result['repeats']} rounds, each measuring every case once in its own process, one process at a time)",
@@ -141,17 +149,18 @@ def _header(result: dict) -> list[str]:
             f"- commit `{result['commit']}`; torch {v.get('torch')}, numpy {v.get('numpy')}; stable-baselines3 {result['sb3'] or 'not installed'}",
             f"- bench wall time: {result['wall_time_s'] / 60:.1f} min", "",
             "Training = one env step + one update (the Table 1 protocol); inference = one greedy action for one state "
-            "(Multi-TD3: Eq. 4 over all heads; DBDDPG: the K x K selection). Figures are the median of the block means; "
+            f"({acting}). Figures are the median of the block means; "
             "the range is the min and max block mean. The machine is shared, so compare ratios within this run only; "
             "the rounds spread a burst of outside load over many cases instead of all blocks of one.", ""]
 
 
 def _cases(result: dict) -> list[str]:
-    sb3_td3 = _by_case(result).get("SB3 TD3", {}).get("training_ms", {}).get("median")
-    lines = ["| case | training ms/iter | range | x SB3 TD3 | inference ms/action | range |", "|---|---|---|---|---|---|"]
+    baseline_case = _spec(result)["baseline"]
+    baseline = _by_case(result).get(baseline_case, {}).get("training_ms", {}).get("median")
+    lines = [f"| case | training ms/iter | range | x {baseline_case} | inference ms/action | range |", "|---|---|---|---|---|---|"]
     for r in result["rows"]:
         t, i = r["training_ms"], r["inference_ms"]
-        ratio = f"{t['median'] / sb3_td3:.2f}" if sb3_td3 else "n/a"
+        ratio = f"{t['median'] / baseline:.2f}" if baseline else "n/a"
         lines.append(f"| {r['case']} | {t['median']:.3f} | {t['min']:.3f}-{t['max']:.3f} | {ratio} | {i['median']:.4f} | {i['min']:.4f}-{i['max']:.4f} |")
     lines += ["", "## Goals (ratios from this run)", "", "| goal | measured | bound | verdict |", "|---|---|---|---|"]
     for desc, value, bound, verdict in goal_rows(result):
@@ -161,7 +170,7 @@ def _cases(result: dict) -> list[str]:
 
 def _bf16(result: dict) -> list[str]:
     rows = _by_case(result)
-    bf = [(c, f"{c} bf16") for c in ("TD3", "Multi-TD3 N=10", "DBDDPG K=5") if c in rows and f"{c} bf16" in rows]
+    bf = [(c, f"{c} bf16") for c in _spec(result)["bf16"] if c in rows and f"{c} bf16" in rows]
     if not bf:
         return []
     lines = ["", "## bf16 autocast speed-up (training)", "", "| case | fp32 ms | bf16 ms | speed-up |", "|---|---|---|---|"]
@@ -175,9 +184,9 @@ def _scaling(result: dict) -> list[str]:
     scale = scaling_lines(result)
     if not scale:
         return []
+    expect = "; ".join(s["expect"] for _, _, s in _prefixes(result))
     return ["", "## Scaling with the number of heads", "",
-            "Multi-TD3 should grow linearly in N (training and inference); DBDDPG's inference scores K x K "
-            "(proposal, critic head) pairs, so its multiply-adds grow quadratically in K. The last columns say how "
+            f"{expect}. The last columns say how "
             "much of the fitted cost at the largest N the N^2 term carries (under 10%: linear in this range). For one "
             "state, reading the K heads' weights (linear in K) can outweigh the K x K arithmetic on a CPU.", "", *scale]
 
@@ -199,12 +208,19 @@ def _ops(result: dict) -> list[str]:
 FIGURE = "figures/bench_scaling.png"
 
 
+def _sb3_note(result: dict) -> str:
+    """How SB3 is timed, with the widths and batch of each of its cases (the result's, else `conf/bench/sb3.yaml`)."""
+    from ..bench import sb3_cases
+
+    cases = result.get("sb3_cases") or sb3_cases()
+    widths = "; ".join(f"{label}: {'-'.join(str(w) for w in c['net_arch'])}, batch {c.get('batch_size', 'as SB3 sets it')}" for label, c in cases.items())
+    return ("SB3 is timed with `learn()` (its env step, action, buffer and one gradient step per iteration) and "
+            f"`predict(deterministic=True)`, with the same widths and batch as ours ({widths}; {_spec(result)['sb3_note']}).")
+
+
 def render(result: dict) -> Rendered:
     lines = [*_header(result), *_cases(result), *floor_lines(result), *_bf16(result), *_scaling(result), *_ops(result),
-             "", f"![scaling]({FIGURE})", "",
-             "SB3 is timed with `learn()` (its env step, action, buffer and one gradient step per iteration) and "
-             "`predict(deterministic=True)`, with the same widths and batch as ours (TD3: 256-256, batch 256; DDPG: "
-             "512-256, batch 128; SB3's DDPG critic takes the action at the input, ours at the second layer).", ""]
+             "", f"![scaling]({FIGURE})", "", _sb3_note(result), ""]
     return Rendered("\n".join(lines), {FIGURE: figure(result)})
 
 
