@@ -248,3 +248,76 @@ def test_a_report_over_no_counted_run_still_has_every_column(tmp_path):
     assert main(["reproduce", "deep_sea", "--budget", "smoke", "--out", str(tmp_path / "out"), "--report-only"]) == 0
     text = (tmp_path / "out" / "deep_sea.md").read_text()
     assert "No run is counted yet." in text and "## Claims" in text
+
+
+# --- issue 35: the claim's own envs, the bound of an undecided verdict, bsuite's own score ---------------------------
+def test_a_claim_listing_its_envs_is_tested_there_only_even_from_a_yaml_list():
+    from omegaconf import OmegaConf
+
+    scales = {"e4": 4.0, "e8": 8.0}
+    runs = _runs({("e4", "A"): [(5, True), (50, False)], ("e4", "B"): [(50, False), (50, False)],
+                  ("e8", "A"): [(30, True), (50, False)], ("e8", "B"): [(50, False), (50, False)]}, scales)
+    claim = OmegaConf.create({"id": "x", "text": "A beats B", "a": "A", "b": "B", "metrics": ["solved"], "envs": ["e8"]})
+    d = scaling_data.time_to_solve(claim, runs)
+    assert list(d.family) == ["x e8 solved"]  # a ListConfig is a list of envs too (it was ignored: every env was tested)
+
+
+def test_an_undecided_solve_count_says_what_it_rules_out():
+    from harness.report.counts import difference_interval
+
+    scales = {"e8": 8.0}
+    runs = _runs({("e8", "A"): [(30, True)] * 2 + [(50, False)] * 8, ("e8", "B"): [(40, True)] * 2 + [(50, False)] * 8}, scales)
+    claim = {"id": "x", "text": "A beats B", "a": "A", "b": "B", "metrics": ["solved"]}
+    line = next(x for x in scaling_data.time_to_solve(claim, runs).lines if "e8, solved" in x)
+    _, low, high = difference_interval(2, 10, 2, 10)
+    assert "undecided" in line and f"rules out a difference of solve rates (a - b) below {low:+.2f} or beyond {high:+.2f}" in line
+    decided = _runs({("e8", "A"): [(30, True)] * 9 + [(50, False)], ("e8", "B"): [(50, False)] * 10}, scales)
+    assert "rules out" not in " ".join(scaling_data.time_to_solve(claim, decided).lines)  # supported: no bound line
+
+
+def test_bsuite_score_from_bsuites_own_code_on_runs_whose_score_is_known():
+    from harness.report.bsuite_score import beats_dithering, bsuite_frame
+
+    frame = bsuite_frame([2, 3], 5, 8)
+    assert frame.episode.tolist() == [1, 2, 3, 4, 5] and frame.total_bad_episodes.tolist() == [1, 1, 1, 2, 3]
+    assert beats_dithering([1], 1000, 8)  # 0 bad of 1 at episode 1: solved at once, long before 2^8 + 100
+    assert not beats_dithering([], 1000, 8)  # never found it
+    assert not beats_dithering(list(range(400, 460)), 1000, 8)  # solved at 445: after 356, so it did not beat dithering
+    assert beats_dithering(list(range(300, 340)), 1000, 8)  # solved at 333 (34 of 333 > 0.1): before 356
+    assert not beats_dithering(list(range(300, 340)), 1000, 5)  # the same run at depth 5 is slower than 2^5 + 100 = 132
+    # bsuite's solve episode is our solve_episode from episode 1 (no warm-up exclusion), run by run
+    rng = np.random.default_rng(3)
+    for _ in range(30):
+        hits = sorted(set(int(e) for e in rng.integers(1, 400, int(rng.integers(0, 60)))))
+        ours = survival.solve_episode(hits, 400, 0.1)
+        assert beats_dithering(hits, 400, 8) == (ours is not None and ours < 2**8 + 100), hits
+    assert not hasattr(pd.Series, "append")  # the shim lived for its call only
+
+
+def test_the_power_design_is_the_issues_table_and_its_control_is_not_passable_by_chance():
+    assert round(survival.fisher_power(30, 30, 0.5, 0.2), 2) == 0.71 and round(survival.fisher_power(30, 30, 0.6, 0.2), 2) == 0.91
+    assert round(survival.fisher_power(40, 40, 0.5, 0.2), 2) == 0.84 and round(survival.fisher_power(40, 40, 0.6, 0.2), 2) == 0.97
+    assert survival.random_agent_solve_probability(5, 1000, 0.1, after=100) < 0.05 < survival.random_agent_solve_probability(5, 1000, 0.1)
+    cfg = harness_config.load(["algo=td3", "env=deep_sea_5", "budget=evidence", "+env.solved.after_warmup=true"])
+    assert solved_rule(harness_config.to_container(cfg)).after_warmup
+    assert scaling_data.checked_after(harness_config.to_container(cfg), 5) == 100  # 500 warm-up steps of 5-step episodes
+
+
+def test_the_control_line_prints_randoms_chance_and_the_primary_line_its_power():
+    from omegaconf import OmegaConf
+
+    from harness.report import scaling
+
+    scales = {"e5": 5.0, "e8": 8.0}
+    runs = _runs({("e5", "A"): [(150, True)] * 3, ("e5", "B"): [(160, True)] * 2 + [(50, False)],
+                  ("e8", "A"): [(300, True)] + [(50, False)] * 2, ("e8", "B"): [(50, False)] * 3}, scales)
+    table = scaling_data.summary(runs, ["A", "B"], ["e5", "e8"])
+    held = scaling._control(table, {"e5": 0.0008, "e8": 0.0})
+    assert held.startswith("The positive control held: at e5") and "probability 0.0008" in held and "A 3 of 3, B 2 of 3" in held
+    chance = scaling._control(table, {"e5": 0.6})
+    assert "above 0.05: passing it does not tell learning from chance" in chance
+    exp = OmegaConf.create({"seeds": 30, "primary": {"claim": "7a", "env": "e8", "metric": "solved", "alternative": {"a": 0.5, "b": 0.2}},
+                            "claims": [{"id": "7a", "text": "A beats B", "a": "A", "b": "B"}]})
+    line = scaling._primary(exp, table, {"7a e8 solved": 0.5}, {"7a e8 solved": 1.0})[0]
+    assert "0.71 at 30 v 30 as designed" in line and f"{survival.fisher_power(3, 3, 0.5, 0.2):.2f} at the 3 v 3 runs counted" in line
+    assert "p = 0.5, Holm-adjusted 1" in line

@@ -18,13 +18,15 @@ import pandas as pd
 from .. import experiment
 from . import header, survival
 from .claims import decide
-from .scaling_data import ALPHA, METRICS, TESTS, checked_after, run_table, summary
+from .scaling_data import ALPHA, METRICS, TESTS, checked_after, outside_scorer, run_table, summary
 from .scaling_figures import head_spread_plot, km_plot, scaling_plot
 from .sections import failures_section, holm_lines, note_lines
 from .spec import Records, Rendered, Spec
 from .stats import holm
 
 __all__ = ["METRICS", "TESTS", "check", "render"]
+
+RANDOM_CONTROL_LIMIT = 0.05  # a positive control that random actions pass more often than this proves nothing
 
 
 def _episodes(specs, env: str, steps: dict) -> int:
@@ -90,31 +92,84 @@ def _rate(rate: float | None) -> str:
     return "1 (not even then: too few runs)" if rate is None else f"{rate:.2f} or more"
 
 
-def _table(table: pd.DataFrame) -> list[str]:
-    lines = ["## Solved, per scale", "",
-             "| env | variant | solved | median episodes to solve (KM) | found the reward in training | greedy policy finds it "
-             "at the end | mean final greedy return | stopped once solved |", "|---|---|---|---|---|---|---|---|"]
+def _table(table: pd.DataFrame, outside) -> list[str]:
+    label = str(outside["label"]) if outside else None
+    lines = ["## Solved, per scale", ""]
+    if outside:
+        lines += [f"*{label}* (last column): {outside['about']}", ""]
+    lines += ["| env | variant | solved | median episodes to solve (KM) | found the reward in training | greedy policy finds it "
+              "at the end | mean final greedy return | stopped once solved |" + (f" {label} |" if label else ""),
+              "|---|---|---|---|---|---|---|---|" + ("---|" if label else "")]
     for r in table.itertuples():
         median = f"{r.km_median:g}" if r.km_median is not None and not pd.isna(r.km_median) else f"not reached (> {r.budget:g})"
+        extra = f" {r.outside:.2f} ({round(r.outside * r.n)} of {r.n}) |" if label else ""
         lines.append(f"| {r.env} | {r.variant} | {r.solved} of {r.n} | {median} | {r.found} of {r.n} | {r.greedy_found} of {r.n} "
-                     f"| {r.final_return:.3f} | {r.stopped} |")
+                     f"| {r.final_return:.3f} | {r.stopped} |{extra}")
     return [*lines, ""]
 
 
-def _control(table: pd.DataFrame, variants: list[str]) -> str:
+def _random_chances(spec: Spec, specs, envs: list[str]) -> dict[str, float]:
+    """env -> the closed-form chance that uniformly random actions are "solved" there within the budget, by the runs' rule."""
+    scale = spec.experiment.scale
+    steps, base, fraction = scale.episode_steps, float(scale.random_success_base), _fraction(specs)
+    return {env: survival.random_agent_solve_probability(float(scale["values"][env]) * math.log2(1 / base), _episodes(specs, env, steps),
+                                                          fraction, _checked_after(specs, env, steps)) for env in envs}
+
+
+def _control(table: pd.DataFrame, chance: dict[str, float]) -> str:
+    """The positive control, the easiest scale: every variant must solve at least half its runs there, and random actions
+    must not (their closed-form chance printed on the same line; above RANDOM_CONTROL_LIMIT the control proves nothing)."""
     if not len(table):
         return "No run is counted yet."
     first = table[table.scale == table.scale.min()]
-    failed = [r.variant for r in first.itertuples() if r.fraction < 0.5]
     where = f"{first.env.iloc[0]}"
+    p = chance.get(where, float("nan"))
+    counts = ", ".join(f"{r.variant} {r.solved} of {r.n}" for r in first.itertuples())
+    odds = (f"random actions would pass it with probability {p:.2g} (closed form, `survival.random_agent_solve_probability`, "
+            "by the runs' own solved rule)")
+    if p > RANDOM_CONTROL_LIMIT:
+        odds += f", above {RANDOM_CONTROL_LIMIT}: passing it does not tell learning from chance"
+    failed = [r.variant for r in first.itertuples() if r.fraction < 0.5]
     if failed:
-        return (f"**The positive control failed**: at {where}, the easiest scale, {', '.join(failed)} solved in fewer than half "
-                "of their runs, so this pipeline cannot tell exploration from not learning there.")
-    return f"The positive control held: at {where}, the easiest scale, every variant solved in at least half of its runs."
+        return (f"**The positive control failed**: at {where}, the easiest scale ({odds}), {', '.join(failed)} solved in fewer than half "
+                f"of their runs ({counts}), so this pipeline cannot tell exploration from not learning there.")
+    return f"The positive control held: at {where}, the easiest scale ({odds}), every variant solved in at least half of its runs ({counts})."
 
 
-def _conclusion(table: pd.DataFrame, runs: pd.DataFrame, claims, family: dict, adjusted: dict, variants: list[str]) -> list[str]:
-    lines = ["**What to conclude.** " + _control(table, variants)]
+def _primary(exp, table: pd.DataFrame, family: dict, adjusted: dict) -> list[str]:
+    """The test the experiment named before its runs (`primary`: claim, env, metric, alternative {a, b}), its power at the
+    runs counted, and its verdict, before and after Holm."""
+    primary = exp.get("primary")
+    if not primary:
+        return []
+    claim = next((c for c in exp.get("claims") or [] if str(c["id"]) == str(primary["claim"])), None)
+    if claim is None:
+        return []
+    key = f"{primary['claim']} {primary['env']} {primary['metric']}"
+    here = table[table.env == primary["env"]]
+    n = {side: int(here[here.variant == claim[side]].n.sum()) for side in ("a", "b")}
+    alt = primary["alternative"]
+    power = survival.fisher_power(n["a"], n["b"], float(alt["a"]), float(alt["b"]), ALPHA) if min(n.values()) else float("nan")
+    planned = _planned_power(exp, alt)
+    line = (f"**Primary test** (named in the experiment's yaml before its runs): claim ({primary['claim']}) at {primary['env']}, "
+            f"{primary['metric'].replace('_', ' ')}, by the one-sided Fisher exact test; the other tests are secondary, and Holm runs over "
+            f"the report's whole family. Its power against {claim['b']} solving {float(alt['b']):g} and {claim['a']} solving "
+            f"{float(alt['a']):g}: {planned} as designed; {'n/a' if math.isnan(power) else format(power, '.2f')} at the {n['a']} v {n['b']} runs counted (exact, "
+            f"`survival.fisher_power`, alpha {ALPHA}, before Holm).")
+    if key in family:
+        line += f" Result: p = {family[key]:.3g}, Holm-adjusted {adjusted[key]:.3g}."
+    else:
+        line += " Result: not yet (no counted runs of both sides there)."
+    return [line, ""]
+
+
+def _planned_power(exp, alt) -> str:
+    seeds = exp.get("seeds")
+    return f"{survival.fisher_power(int(seeds), int(seeds), float(alt['a']), float(alt['b']), ALPHA):.2f} at {seeds} v {seeds}" if seeds else "n/a"
+
+
+def _conclusion(control: str, table: pd.DataFrame, claims, family: dict, adjusted: dict) -> list[str]:
+    lines = ["**What to conclude.** " + control]
     for claim in claims:
         keys = [k for k in family if k.split(" ", 1)[0] == str(claim["id"])]
         held = [k for k in keys if adjusted[k] <= ALPHA]
@@ -141,14 +196,16 @@ def render(records: Records, spec: Spec) -> Rendered:
     variants = list(dict.fromkeys(s.variant for s in specs))
     envs = list(dict.fromkeys(s.env for s in specs))
     scales = {e: float(exp.scale["values"][e]) for e in envs}
-    runs, trials = run_table(trials, scales, {e: int(exp.scale.episode_steps[e]) for e in envs})
+    runs, trials = run_table(trials, scales, {e: int(exp.scale.episode_steps[e]) for e in envs}, outside_scorer(exp))
     table = summary(runs, variants, envs)
     claims = list(exp.get("claims") or [])
     claim_lines, family = decide(claims, TESTS, runs)
     adjusted = holm(family) if family else {}
+    control = _control(table, _random_chances(spec, specs, envs))
     parts = [header.block(spec.title, spec.budget, _budget_note(spec, specs, envs), records.context, trials, note_lines(exp.get("notes"), trials),
-                          targets=spec.targets), *_conclusion(table, runs, claims, family, adjusted, variants)]
-    parts += _design(spec, specs, envs, variants) + _table(table)
+                          targets=spec.targets), *_conclusion(control, table, claims, family, adjusted)]
+    parts += _primary(exp, table, family, adjusted)
+    parts += _design(spec, specs, envs, variants) + _table(table, exp.get("outside_score"))
     labels = {e: f"{exp.scale.name} = {scales[e]:g}" for e in envs}
     files = {f"figures/{stem}_scaling.png": scaling_plot(runs, table, variants, exp.scale.name, float(exp.scale.random_success_base), spec.title),
              f"figures/{stem}_km.png": km_plot(runs, variants, envs, labels)}

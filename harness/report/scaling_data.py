@@ -23,7 +23,7 @@ Tests (a claim's `test`), one-sided in the claim's direction, each p-value joini
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -31,16 +31,16 @@ import pandas as pd
 from .. import success
 from ..status import FINISHED, NOT_COUNTED
 from . import survival
-from .counts import km_median
+from .counts import bound_text, fisher_one_sided, km_median
 from .claims import Decision, title
 
 ALPHA = 0.05
 METRICS = ("episodes_to_solve", "solved")
 STRATIFIED_DRAWS, STRATIFIED_SEED, EXACT_LIMIT = 20_000, 0, 200_000
 SUMMARY_COLUMNS = ["env", "scale", "variant", "n", "solved", "fraction", "km_median", "budget", "found", "first_median", "final_return",
-                   "greedy_found", "stopped", "wall_time_s", "head_spread"]
+                   "greedy_found", "stopped", "wall_time_s", "head_spread", "outside"]
 RUN_COLUMNS = ["env", "scale", "variant", "seed", "episodes", "solved", "time", "first_success", "final_return", "final_success",
-               "stopped", "wall_time_s", "head_spread"]
+               "stopped", "wall_time_s", "head_spread", "outside"]
 
 
 def _meta_problem(meta: Mapping, fraction: float, after: int = 0) -> str | None:
@@ -64,7 +64,24 @@ def checked_after(config: Mapping, episode_steps: int) -> int:
     return int(config["start_steps"]) // int(episode_steps) if rule is not None and rule.after_warmup else 0
 
 
-def _run_row(r, scale: float, episode_steps: int) -> dict | str:
+def outside_scorer(exp: Mapping):
+    """The experiment's `outside_score.function` ("module:function", called as f(success_episodes, episodes, scale) ->
+    bool: whether an outside definition counts the run as solved, e.g. bsuite's own DeepSea score), or None."""
+    import importlib
+
+    from algorithms.config import ConfigError
+
+    spec = (exp.get("outside_score") or {}).get("function")
+    if spec is None:
+        return None
+    module, _, name = str(spec).partition(":")
+    try:
+        return getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError) as e:
+        raise ConfigError(f"outside_score.function={spec!r}: not an importable module:function ({type(e).__name__}: {e})") from None
+
+
+def _run_row(r, scale: float, episode_steps: int, scorer=None) -> dict | str:
     rec = r.record
     rule = success.solved_rule(rec.config or {})
     if rule is None:
@@ -81,16 +98,18 @@ def _run_row(r, scale: float, episode_steps: int) -> dict | str:
             "first_success": survival.first_success_episode(meta["success_episodes"]),
             "final_return": float(ev["mean_return"].iloc[-1]), "final_success": float(ev["success_rate"].iloc[-1]),
             "stopped": meta.get("stopped_solved") is not None, "wall_time_s": float(meta.get("wall_time_s") or np.nan),
-            "head_spread": float(spread.mean()) if len(spread) else np.nan}
+            "head_spread": float(spread.mean()) if len(spread) else np.nan,
+            "outside": float(scorer(meta["success_episodes"], meta["episodes"], int(scale))) if scorer is not None else np.nan}
 
 
-def run_table(trials: pd.DataFrame, scales: Mapping[str, float], episode_steps: Mapping[str, int]) -> tuple[pd.DataFrame, pd.DataFrame]:
+def run_table(trials: pd.DataFrame, scales: Mapping[str, float], episode_steps: Mapping[str, int],
+              scorer=None) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(runs: one row per counted run, RUN_COLUMNS; trials: the frame with every finished run this table cannot count
     marked `not counted`, its reason as `error`, so that the report's failures section names it)."""
     trials = trials.copy()
     rows = []
     for i, r in trials[trials.status == FINISHED].iterrows():
-        row = _run_row(r, float(scales[r.env]), int(episode_steps[r.env]))
+        row = _run_row(r, float(scales[r.env]), int(episode_steps[r.env]), scorer)
         if isinstance(row, str):
             trials.loc[i, ["status", "error"]] = [NOT_COUNTED, row]
         else:
@@ -112,7 +131,7 @@ def summary(runs: pd.DataFrame, variants: list[str], envs: list[str]) -> pd.Data
                          "found": int(g.first_success.notna().sum()), "first_median": g.first_success.median(),
                          "final_return": float(g.final_return.mean()), "greedy_found": int((g.final_success >= 1.0).sum()),
                          "stopped": int(g.stopped.sum()), "wall_time_s": float(g.wall_time_s.sum()),
-                         "head_spread": float(g.head_spread.mean())})
+                         "head_spread": float(g.head_spread.mean()), "outside": float(g.outside.mean())})
     return pd.DataFrame(rows, columns=SUMMARY_COLUMNS)  # no counted run: still every column, so the report renders
 
 
@@ -135,14 +154,21 @@ def _logrank(a: pd.DataFrame, b: pd.DataFrame, direction: str) -> tuple[float, f
 
 def _fisher(a: pd.DataFrame, b: pd.DataFrame, direction: str) -> tuple[float, float]:
     ka, na, kb, nb = int(a.solved.sum()), len(a), int(b.solved.sum()), len(b)
-    greater, less = survival.fisher_one_sided(ka, na, kb, nb), survival.fisher_one_sided(kb, nb, ka, na)
+    greater, less = fisher_one_sided(ka, na, kb, nb), fisher_one_sided(kb, nb, ka, na)
     return (greater, less) if direction == "greater" else (less, greater)
+
+
+def _bound(a: pd.DataFrame, b: pd.DataFrame) -> str:
+    """An undecided solve-rate test's bound: the difference of solve rates that its runs rule out (`counts.bound_text`)."""
+    ka, na, kb, nb = int(a.solved.sum()), len(a), int(b.solved.sum()), len(b)
+    return bound_text(ka, na, kb, nb, fisher_one_sided(ka, na, kb, nb), fisher_one_sided(kb, nb, ka, na))
 
 
 def _envs_of(runs: pd.DataFrame, claim: Mapping) -> list[str]:
     both = [e for e in dict.fromkeys(runs.env) if {claim["a"], claim["b"]} <= set(runs[runs.env == e].variant)]
-    wanted = claim.get("envs")
-    return [e for e in both if not isinstance(wanted, list) or e in wanted]
+    wanted = claim.get("envs")  # a list (a ListConfig from the yaml), or absent / "shared": every env both sides ran
+    listed = isinstance(wanted, Sequence) and not isinstance(wanted, str)
+    return [e for e in both if not listed or e in wanted]
 
 
 def _counts(a: pd.DataFrame, b: pd.DataFrame) -> str:
@@ -173,8 +199,9 @@ def time_to_solve(claim: Mapping, runs: pd.DataFrame) -> Decision:
             else:
                 (p, p_rev), how = _fisher(a, b, direction), "Fisher's exact test"
             d.family[f"{claim['id']} {env} {metric}"] = p
+            bound = f"; {_bound(a, b)}" if metric == "solved" and _verdict(p, p_rev) == "undecided" else ""
             d.lines.append(f"  - {env}, {metric.replace('_', ' ')}: {_verdict(p, p_rev)}, p = {p:.3g} (one-sided {how}; "
-                           f"{_counts(a, b)}; {len(a)} v {len(b)} runs)")
+                           f"{_counts(a, b)}; {len(a)} v {len(b)} runs){bound}")
     d.lines.append("")
     return d
 
@@ -234,9 +261,12 @@ def scaling(claim: Mapping, runs: pd.DataFrame) -> Decision:
     d.family[f"{claim['id']} stratified log-rank"] = p
     d.lines += [f"  - where the solve fraction falls below one half: {'; '.join(cells)}",
                 f"  - {_verdict(p, p_rev)}, p = {p:.3g} (one-sided log-rank summed over {len(envs)} envs, {method}; "
-                f"{sum(len(a) for a, _ in strata)} v {sum(len(b) for _, b in strata)} runs)", ""]
+                f"{sum(len(a) for a, _ in strata)} v {sum(len(b) for _, b in strata)} runs)"]
+    if _verdict(p, p_rev) == "undecided":  # the half-solve depth has no sampling interval: its bounds are the per-depth ones
+        d.lines += [f"  - bound at {env}: {_bound(a, b)}" for env, (a, b) in zip(envs, strata)]
+    d.lines.append("")
     return d
 
 
 TESTS = {"time_to_solve": time_to_solve, "scaling": scaling}
-__all__ = ["ALPHA", "METRICS", "TESTS", "run_table", "scaling", "stratified_logrank", "summary", "time_to_solve"]
+__all__ = ["ALPHA", "METRICS", "TESTS", "checked_after", "outside_scorer", "run_table", "scaling", "stratified_logrank", "summary", "time_to_solve"]

@@ -37,6 +37,14 @@ primary:                       # the test named before the runs, and the alterna
   env: deep_sea_8
   metric: solved
   alternative: {b: 0.2, a: 0.5}   # TD3 solving 20% (its committed depth-8 rate) against Multi-TD3 solving 50%
+outside_score:                 # an outside definition of "solved", in its own column: bsuite's own analysis code
+  label: bsuite score
+  function: harness.report.bsuite_score:beats_dithering
+  about: >-
+    the fraction of runs that bsuite's own `deep_sea.analysis.score` counts as solved (bsuite 0.3.6, fed each run's
+    per-episode record): solved at the first episode with total_bad_episodes / episode < 0.9, counted from episode 1
+    (warm-up included), and only if before episode 2^N + 100, i.e. faster than dithering. Ours ("solved") asks only for
+    the solve within the budget; bsuite's asks it to beat dithering, so it can be lower; see harness/report/bsuite_score.py
 variants:
   Multi-TD3 (N=10, beta=1e-6): [algo=multi_td3, algo.n_heads=10, algo.beta=1.0e-6]
   TD3: [algo=td3]
