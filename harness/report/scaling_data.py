@@ -31,8 +31,8 @@ import pandas as pd
 from .. import success
 from ..status import FINISHED, NOT_COUNTED
 from . import survival
-from .counts import bound_text, fisher_one_sided, km_median
 from .claims import Decision, title
+from .counts import bound_text, fisher_one_sided, km_median
 
 ALPHA = 0.05
 METRICS = ("episodes_to_solve", "solved")

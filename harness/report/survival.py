@@ -33,7 +33,7 @@ from functools import lru_cache
 import numpy as np
 import scipy.stats
 
-from .counts import survival_data, fisher_one_sided, kaplan_meier  # the one owner of these (the explore report's too)
+from .counts import fisher_one_sided, kaplan_meier, survival_data  # the one owner of these (the explore report's too)
 
 __all__ = ["ALTERNATIVES", "BELOW_AT_SMALLEST", "INTERPOLATED", "NOT_BELOW", "SOLVE_FRACTION", "TIE_TOLERANCE", "detectable_rate",
            "first_success_episode", "fisher_one_sided", "fisher_power", "half_solve_depth", "kaplan_meier", "logrank_scores",
