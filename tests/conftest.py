@@ -1,9 +1,20 @@
-"""Shared helpers: real algorithm configs (from the shipped YAML files), shrunk for speed."""
+"""Shared helpers: real algorithm configs (from the shipped YAML files), shrunk for speed; and two checks on every test:
+
+- sealed from the user's environment: the variables that point the harness at a user's code, config or identity
+  (`USER_VARIABLES`) are removed from `os.environ` when this file is imported (before any test module is collected:
+  tests/test_cli.py builds the algorithm registry, which imports ALGORITHMS_PLUGINS, at collection) and again before
+  and after each test. Subprocesses inherit `os.environ`, so they start clean too (`clean_env` for an explicit `env=`);
+  a test that needs a variable sets it itself (`monkeypatch.setenv`, or `env={**clean_env(), NAME: value}`).
+- no PyBullet physics client outlives its test: a test that leaves one connected, or leaves an env for the garbage
+  collector to disconnect, fails at its teardown (`_no_physics_client_left`).
+"""
 
 from __future__ import annotations
 
 import copy
 import functools
+import gc
+import os
 import signal
 
 import gymnasium as gym
@@ -13,6 +24,25 @@ import torch
 
 import algorithms
 from harness import config as harness_config
+from harness.envs import quiet_stdout
+
+USER_VARIABLES = ("ALGORITHMS_PLUGINS", "HARNESS_EXTRA_CONF", "HARNESS_COMMIT", "HARNESS_SEAL_KEY")
+
+
+def scrub_user_environment(environ=os.environ) -> None:
+    """Remove every variable of `USER_VARIABLES` from `environ`. Platform variables (MUJOCO_GL, ...) stay."""
+    for name in USER_VARIABLES:
+        environ.pop(name, None)
+
+
+def clean_env(**extra: str) -> dict[str, str]:
+    """An environment for a subprocess: `os.environ` less `USER_VARIABLES`, plus `extra`."""
+    env = dict(os.environ)
+    scrub_user_environment(env)
+    return {**env, **extra}
+
+
+scrub_user_environment()  # at import, before any test module is collected (none of the imports above reads them)
 
 
 @functools.cache
@@ -52,6 +82,96 @@ def fill(agent: algorithms.Agent, n: int = 64, seed: int = 0, terminal_every: in
 @pytest.fixture(autouse=True)
 def _one_thread():
     torch.set_num_threads(1)
+
+
+@pytest.fixture(autouse=True)
+def _sealed_from_user_environment():
+    """Each test starts without the user's USER_VARIABLES, and leaves none behind that it set without monkeypatch."""
+    scrub_user_environment()
+    yield
+    scrub_user_environment()
+
+
+# --- PyBullet physics clients -----------------------------------------------------------------------
+class _BulletClients:
+    """What this process did with PyBullet physics clients since the last check: the ids it connected, and the ids the
+    garbage collector disconnected (a `BulletClient` collected while still connected: its env was never closed)."""
+
+    def __init__(self):
+        self.pybullet = None
+        self.opened: list[int] = []
+        self.collected: list[int] = []
+        self.reported: set[int] = set()  # left connected and said so: its collection later is not blamed again
+
+    def watch(self) -> None:
+        """Wrap `pybullet.connect` and `BulletClient.__del__` (pybullet_envs_gymnasium connects through both)."""
+        try:
+            with quiet_stdout((1, 2)):  # pybullet prints its build time to fd 2 on import
+                import pybullet
+                from pybullet_utils import bullet_client
+        except ImportError:
+            return
+        self.pybullet, connect, collect = pybullet, pybullet.connect, bullet_client.BulletClient.__del__
+
+        @functools.wraps(connect)
+        def watched_connect(*args, **kwargs):
+            client = connect(*args, **kwargs)
+            if client >= 0:
+                self.opened.append(client)
+            return client
+
+        def watched_del(client_object):
+            client = getattr(client_object, "_client", -1)
+            if client >= 0 and getattr(client_object, "_pid", None) == os.getpid() and pybullet.isConnected(client):
+                if client in self.reported:
+                    self.reported.discard(client)
+                else:
+                    self.collected.append(client)
+            collect(client_object)
+
+        pybullet.connect, bullet_client.BulletClient.__del__ = watched_connect, watched_del
+
+    def connected(self, clients) -> list[int]:
+        return sorted({c for c in clients if self.pybullet.isConnected(c)})
+
+    def problems(self, before: int) -> list[str]:
+        """Since the last check: the clients that this test connected (`opened[before:]`) and left connected, and those
+        that the collector disconnected. A few isConnected calls when all is well; a collection only when a client is
+        still connected, to tell an env that is still referenced from one left to the collector."""
+        if self.pybullet is None or not (self.opened or self.collected):
+            return []
+        left, fixtures = self.connected(self.opened[before:]), self.connected(self.opened[:before])
+        if left or fixtures:  # fixtures: connected by a wider fixture's setup, which may hold its env on purpose
+            gc.collect()  # an env left unreachable is disconnected now (and counted as collected), not at a random later time
+            left = self.connected(left)
+        collected = sorted(set(self.collected))
+        self.opened, self.collected = [], []
+        self.reported |= set(left)
+        out = []
+        if left:
+            out.append(f"left PyBullet physics client(s) {left} connected (an env still referenced, never closed)")
+        if collected:
+            out.append(f"left PyBullet physics client(s) {collected} to the garbage collector, which disconnected them "
+                       "(an env never closed)")
+        return out
+
+
+BULLET = _BulletClients()
+BULLET.watch()
+
+
+@pytest.fixture(autouse=True)
+def _no_physics_client_left():
+    """A test that leaves a PyBullet env open fails by itself. Client ids are handed out lowest-free-first, and an env
+    left open holds one until the collector frees it at a random later time; pybullet 3.2.7 asks client 0 for some
+    calls whatever client they name, so a leaked env once broke another test's rendering (issue 34). A client that a
+    wider-scoped fixture connected and still holds is allowed; one that the collector had to disconnect never is."""
+    before = len(BULLET.opened)
+    yield
+    problems = BULLET.problems(before)
+    if problems:
+        pytest.fail(f"this test (or a fixture it set up) {'; and '.join(problems)}: close every env it opens "
+                    "(env.close(), harness.render.close_env), on every way out, exceptions included", pytrace=False)
 
 
 def capture_steps(agent: algorithms.Agent) -> list[dict]:
