@@ -2,10 +2,12 @@
 
     agent = algorithms.make("multi_td3", env.observation_space, env.action_space, config, seed)
 
-An algorithm of your own, outside this package: a module that subclasses `Agent` (or one of ours) and calls
+An algorithm of your own, outside this package: a module that subclasses `Agent` (or one of ours), implements every
+member the interface declares (`algorithms.interface` lists them; docs/extending.md#the-agent-interface), and calls
 `algorithms.register(MyAgent)` at import, named in the environment variable ALGORITHMS_PLUGINS (several: separated
-by commas). Every process imports those modules when it first builds the registry, so worker processes, which inherit
-the environment, know the algorithm too.
+by commas). `register` refuses a class that lacks a member, and `make` an agent whose `__init__` left one unset, each in
+one line naming it. Every process imports those modules when it first builds the registry, so worker processes, which
+inherit the environment, know the algorithm too.
 
 `import algorithms` alone does not import torch: the algorithm classes, `Agent` and `REGISTRY` are loaded on first
 use (a module `__getattr__`, PEP 562), so code that only reads configs, errors or notes (a report) stays torch-free.
@@ -38,7 +40,11 @@ def _registry() -> dict[str, type[Agent]]:
     """Every algorithm class by its `name`; built (and torch imported) on the first call."""
     registry = globals().get("REGISTRY")
     if registry is None:
+        from .interface import check_class
+
         registry = {cls.name: cls for cls in (__getattr__(n) for n in _ALGORITHMS)}
+        for cls in registry.values():  # the shipped four meet the interface they declare, as a plugin must
+            check_class(cls)
         globals()["REGISTRY"] = registry
         for module in filter(None, (m.strip() for m in os.environ.get(PLUGINS, "").split(","))):
             try:
@@ -50,10 +56,12 @@ def _registry() -> dict[str, type[Agent]]:
 
 def register(cls: type[Agent]) -> type[Agent]:
     """Add an algorithm class (an `Agent` subclass with its own `name` and `Config`) to the registry; returns it, so it
-    can decorate the class. A name that another class already holds is refused."""
+    can decorate the class. A class that lacks a member of the Agent interface (`algorithms.interface.check_class`), and
+    a name that another class already holds, are refused in one line."""
+    from .interface import check_class
+
     registry = _registry()
-    if not isinstance(cls, type) or not issubclass(cls, __getattr__("Agent")) or not isinstance(getattr(cls, "name", None), str):
-        raise ConfigError(f"algorithms.register({cls!r}): allowed is an algorithms.Agent subclass with a name")
+    check_class(cls)
     if registry.get(cls.name, cls) is not cls:
         raise ConfigError(f"algorithms.register: {cls.__qualname__} is named {cls.name!r}, which {registry[cls.name].__qualname__} holds")
     registry[cls.name] = cls
@@ -107,4 +115,7 @@ def make(name: str, observation_space, action_space, config: Mapping[str, Any] |
         raise ConfigError(f"env: action bounds must be finite, got {action_space}")
     agent = cls(observation_space.shape[0], action_space.shape[0], action_space.low, action_space.high, typed, int(seed), device)
     agent.precision = precision
+    from .interface import check_agent
+
+    check_agent(agent)  # what __init__ must leave (an actor, the core's buffer ...), before any training
     return agent

@@ -1,15 +1,21 @@
-"""The one interface every algorithm implements, and the thin off-policy core they share.
+"""The one interface every algorithm implements (`Agent`), and the thin off-policy core they share.
 
 The core owns what is the same for all four algorithms (docs/method.md#common-to-all-algorithms): the replay buffer and
 its bootstrap masks, the trial's random generators, Gaussian exploration noise clipped to the bounds, coupled L2
 regularisation and save/load. An algorithm is its networks, its `update` and its action selection.
+
+`Agent` declares every member the harness uses: the abstract ones an algorithm must implement, the ones the core
+implements for it, and the instance attributes its `__init__` must leave (`actor`, an `Actor`; the core's `cfg`,
+`device`, `buffer` ...). `algorithms.interface` lists them with what each is for, refuses a class that lacks one when it
+registers, and an agent whose `__init__` left one unset when it is built.
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
-from typing import Any, ClassVar
+from abc import ABC, abstractmethod
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 import torch
@@ -33,7 +39,8 @@ class CommonConfig:
     tau: float = unit_open_closed("Polyak factor of the target networks")
     actor_lr: float = positive(doc="actor Adam learning rate")
     critic_lr: float = positive(doc="critic Adam learning rate")
-    expl_noise: float = spec("a number >= 0", lambda v: v >= 0, "exploration noise std, times max_action")
+    expl_noise: float = spec("a number >= 0", lambda v: v >= 0, "exploration noise std, times max_action (none is added to a "
+                             "stochastic policy's own unless its class asks: `Agent.adds_exploration_noise`)")
     l2: float = spec("a number >= 0", lambda v: v >= 0, "coupled L2 coefficient: loss += l2 * sum ||w||^2")
     batch_size: int = positive("a whole number >= 1", "minibatch size")
     buffer_size: int = positive("a whole number >= 1", "replay capacity (transitions)")
@@ -82,13 +89,46 @@ def estimate_bytes(obs_dim: int, act_dim: int, hidden: list[int], batch: int, bu
             "one update's activations": 4.0 * activations}
 
 
-class Agent:
-    """Interface: `begin_episode`, `act`, `store`, `update`, `state_dict` / `load_state_dict`."""
+class Actor(Protocol):
+    """What the harness reads of an agent's `actor` (`harness.evaluate`: `--head`, one head's greedy episodes)."""
+
+    n_heads: int  # actor heads; 1 for a one-actor algorithm
+
+    def act_one(self, obs: torch.Tensor) -> torch.Tensor:
+        """Every head's action for one state `[S] -> [n_heads, A]`, in the bounds, no noise, no autograd."""
+        ...
+
+
+class Agent(ABC):
+    """The interface every algorithm implements; `algorithms.interface` lists each member and what the harness does with it.
+
+    To implement: `name`, `Config` (a dataclass subclass of `CommonConfig`), `actor_layout`, `greedy_action`, `train_step`,
+    `networks`, `optimizers`, and an `actor` (an `Actor`) set in `__init__`, which takes the arguments below and calls
+    `super().__init__` first. Implemented here, and overridable: `act`, `train_action`, `random_action`, `store`,
+    `update`, `begin_episode`, `state_dict` / `load_state_dict`, `extra_state` / `load_extra_state`, `memory_bytes`,
+    `critic_members`, `extra_activations`."""
 
     name: ClassVar[str]
     Config: ClassVar[type]
     bootstrapped: ClassVar[bool] = False  # heads train on Bernoulli(mask_prob) subsets (config: n_heads, mask_prob)
     greedy_rule: ClassVar[str | None] = None  # how a greedy action picks among several heads, as `evaluate` prints it; None: one actor
+    stochastic_policy: ClassVar[bool] = False  # True: `train_action` samples from the policy's own distribution
+    exploration_noise: ClassVar[bool | None] = None  # Gaussian noise on the training action; None: unless stochastic_policy
+
+    actor: Actor  # set by the algorithm's __init__
+
+    @classmethod
+    def adds_exploration_noise(cls) -> bool:
+        """Whether `act(obs, explore=True)` adds N(0, expl_noise * max_action) to `train_action`: a deterministic policy
+        gets it; a stochastic one (`stochastic_policy = True`) explores by its own sampling and gets none on top, unless
+        its class asks (`exploration_noise = True`)."""
+        return (not cls.stochastic_policy) if cls.exploration_noise is None else bool(cls.exploration_noise)
+
+    @staticmethod
+    @abstractmethod
+    def actor_layout(config) -> tuple[int, int]:
+        """(actor heads, shared hidden layers) for `config` (typed, or the `algo` keys as attributes): what the memory
+        check counts, before any agent is built."""
 
     @staticmethod
     def critic_members(config) -> int:
@@ -129,27 +169,32 @@ class Agent:
         self.precision = "fp32"  # or "bf16"; set by `algorithms.make`
 
     # --- to implement -----------------------------------------------------------------------------
+    @abstractmethod
     def greedy_action(self, obs: torch.Tensor) -> torch.Tensor:
-        """Evaluation action for one state `[S] -> [A]`, no noise."""
-        raise NotImplementedError
+        """Evaluation action for one state `[S] -> [A]`, no noise (a stochastic policy: its mean or mode)."""
 
     def train_action(self, obs: torch.Tensor) -> torch.Tensor:
-        """Data-collection action before noise; by default the greedy one."""
+        """Data-collection action before noise; by default the greedy one. A stochastic policy samples here, from the
+        agent's own generators (`rng`, `noise_gen`), so that a trial stays a pure function of its seed."""
         return self.greedy_action(obs)
 
+    @abstractmethod
     def train_step(self) -> dict[str, torch.Tensor]:
-        """One gradient step from a sampled minibatch; returns detached scalar metrics."""
-        raise NotImplementedError
+        """One gradient step from a sampled minibatch; returns detached scalar metrics (metrics.csv's columns)."""
 
+    @abstractmethod
     def networks(self) -> dict[str, nn.Module]:
-        raise NotImplementedError
+        """Every network by name. `<name>_target` is the target copy of `<name>`: agent.pt keeps `<name>` only and loads it
+        into both."""
 
+    @abstractmethod
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
-        raise NotImplementedError
+        """Every optimiser by name (the resume checkpoint keeps their state)."""
 
     # --- shared behaviour -------------------------------------------------------------------------
     def begin_episode(self) -> None:
-        """Called at every episode start (Multi-TD3 draws its Thompson head here)."""
+        """Called at every episode start (Multi-TD3 draws its Thompson head here); nothing by default."""
+        return None
 
     def bootstrap_mask(self) -> np.ndarray:
         """Mask bits for a new transition, drawn when it is stored: m ~ Bernoulli(p)^K for a bootstrapped algorithm
@@ -172,10 +217,11 @@ class Agent:
 
     @torch.inference_mode()
     def act(self, obs: np.ndarray, explore: bool) -> np.ndarray:
-        """`explore=True`: training action + N(0, expl_noise * max_action), clipped to the bounds."""
+        """`explore=True`: training action + N(0, expl_noise * max_action), clipped to the bounds (a stochastic policy:
+        its own sample, with no noise on top unless its class asks, `adds_exploration_noise`)."""
         obs_t = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
         action = (self.train_action(obs_t) if explore else self.greedy_action(obs_t)).cpu().numpy()
-        if explore and self.cfg.expl_noise > 0:
+        if explore and self.cfg.expl_noise > 0 and self.adds_exploration_noise():
             action = action + self.rng.normal(0.0, self.cfg.expl_noise * self._max_action_np)
             action = np.clip(action, self._low_np, self._high_np)
         return action.astype(np.float32, copy=False)  # a fresh array either way (the noise sum, or a new tensor's memory)

@@ -55,6 +55,12 @@ class ReplayBuffer:
     def __len__(self) -> int:
         return self.size
 
+    def observations(self) -> np.ndarray:
+        """The stored observations `[size, S]`, a read-only view of the storage, no copy (harness.visits' histogram)."""
+        view = self._arrays["obs"][: self.size]
+        view.flags.writeable = False
+        return view
+
     def state_dict(self) -> dict:
         return {"ptr": self.ptr, "size": self.size, **{k: v[: self.size].copy() for k, v in self._arrays.items()}}
 
