@@ -12,6 +12,7 @@ import os
 import re
 from pathlib import Path
 
+import yaml
 from hydra import compose, initialize_config_module
 from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
@@ -64,17 +65,48 @@ def conf_dirs() -> tuple[Path, ...]:
     return (CONF_DIR, *extra)
 
 
-def group_files(group: str) -> dict[str, Path]:
-    """Every option of a config group (name -> its yaml): the shipped ones, then those of HARNESS_EXTRA_CONF's folders
-    (algo, env and sweep only); a name that two folders define is refused, not silently shadowed."""
+def yaml_problem(e: yaml.YAMLError) -> str:
+    """A YAML parser's error as a few words and where: `expected ',' or ']' (line 2, column 7)`."""
+    mark = getattr(e, "problem_mark", None)
+    where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+    return f"{getattr(e, 'problem', None) or str(e).splitlines()[0]}{where}"
+
+
+def load_yaml(path: Path, what: str = "a mapping of keys to values"):
+    """A config file of a conf folder (shipped or HARNESS_EXTRA_CONF's) as a DictConfig: one `ConfigError` line naming the
+    file, where it breaks and what is allowed when it is not YAML, or not a mapping. Every config file a command reads
+    is read through here (or Hydra's compose, whose YAML errors `_compose` words the same way)."""
+    from omegaconf import ListConfig
+
+    try:
+        loaded = OmegaConf.load(path)
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{path}: not valid YAML: {yaml_problem(e)}; allowed is {what}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ConfigError(f"{path}: unreadable ({getattr(e, 'strerror', None) or type(e).__name__})") from None
+    if isinstance(loaded, ListConfig) or not isinstance(loaded, DictConfig):
+        raise ConfigError(f"{path}: holds a list, not a mapping; allowed is {what}")
+    return loaded
+
+
+def conf_files(folder: str, from_extra: bool = True) -> dict[str, Path]:
+    """Every yaml of `folder` (algo, env, sweep, experiment, reference ...) by name: the shipped ones, then those of
+    HARNESS_EXTRA_CONF's folders (`from_extra`); a name that two folders define is refused in one line naming both
+    files, never silently shadowed, whatever the kind of file."""
     files: dict[str, Path] = {}
-    for folder in conf_dirs() if group in CONF_GROUPS_FROM_EXTRA else (CONF_DIR,):
-        for path in sorted((folder / group).glob("*.yaml")):
+    for root in conf_dirs() if from_extra else (CONF_DIR,):
+        for path in sorted((root / folder).glob("*.yaml")):
             if path.stem in files:
-                raise ConfigError(f"{EXTRA_CONF}: {path} defines {group} {path.stem!r}, which {files[path.stem]} already defines; "
+                raise ConfigError(f"{EXTRA_CONF}: {path} defines {folder} {path.stem!r}, which {files[path.stem]} already defines; "
                                   "rename one")
             files[path.stem] = path
     return files
+
+
+def group_files(group: str) -> dict[str, Path]:
+    """Every option of a config group (name -> its yaml): the shipped ones, then those of HARNESS_EXTRA_CONF's folders
+    (algo, env and sweep only); a name that two folders define is refused, not silently shadowed."""
+    return conf_files(group, from_extra=group in CONF_GROUPS_FROM_EXTRA)
 
 
 def group_options(group: str) -> list[str]:
@@ -92,7 +124,8 @@ def env_alias_for(value: str) -> list[str]:
     if value in group_options("env"):
         return [f"env={value}"]
     for name in group_options("env"):
-        if OmegaConf.load(group_files("env")[name]).get("env", {}).get("id") == value:
+        env = load_yaml(group_files("env")[name], "an env option: a mapping with env: {id: ...}").get("env")
+        if isinstance(env, DictConfig) and env.get("id") == value:
             return [f"env={name}"]
     return ["env=gym", f"env.id={value}"]
 
@@ -149,12 +182,22 @@ def _split(overrides: list[str]) -> tuple[list[str], list[str]]:
             if key == "env":
                 groups += env_alias_for(value)
             elif value not in group_options(key):
-                raise ConfigError(f"{key}={value!r}: unknown {key}; known are {', '.join(group_options(key))}")
+                raise ConfigError(_unknown_option(key, value))
             else:
                 groups.append(o)
         else:
             values.append(o)
     return groups, values
+
+
+def _unknown_option(group: str, value: str) -> str:
+    """Why `group=value` names no option: an algorithm registered by a plugin with no yaml is said to be just that."""
+    known = f"known are {', '.join(group_options(group))}"
+    if group == "algo" and value in algorithms.REGISTRY:
+        folders = ", ".join(str(d / "algo") for d in conf_dirs()[1:]) or f"a folder named in {EXTRA_CONF}"
+        return (f"algo={value!r}: registered ({algorithms.PLUGINS}) but has no config yaml, so its keys have no values; add "
+                f"algo/{value}.yaml (name: {value} and every key of its Config) to {folders} (docs/extending.md); {known}")
+    return f"{group}={value!r}: unknown {group}; {known}"
 
 
 def _compose(overrides: list[str]) -> DictConfig:
@@ -163,6 +206,10 @@ def _compose(overrides: list[str]) -> DictConfig:
         search = [f"hydra.searchpath=[{','.join(extra)}]"] if extra else []  # HARNESS_EXTRA_CONF's algo/ and env/ options
         with initialize_config_module("harness.conf", version_base="1.3"):
             return compose("config", overrides=[*search, *overrides])
+    except yaml.YAMLError as e:  # a config file of a conf folder that is not YAML: the file, where, and what is allowed
+        mark = getattr(e, "problem_mark", None)
+        raise ConfigError(f"{getattr(mark, 'name', 'a config file')}: not valid YAML: {yaml_problem(e)}; allowed is a mapping "
+                          "of keys to values") from None
     except (HydraException, OmegaConfBaseException) as e:
         first = str(e).strip().splitlines()[0]
         if "LexerNoViableAlt" in first or "token recognition error" in first:
@@ -170,19 +217,29 @@ def _compose(overrides: list[str]) -> DictConfig:
         raise ConfigError(first) from None
 
 
+def unknown_key_problem(base: DictConfig, key: str, leaf_only: bool = True) -> str | None:
+    """Why `key` is not a value of the composed config `base` (None if it is): a misspelt key names the nearest real one
+    (Hydra's own message is a paragraph); with `leaf_only`, a group of keys (`algo`) is not a value either."""
+    parent, _, leaf = key.rpartition(".")
+    node = OmegaConf.select(base, parent) if parent else base
+    if not isinstance(node, DictConfig) or leaf not in node.keys():  # keys(): `in` is False for a key whose value is ???
+        known = sorted(node.keys()) if isinstance(node, DictConfig) else []
+        close = difflib.get_close_matches(leaf, known, n=1)
+        hint = f"did you mean {parent + '.' if parent else ''}{close[0]}? " if close else ""
+        return f"{key}: unknown key; {hint}allowed here are {', '.join(map(str, known))}"
+    if leaf_only and isinstance(OmegaConf.select(node, leaf, throw_on_missing=False), DictConfig):
+        return f"{key}: a group of keys, not a value; allowed are the keys in it: {', '.join(f'{key}.{k}' for k in node[leaf].keys())}"
+    return None
+
+
 def _check_keys(base: DictConfig, values: list[str]) -> None:
-    """A misspelt key is an error that names the nearest real key (Hydra's own message is a paragraph)."""
     for o in values:
         key = o.split("=", 1)[0]
         if key.startswith(("+", "~")):
             continue
-        parent, _, leaf = key.rpartition(".")
-        node = OmegaConf.select(base, parent) if parent else base
-        if not isinstance(node, DictConfig) or leaf not in node.keys():  # keys(): `in` is False for a key whose value is ???
-            known = sorted(node.keys()) if isinstance(node, DictConfig) else []
-            close = difflib.get_close_matches(leaf, known, n=1)
-            hint = f"did you mean {parent + '.' if parent else ''}{close[0]}? " if close else ""
-            raise ConfigError(f"{key}: unknown key; {hint}allowed here are {', '.join(map(str, known))}")
+        problem = unknown_key_problem(base, key, leaf_only=False)
+        if problem is not None:
+            raise ConfigError(problem)
 
 
 def load(overrides: list[str]) -> DictConfig:

@@ -9,15 +9,16 @@ A yaml says what it is:
     panels:  (a `panels` report) the experiments whose runs it shows, one section each, under one claims check
 
 and what it runs: `variants` (key: overrides; the key is the variant's name in every table, never parsed), `envs`,
-`seeds`, `first_seed` (the seeds are first_seed .. first_seed + seeds - 1; default 0), `run_keys` (overrides every variant gets after its own), `grid` (one variant per value of one key), `outside`
-(variants of an outside library, added where the budget names them), `variants_on` (env: the variants run there),
-`run_first`, and for the report its `claims` (`harness.report.claims`) and its `normalisation` reference
-(`conf/reference/<name>.yaml`).
+`seeds`, `first_seed` (the seeds are first_seed .. first_seed + seeds - 1; default 0), `run_keys` (overrides every variant
+gets after its own), `grid` (one variant per value of one key), `outside` (variants of an outside library, added where
+the budget names them), `variants_on` (env: the variants run there), `run_first`, and for the report its `claims`
+(`harness.report.claims`) and its `normalisation` reference (`conf/reference/<name>.yaml`).
 
 Experiments and references of your own can live outside the package: point `HARNESS_EXTRA_CONF` at a folder laid out
 like `harness/conf` (`experiment/*.yaml`, `reference/*.yaml`, and `algo/*.yaml`, `env/*.yaml` for the config groups;
 several folders separated by `:`). They join the catalogue beside the shipped ones (a name that clashes with a shipped
-one is refused).
+one is refused, for every kind of file, naming both files). Every file is read through `harness.config.load_yaml`: one
+that is not YAML, or holds a list where a mapping belongs, is one line naming it.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from algorithms.config import ConfigError
 
-from .config import CONF_DIR, EXTRA_CONF, check_budget, conf_dirs
+from .config import CONF_DIR, EXTRA_CONF, check_budget, conf_dirs, conf_files, load_yaml
 
 EXPERIMENT_DIR = CONF_DIR / "experiment"
 REFERENCE_DIR = CONF_DIR / "reference"
@@ -66,8 +67,11 @@ class Entry:
     path: Path
 
 
+EXPERIMENT_FILE = "a mapping of title, report, variants, envs, claims ... (harness/experiment.py)"
+
+
 def _entry(path: Path) -> Entry:
-    raw = OmegaConf.load(path)
+    raw = load_yaml(path, EXPERIMENT_FILE)
     title = raw.get("title")
     kind = raw.get("report")
     if not isinstance(title, str) or not title:
@@ -171,7 +175,7 @@ def help_lines() -> list[str]:
 
 def _budget(budget: str) -> DictConfig:
     check_budget(budget)
-    return OmegaConf.load(CONF_DIR / "budget" / f"{budget}.yaml")
+    return load_yaml(CONF_DIR / "budget" / f"{budget}.yaml", "a budget: a mapping of its steps and plans")
 
 
 def _grid_variants(exp: DictConfig) -> None:
@@ -187,7 +191,7 @@ def _grid_variants(exp: DictConfig) -> None:
 def load(name: str, budget: str) -> DictConfig:
     """`conf/experiment/<name>.yaml` resolved against `conf/budget/<budget>.yaml`, its variants complete: the grid's
     points, the budget's outside references, and each variant's overrides followed by the experiment's `run_keys`."""
-    exp = OmegaConf.load(catalogue()[name].path)
+    exp = load_yaml(catalogue()[name].path, EXPERIMENT_FILE)
     merged = OmegaConf.merge({"budget": _budget(budget)}, {"experiment": exp})
     exp = merged.experiment
     OmegaConf.resolve(merged)
@@ -235,18 +239,15 @@ def where(name: str) -> str:
 
 
 def reference_path(name: str) -> Path | None:
-    """The file `reference(name)` reads, None if there is none."""
-    for folder in conf_dirs():
-        path = folder / "reference" / f"{name}.yaml"
-        if path.exists():
-            return path
-    return None
+    """The file `reference(name)` reads, None if there is none. A reference of HARNESS_EXTRA_CONF with a shipped one's name
+    (or another folder's) is refused in one line naming both files, never silently shadowed."""
+    return conf_files("reference").get(name)
 
 
 def reference(name: str) -> DictConfig:
     """`conf/reference/<name>.yaml` (or an extra conf folder's): published returns an experiment's normalisation uses."""
     path = reference_path(name)
     if path is not None:
-        return OmegaConf.load(path)
-    known = ", ".join(sorted({p.stem for d in conf_dirs() for p in (d / "reference").glob("*.yaml")}))
+        return load_yaml(path, "a reference: a mapping with high: {env: return} (and where each comes from)")
+    known = ", ".join(sorted(conf_files("reference")))
     raise ConfigError(f"normalisation={name!r}: no such reference in {', '.join(str(d / 'reference') for d in conf_dirs())}; known are {known}")
