@@ -17,6 +17,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from omegaconf import DictConfig, ListConfig, OmegaConf
+
 from . import config as harness_config
 from . import experiment, layout, timing
 from .config import ConfigError
@@ -151,11 +153,50 @@ def _variant_elsewhere(name: str) -> Callable[[str], bool]:
     return at_some_budget
 
 
+SIDES = (("a", "b"), ("a_base", "b_base"))  # a claim compares two sides (and a gain difference two baselines): both or neither
+SIDE_RULE = "a variant key (text) or {end: largest} / {end: smallest} (an end of the panel's axis)"
+
+
+def _check_side(where: str, key: str, value) -> None:
+    if value is None or isinstance(value, str):
+        return
+    if not (isinstance(value, DictConfig | dict) and set(value) == {"end"} and value.get("end") in claims_mod.ENDS):
+        raise ConfigError(f"{where}.{key}={_plain(value)!r}: allowed is {SIDE_RULE}")
+
+
+def _plain(value):
+    return OmegaConf.to_container(value) if isinstance(value, DictConfig | ListConfig) else value
+
+
+def check_claim_shapes(name: str, claims, section: str) -> None:
+    """The shape of a report's `claims:` or `checks:` as the yaml holds it, before any claim is read: a list of mappings,
+    each side a variant key or an end of the axis, sides in pairs (`a` with `b`, `a_base` with `b_base`). One line naming
+    the file, the entry and the key, and what is allowed."""
+    where = f"{experiment.where(name)}: {section}"
+    if claims is None:
+        return
+    if not isinstance(claims, ListConfig | list):
+        raise ConfigError(f"{where}: holds {type(_plain(claims)).__name__} {_plain(claims)!r}; allowed is a list of claims, each a mapping "
+                          "of id, text, test, metric, a, b ...")
+    for i, claim in enumerate(claims):
+        if not isinstance(claim, DictConfig | dict):
+            raise ConfigError(f"{where}[{i}]: {_plain(claim)!r}; allowed is a mapping of id, text, test, metric, a, b ...")
+        for pair in SIDES:
+            given = [k for k in pair if claim.get(k) is not None]
+            if len(given) == 1:
+                missing = next(k for k in pair if k not in given)
+                raise ConfigError(f"{where}[{i}]: has {given[0]} but no {missing}; a claim compares two sides: give both {' and '.join(pair)} "
+                                  f"({SIDE_RULE})")
+            for key in pair:
+                _check_side(f"{where}[{i}]", key, claim.get(key))
+
+
 def check_claims(spec: Spec) -> None:
     """Every claim and check of a report names a test and metric of its kind and variants of its experiments."""
     kind = KINDS[spec.kind]
     variants = {n: dict(e.variants) for n, e in spec.experiments.items()}
     for section, tests in (("claims", kind.tests), ("checks", kind.check_tests)):
+        check_claim_shapes(spec.name, spec.experiment.get(section), section)
         claims_mod.check(spec.name, spec.experiment.get(section), section, tests, kind.metrics, variants, _variant_elsewhere(spec.name))
 
 
