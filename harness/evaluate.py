@@ -1,10 +1,12 @@
 """`python -m harness evaluate RUN_DIR`: replay a run's greedy policy (or one head of it) on seeded episodes.
 
 What is replayed is checked first (`load_run`), so that "the run's own evaluation episodes" are this run's: config.yaml
-says which run it is; a finished run must pass `harness.rundir.verify_manifest` (sealed, every file as the run wrote
-it, agent.pt included) and still hold its agent.pt (a committed record may leave it out for its size); agent.pt's CRCs
-must hold and the config it stores (algorithm, seed, every key that changes results) must be config.yaml's; a run
-still going is read from its checkpoint.pt as a resume reads it (`harness.agent_file.read_checkpoint`). Each refusal
+says which run it is; meta.json is checked whatever its status says (a seal that no longer holds is refused as altered,
+and a status word the harness does not write is named as unknown); a finished run must pass
+`harness.rundir.verify_manifest` (sealed, every file as the run wrote it, agent.pt included) and still hold its agent.pt
+(a committed record may leave it out for its size); agent.pt's CRCs must hold and the config it stores (algorithm, seed,
+every key that changes results) must be config.yaml's; a run in progress or ended before finishing is read from its
+checkpoint.pt as a resume reads it (`harness.agent_file.read_checkpoint`), never from an agent.pt it has not sealed. Each refusal
 is one line naming the file and why. The episodes are `harness.episodes`'s: a fresh env per policy, reset k seeded
 with `episode_seed(S, k, EVAL_STREAM)`, S the run's seed unless `--seed` says otherwise, so the greedy policy on the
 default seed and `eval_episodes` episodes repeats the run's last evaluation exactly. Nothing is written unless
@@ -33,8 +35,21 @@ from .envs import make_env
 from .episodes import EVAL_STREAM, Episode, episode_seed, run_episodes
 from .outside_config import OUTSIDE_ALGOS
 from .render import one_line
-from .rundir import AGENT, CHECKPOINT, CONFIG, EVALUATIONS, META, SB3_MODEL, comparable_config, read_config, read_evaluation_rows, read_meta, verify_manifest
-from .status import FINISHED, MISSING, RUNNING, UNKNOWN, effective_status
+from .rundir import (
+    AGENT,
+    CHECKPOINT,
+    CONFIG,
+    EVALUATIONS,
+    META,
+    SB3_MODEL,
+    comparable_config,
+    read_config,
+    read_evaluation_rows,
+    read_meta,
+    record_problem,
+    verify_manifest,
+)
+from .status import FINISHED, MISSING, RUNNING, WRITTEN, effective_status
 from .trials import torch_settings
 
 HELP = """\
@@ -115,32 +130,54 @@ class LoadedRun:
         if self.source == AGENT:
             return f"finished run, agent.pt at step {self.step}"
         of = f" of {total}" if total else ""
-        if self.status in (RUNNING, UNKNOWN, MISSING):
+        if self.status in (RUNNING, MISSING):
             return f"run in progress: evaluating its checkpoint at step {self.step}{of}"
         return f"run {self.status} before finishing: evaluating its checkpoint at step {self.step}{of}"
 
 
 def load_run(run_dir: Path | str) -> LoadedRun:
-    """The agent of a run directory, checked to be the run's own (see the module docstring): its agent.pt, else (a run
-    still training) its checkpoint.pt."""
+    """The agent of a run directory, checked to be the run's own (see the module docstring): a finished run's agent.pt
+    (its record checked whole), else the checkpoint.pt of a run in progress or ended before finishing. meta.json is checked
+    whatever its status says (`_checked_status`), so editing the status word turns no check off."""
     run_dir = _run_folder(Path(run_dir))
     cfg = _run_config(run_dir)
     agent_path, ckpt_path = run_dir / AGENT, run_dir / CHECKPOINT
-    for _ in range(2):  # a run may finish (agent.pt written, then checkpoint.pt removed) between the looks
+    for look in range(2):  # a run may finish (agent.pt written, meta.json sealed, checkpoint.pt removed) between the looks
         meta = read_meta(run_dir)
-        status = effective_status(meta)  # running with a dead pid: interrupted
-        if status == FINISHED or agent_path.exists():
+        status = _checked_status(run_dir, meta)
+        if status == FINISHED or (meta is None and agent_path.exists()):
             return _finished_run(run_dir, cfg, meta)
         if ckpt_path.exists():
             try:
                 return _checkpoint_run(run_dir, cfg, status)
             except ConfigError:
-                if agent_path.exists():
+                if agent_path.exists() and look == 0:
                     continue
                 raise
+        if agent_path.exists() and look == 0:
+            continue
+        if agent_path.exists():
+            raise ConfigError(f"{run_dir}: agent.pt beside a {META} that says {status!r}, and no checkpoint.pt: not a finished run's "
+                              f"record (a run seals its agent when it finishes, and is evaluated from its checkpoint until then); "
+                              "evaluate replays a run's own record only")
         break
     raise ConfigError(f"{run_dir}: neither agent.pt (a finished run) nor checkpoint.pt (a run in progress) here; "
                       f"is it a run directory? (python -m harness train ... run_dir={run_dir})")
+
+
+def _checked_status(run_dir: Path, meta: dict | None) -> str:
+    """meta.json's status, after the check that fits every status: a seal (or a manifest) that no longer holds is refused as
+    altered whatever the status says (`rundir.record_problem`); a status word this harness does not write is named as
+    unknown, since no check is known to fit it. A `running` run whose process is dead reads as interrupted."""
+    problem = record_problem(meta, run_dir)
+    if problem:
+        raise ConfigError(f"{run_dir}: not as the run left it ({problem}); evaluate replays a run's own record only")
+    status = effective_status(meta)
+    if meta is not None and status not in WRITTEN:
+        said = f"status {meta['status']!r} is unknown" if "status" in meta else "has no status"
+        raise ConfigError(f"{run_dir / META}: {said}; this harness writes {', '.join(WRITTEN)}, and evaluate checks a run by its "
+                          "status, so it cannot tell which check fits this one")
+    return status
 
 
 def _run_folder(run_dir: Path) -> Path:
@@ -171,7 +208,7 @@ def _run_config(run_dir: Path) -> dict:
 def _finished_run(run_dir: Path, cfg: dict, meta: dict | None) -> LoadedRun:
     """agent.pt of a run: a finished run's record as it wrote it, the agent there, its CRCs whole, its config config.yaml's."""
     path = run_dir / AGENT
-    if meta is not None and meta.get("status") == FINISHED:
+    if meta is not None:  # a finished run's (`load_run` comes here for those, and for an agent.pt with no meta.json)
         problems = verify_manifest(run_dir, meta)
         if problems:
             raise ConfigError(f"{run_dir}: not as the run left it ({problems[0]}); evaluate replays a run's own record only")

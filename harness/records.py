@@ -7,7 +7,9 @@ no problem:
 
   meta.json        parses to a mapping; its status is read by `harness.status.effective_status` (a `running` run whose process
                    is dead is `interrupted`); a finished run passes `rundir.verify_manifest` (sealed, its manifest covering
-                   every file read here and matching each, its seed/algo/env those of config.yaml), else it is `altered`
+                   every file read here and matching each, its seed/algo/env those of config.yaml), else it is `altered`;
+                   a meta.json of another status that holds a seal (or a manifest) whose seal does not hold is `altered` too
+                   (`rundir.record_problem`: a finished run's status edited by hand)
   config.yaml      parses to a mapping; with `expected_config` (the trial the report plans), its comparable config is
                    the same (a hand-edited config.yaml is another run, not this trial's)
   evaluations.csv  exactly EVAL_COLUMNS (+ success_rate where the config says env.success), whole lines (every row has
@@ -34,7 +36,7 @@ import yaml
 
 from algorithms.config import ConfigError
 
-from .rundir import CONFIG, EVAL_COLUMNS, EVALUATIONS, META, METRICS, VISITS, comparable_config, verify_manifest
+from .rundir import CONFIG, EVAL_COLUMNS, EVALUATIONS, META, METRICS, VISITS, comparable_config, record_problem, verify_manifest
 from .status import ALTERED, FINISHED, MISSING, UNREADABLE, effective_status
 from .success import end_step
 
@@ -262,28 +264,34 @@ def _read_visits(path: Path, problems: list[str]) -> dict | None:
     return visits
 
 
+def _altered(run_dir: Path, meta: dict | None, finished: bool) -> list[str]:
+    """Why the record differs from its seal: a finished run's whole check (`rundir.verify_manifest`), and for any other
+    status the seal it still holds (`rundir.record_problem`: a finished run's status edited by hand is altered, whatever
+    the status now says)."""
+    if finished:
+        return verify_manifest(run_dir, meta)
+    problem = record_problem(meta, run_dir)
+    return [problem] if problem else []
+
+
 def load_record(run_dir: Path | str, expected_config: Mapping | None = None) -> RunRecord:
     """The run in `run_dir`, read once and checked (see the module's docstring). `expected_config`: the config of the trial
-    this run should be; a stored config.yaml whose comparable config differs is a problem. Never raises on what it reads."""
+    this run should be; a stored config.yaml whose comparable config differs is a problem. Never raises on what it reads;
+    a seal this environment cannot check (HARNESS_SEAL_KEY unset for a keyed seal, say) is refused (`rundir.seal_problem`)."""
     run_dir = Path(run_dir)
     problems: list[str] = []
-    meta_path = run_dir / META
-    meta = _read_mapping(meta_path, json.loads, problems)
-    if meta is None:
-        status = UNREADABLE if problems else MISSING
-    else:
-        status = effective_status(meta)
+    meta = _read_mapping(run_dir / META, json.loads, problems)
+    status = (UNREADABLE if problems else MISSING) if meta is None else effective_status(meta)
     config = _read_mapping(run_dir / CONFIG, yaml.safe_load, problems)
     finished = status == FINISHED
     if config is None and finished and not any(p.startswith(CONFIG) for p in problems):
         problems.append(f"{CONFIG}: missing")
     if config is not None and expected_config is not None:
         _check_config(config, expected_config, problems)
-    if finished:
-        altered = verify_manifest(run_dir, meta)
-        if altered:
-            problems += altered
-            status = ALTERED
+    altered = _altered(run_dir, meta, finished)
+    if altered:
+        problems += altered
+        status = ALTERED
     fields = derived(config)
     if fields["total_steps"] is None and expected_config is not None:  # no stored config: the planned length
         fields = {**fields, "total_steps": derived(expected_config)["total_steps"]}

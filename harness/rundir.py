@@ -26,7 +26,14 @@ line naming the file:
     be absent, and then a reader that needs it (evaluate) says so;
   - meta.json's seed, algo and env are config.yaml's (a run copied under another seed's name is not that seed's run).
 Files not in the manifest (a profile written later, a user's notes) are not checked and do not make a run altered.
-The seal is a checksum, not a signature: it catches hand edits, cut files and copies, not a forger who recomputes it.
+A meta.json of any other status that holds a seal or a manifest must still give its seal (`record_problem`): editing a
+finished run's status by hand does not turn its checks off.
+
+What the seal is: by default the sha256 of meta.json's fields, unsigned. Anyone who can run the harness can recompute it,
+so it catches accidents and hand edits, cut files and copies, not a forger. With HARNESS_SEAL_KEY set, seals are
+HMAC-SHA256 with that key and say so (`seal_kind: hmac-sha256`, `seal_key_id`): a seal recomputed without the key does not
+verify. A seal this environment cannot check (keyed without the key or with another one, unkeyed while a key is set) is
+refused as such (`seal_problem`), never counted and never called altered.
 
 Status: the words a run's status is said in, and how a dead `running` run is told from a live one, are
 `harness.status`'s (re-exported here: `effective_status`, `pid_alive`, `host_name`).
@@ -42,6 +49,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import hmac
 import json
 import math
 import os
@@ -57,10 +65,11 @@ from .status import FINISHED, effective_status, host_name, pid_alive
 
 __all__ = [
     "AGENT", "CHECKPOINT", "CONFIG", "DETACHABLE", "DIVERGENCE_FACTOR", "DIVERGENCE_RULE", "EVALUATIONS", "EVAL_COLUMNS", "LOCK", "META",
-    "METRICS", "PROFILE", "PROGRESS", "SB3_MODEL", "SEAL", "SEALED_FILES", "TB", "VISITS",
+    "METRICS", "PROFILE", "PROGRESS", "SB3_MODEL", "SEAL", "SEALED_FILES", "SEAL_KEY", "TB", "VISITS",
     "atomic_write", "atomic_write_json", "atomic_write_text", "backfill_manifest", "checkpoint_step", "comparable_config", "copy_run",
-    "earlier_attempts", "effective_status", "file_sha256", "finished_files_problem", "host_name", "manifest_of", "meta_digest",
-    "pid_alive", "read_config", "read_evaluation_rows", "read_meta", "run_commits", "sealed", "verify_checkpoint", "verify_manifest",
+    "earlier_attempts", "effective_status", "file_sha256", "finished_files_problem", "host_name", "key_id", "manifest_of", "meta_digest",
+    "pid_alive", "read_config", "read_evaluation_rows", "read_meta", "record_problem", "run_commits", "seal_key", "seal_problem", "sealed",
+    "verify_checkpoint", "verify_manifest",
 ]
 
 CONFIG = "config.yaml"
@@ -86,7 +95,7 @@ DIVERGENCE_RULE = (
     f"even if every number is finite. The run still finishes; the flag is in the log, meta.json and the report.")
 
 SB3_MODEL = "sb3_model.zip"  # an outside reference's agent (Stable-Baselines3's own format), where agent.pt is ours
-SEAL = "seal"  # meta.json's key: the sha256 of its other fields
+SEAL = "seal"  # meta.json's key: the sha256 of its other fields (HMAC-SHA256 with HARNESS_SEAL_KEY's key, when set)
 SEALED_FILES = (CONFIG, EVALUATIONS, METRICS)  # every reader of a finished run reads these: its manifest must cover them
 DETACHABLE = frozenset({AGENT, SB3_MODEL})  # large artefacts a committed record may leave behind: absent is allowed, changed is not
 
@@ -217,19 +226,69 @@ def manifest_of(run_dir: Path, names: Iterable[str] | None = None) -> dict[str, 
     return {name: file_sha256(run_dir / name) for name in names}
 
 
-def meta_digest(meta: Mapping) -> str:
-    """sha256 of meta.json's fields but the seal, as JSON with sorted keys: what `sealed` stores and a reader recomputes.
-    Computed over the values as JSON gives them back, so a value written through `default=str` seals as it is read."""
+# --- the seal ----------------------------------------------------------------------------------------------------
+SEAL_KEY = "HARNESS_SEAL_KEY"  # the environment variable of a lab's key: when set, seals are HMAC-SHA256 with it
+SEAL_KIND, SEAL_KEY_ID = "seal_kind", "seal_key_id"  # a keyed seal's fields (sealed with the rest); an unkeyed seal has neither
+KEYED = "hmac-sha256"
+SEAL_FIELDS = (SEAL, SEAL_KIND, SEAL_KEY_ID)
+
+
+def seal_key() -> bytes | None:
+    """The key of keyed seals, from HARNESS_SEAL_KEY (None when unset or empty: seals are plain sha256)."""
+    key = os.environ.get(SEAL_KEY, "")
+    return key.encode() if key else None
+
+
+def key_id(key: bytes) -> str:
+    """Which key sealed a record, without the key: the first 16 hex digits of HMAC(key, a fixed text). It tells a wrong key
+    from an edit, and gives away nothing an HMAC seal does not (either lets one test a guessed key)."""
+    return hmac.new(key, b"harness seal key id", hashlib.sha256).hexdigest()[:16]
+
+
+def meta_digest(meta: Mapping, key: bytes | None = None) -> str:
+    """sha256 of meta.json's fields but the seal, as JSON with sorted keys (HMAC-SHA256 with `key` when one is given): what
+    `sealed` stores and a reader recomputes. Computed over the values as JSON gives them back, so a value written through
+    `default=str` seals as it is read."""
     fields = json.loads(json_text({k: v for k, v in meta.items() if k != SEAL}))
-    return hashlib.sha256(json.dumps(fields, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+    text = json.dumps(fields, sort_keys=True, separators=(",", ":")).encode()
+    return hmac.new(key, text, hashlib.sha256).hexdigest() if key is not None else hashlib.sha256(text).hexdigest()
 
 
 def sealed(meta: Mapping) -> dict:
-    """`meta` with its seal: every writer of a finished run's meta.json writes it through here."""
-    return {**{k: v for k, v in meta.items() if k != SEAL}, SEAL: meta_digest(meta)}
+    """`meta` with its seal: every writer of a sealed record (a finished run's meta.json, a profile) writes it through here.
+    Unkeyed (the sha256 of its fields) unless HARNESS_SEAL_KEY is set; then keyed (HMAC-SHA256), and the record says so
+    (`seal_kind`, `seal_key_id`), so that its reader knows which check it needs."""
+    fields = {k: v for k, v in meta.items() if k not in SEAL_FIELDS}
+    key = seal_key()
+    if key is not None:
+        fields |= {SEAL_KIND: KEYED, SEAL_KEY_ID: key_id(key)}
+    return {**fields, SEAL: meta_digest(fields, key)}
 
 
-def _seal_problems(meta: Mapping) -> list[str]:
+def seal_problem(record: Mapping, what: str = META, when: str = "after the run finished", path: Path | str | None = None) -> str | None:
+    """Why a record's seal does not hold, as a line starting with `what` (None when it holds; the caller says what having
+    no seal means). A seal this environment cannot check is refused (`ConfigError` naming `path`, default `what`), not
+    called altered: a keyed seal without HARNESS_SEAL_KEY, or with another key; an unkeyed seal while HARNESS_SEAL_KEY is
+    set (anyone can recompute an unkeyed seal, so under a key it proves nothing); a seal kind this harness does not write."""
+    kind, key, what_path = record.get(SEAL_KIND), seal_key(), path or what
+    if kind not in (None, KEYED):
+        raise _config_error(f"{what_path}: {SEAL_KIND}={kind!r}: not a seal this harness writes; allowed are {KEYED} (keyed, with "
+                            f"{SEAL_KEY}) or none (an unkeyed sha256)")
+    if kind == KEYED and key is None:
+        raise _config_error(f"{what_path}: its seal is keyed ({KEYED}, with the key in {SEAL_KEY}), and {SEAL_KEY} is not set here, so it "
+                            f"cannot be checked; set {SEAL_KEY} to the key it was sealed with")
+    if kind == KEYED and record.get(SEAL_KEY_ID) != key_id(key):
+        raise _config_error(f"{what_path}: sealed with another key than this {SEAL_KEY} (key id {record.get(SEAL_KEY_ID)!r}, this key's "
+                            f"{key_id(key)!r}); set {SEAL_KEY} to the key it was sealed with")
+    if kind is None and key is not None:
+        raise _config_error(f"{what_path}: its seal is unkeyed (a sha256 anyone can recompute), and {SEAL_KEY} is set: under a key only "
+                            f"a keyed seal is trusted; unset {SEAL_KEY} to check unkeyed seals as the checksums they are")
+    if not hmac.compare_digest(str(record.get(SEAL)), meta_digest(record, key)):
+        return f"{what}: its fields no longer give its seal (a field edited, added or removed {when}?)"
+    return None
+
+
+def _seal_problems(meta: Mapping, path: Path) -> list[str]:
     manifest = meta.get("manifest")
     if manifest is None:
         return [f"{META}: finished but has no manifest (a finished run records the sha256 of its files; without it nothing "
@@ -238,9 +297,20 @@ def _seal_problems(meta: Mapping) -> list[str]:
         return [f"{META}: its manifest is not a mapping of file to sha256"]
     if SEAL not in meta:
         return [f"{META}: finished but has no seal (the sha256 of its own fields; without it a field could be edited unseen)"]
-    if meta[SEAL] != meta_digest(meta):
-        return [f"{META}: its fields no longer give its seal (a field edited, added or removed after the run finished?)"]
-    return []
+    problem = seal_problem(meta, path=path)
+    return [problem] if problem else []
+
+
+def record_problem(meta: Mapping | None, run_dir: Path | None = None) -> str | None:
+    """Why a meta.json of any status cannot be trusted as it lies, whatever its status says (None: nothing seen): a sealed
+    meta.json (or one holding a manifest, which only a finished run writes) whose seal does not hold. A finished run is
+    checked whole by `verify_manifest`; this is the check for the rest, so that editing a finished run's status by hand
+    does not turn off its seal."""
+    if not meta or (SEAL not in meta and "manifest" not in meta):
+        return None
+    if SEAL not in meta:
+        return f"{META}: holds a manifest but no seal (a finished run's record, its seal removed?)"
+    return seal_problem(meta, when="after it was sealed", path=Path(run_dir) / META if run_dir is not None else None)
 
 
 def _identity_problems(run_dir: Path, meta: Mapping) -> list[str]:
@@ -261,7 +331,7 @@ def _identity_problems(run_dir: Path, meta: Mapping) -> list[str]:
 def verify_manifest(run_dir: Path, meta: Mapping) -> list[str]:
     """Why the finished run in `run_dir` cannot be trusted as it lies (empty: it can): see the module's docstring for
     each rule. Every problem is one line naming the file."""
-    problems = _seal_problems(meta)
+    problems = _seal_problems(meta, Path(run_dir) / META)
     if problems:
         return problems
     manifest = meta["manifest"]

@@ -2,7 +2,8 @@
 share the machine with no other work. A profile is `<out>/runs/<experiment>/<variant>/profile.json` (and
 `profile.round<k>.json` for its later rounds); a rerun reuses the profiles on disk instead of timing again.
 
-A profile is sealed as a finished run's meta.json is (`rundir.sealed`: the sha256 of its fields), and read only after
+A profile is sealed as a finished run's meta.json is (`rundir.sealed`: the sha256 of its fields, or their HMAC-SHA256 with
+HARNESS_SEAL_KEY's key), and read only after
 `read_profile` has checked it: it parses, its seal holds, every time in it is a finite positive number, and it is the
 profile of its variant (the keys the variant sets have its values). Anything else is refused in one line naming the file,
 never counted."""
@@ -18,7 +19,7 @@ from . import config as harness_config
 from . import experiment
 from .config import ConfigError
 from .io import atomic_write_json
-from .rundir import PROFILE, SEAL, comparable_config, meta_digest, sealed
+from .rundir import PROFILE, SEAL, comparable_config, seal_problem, sealed
 from .runner import TrialSpec, slug
 
 
@@ -71,8 +72,9 @@ def read_profile(path: Path, cfg: dict, variant_keys: tuple[str, ...] = ()) -> d
         raise ConfigError(f"{path}: not a profile (no config in it); {_REDO}")
     if SEAL not in profile:
         raise ConfigError(f"{path}: has no seal (the sha256 of its fields; without it a time could be edited unseen); {_REDO}")
-    if profile[SEAL] != meta_digest(profile):
-        raise ConfigError(f"{path}: its fields no longer give its seal (edited after it was written?); {_REDO}")
+    problem = seal_problem(profile, str(path), "after it was written")
+    if problem:
+        raise ConfigError(f"{problem}; {_REDO}")
     for key in TIMES:
         _check_times(path, key, profile.get(key))
     for key in variant_keys:
