@@ -1,4 +1,5 @@
-"""`<out>/reproduce.json`: every training command of an output folder, recorded when it starts and when it ends.
+"""`<out>/reproduce.json`: every training command of an output folder, recorded when it starts and when it ends (and, in
+the same form, `<studies>/<study>.json`: every launch of a sweep's study, `sweeps.__main__`).
 
 Each entry: the target and command line, its parallel jobs, `started` and `finished` (UTC), its wall time, `status`
 (running, finished, interrupted), its pid, and what it made: `trials_trained` with their ids (`trials`: the trials whose
@@ -95,10 +96,10 @@ class Sitting:
     time kept current every HEARTBEAT_S, then `finished` or `interrupted` (Ctrl-C, SIGTERM) with its wall time, so every
     sitting is listed even when it did not end well (a SIGKILL leaves it `running` with a dead pid)."""
 
-    def __init__(self, out: Path, target: str, command: str, jobs: int):
-        self.path, self.out, self.t0 = out / FILE, out, time.perf_counter()
+    def __init__(self, out: Path, target: str, command: str, jobs: int, file: str = FILE, extra: dict | None = None):
+        self.path, self.out, self.t0 = out / file, out, time.perf_counter()
         self.entry = {"target": target, "command": command, "wall_time_s": 0.0, "jobs": jobs, "finished": None, "trials_trained": None,
-                      "status": RUNNING, "pid": os.getpid(), "started": _now()}
+                      "status": RUNNING, "pid": os.getpid(), "started": _now(), **(extra or {})}
         self._stop = threading.Event()
         self._update()
         self._beat = threading.Thread(target=self._heartbeat, name="reproduce-json-heartbeat", daemon=True)
@@ -129,7 +130,11 @@ class Sitting:
 
     def end(self, status: str, trained: list[str], profiles_made: int, top: dict | None = None) -> list[dict]:
         """Record how the command ended and what it trained (`trained`: the trial ids its own processes trained)."""
+        return self.close(status, {"trials_trained": len(trained), "trials": sorted(trained), "profiles_made": profiles_made}, top)
+
+    def close(self, status: str, fields: dict, top: dict | None = None) -> list[dict]:
+        """Record how the command ended (`status`, the time) and what it made (`fields`); stop the heartbeat."""
         self._stop.set()
         self._beat.join()
-        self.entry.update(status=status, finished=_now(), trials_trained=len(trained), trials=sorted(trained), profiles_made=profiles_made)
+        self.entry.update(status=status, finished=_now(), **fields)
         return self._update(top)

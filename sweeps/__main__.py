@@ -79,21 +79,24 @@ def parse(argv: list[str]) -> argparse.Namespace:
 BOUNDS = {"trials": 10_000, "seeds": 1000, "workers": 1024, "heartbeat": 3600}  # far beyond any budget: a typo is refused at once
 
 
+SET_BY_THE_SWEEP: dict[str, tuple[str, str | None]] = {  # keys every run gets from the sweep itself (a key ending in `.`: all below it)
+    "seed": ("set per run by the sweep (use --seeds N)", None),
+    "run_dir": ("set per run by the sweep, under --studies (use --studies DIR)", None),
+    "budget": ("set by the sweep (use --budget NAME)", None),
+    "budget.": ("part of the budget, which the sweep sets (use --budget NAME)", None),
+    "env": ("set by the sweep (use --env NAME)", None),
+    "env.": ("set by the sweep (use --env NAME)", None),
+    "progress": ("set per run by the sweep (runs train without a progress bar)", "false"),
+    "threads": ("set per run by the sweep (one torch thread per run; --workers sets how many run at once)", "1"),
+}
+
+
 def owned_keys(space: Space) -> dict[str, tuple[str, str | None]]:
     """Keys the sweep sets itself for every run: an override of one would silently replace the swept value (every grid
     point trained with N = 3, reported as N = 1, 2, ...) or what the report says the sweep holds fixed."""
     from harness.config import override_key
 
-    owned: dict[str, tuple[str, str | None]] = {
-        "seed": ("set per run by the sweep (use --seeds N)", None),
-        "run_dir": ("set per run by the sweep, under --studies (use --studies DIR)", None),
-        "budget": ("set by the sweep (use --budget NAME)", None),
-        "budget.": ("part of the budget, which the sweep sets (use --budget NAME)", None),
-        "env": ("set by the sweep (use --env NAME)", None),
-        "env.": ("set by the sweep (use --env NAME)", None),
-        "progress": ("set per run by the sweep (runs train without a progress bar)", "false"),
-        "threads": ("set per run by the sweep (one torch thread per run; --workers sets how many run at once)", "1"),
-    }
+    owned = dict(SET_BY_THE_SWEEP)
     if space.grid is not None:
         what = "--trials picks how many of the grid's points"
     else:
@@ -119,12 +122,10 @@ def chosen_space(args: argparse.Namespace) -> Space:
 
 def budget_plan(budget: str):
     """The budget's `sweep` block: env, seeds, trials per sweep name, default_trials."""
-    from omegaconf import OmegaConf
-
     from harness import config as harness_config
 
     harness_config.check_budget(budget)
-    plan = OmegaConf.load(harness_config.CONF_DIR / "budget" / f"{budget}.yaml").get("sweep")
+    plan = harness_config.load_yaml(harness_config.CONF_DIR / "budget" / f"{budget}.yaml").get("sweep")
     if plan is None:
         raise ConfigError(f"--budget={budget!r}: this budget has no `sweep` block")
     return plan
@@ -167,12 +168,66 @@ def check_folders(args: argparse.Namespace) -> None:
                           "(e.g. a non-ASCII letter); choose a path of ASCII letters, digits and - _ . /")
 
 
+def check_space(space: Space) -> None:
+    """The space's key, before anything is composed: not a key the sweep sets itself for every run (seed, env, ...), and
+    not one its own base sets (the swept value would replace it in every run, and the report would say base fixes it)."""
+    from harness.config import override_key
+
+    key = space.key
+    owner = SET_BY_THE_SWEEP.get(key) or next((why for k, why in SET_BY_THE_SWEEP.items() if k.endswith(".") and key.startswith(k)), None)
+    if owner is not None:
+        raise ConfigError(f"{space.source}: key: {key}: {owner[0]}, so it cannot be swept; allowed is a config key the sweep does not "
+                          "set itself, e.g. algo.beta")
+    fixed = [o for o in space.base if override_key(o) == key]
+    if fixed:
+        raise ConfigError(f"{space.source}: key: {key} is also set by base ({fixed[0]}): the swept value would replace it in every run; "
+                          f"allowed is a key base does not set (remove {fixed[0]} from base)")
+
+
+def swept_values(space: Space) -> list:
+    """Every value the sweep can set, as far as they are known before sampling: its first values, and its grid's points
+    or its range's ends."""
+    drawn = list(space.grid) if space.grid is not None else [space.dist["low"], space.dist["high"]]
+    return list(dict.fromkeys([*space.first, *drawn]))
+
+
+def check_swept_values(space: Space, cfg) -> None:
+    """The space's key is a value of the composed config (not a misspelt key, not a group), and every value it can take
+    passes the config's checks; one line naming the space file."""
+    from omegaconf import OmegaConf
+
+    from harness import config as harness_config
+
+    problem = harness_config.unknown_key_problem(cfg, space.key)
+    if problem is not None:
+        raise ConfigError(f"{space.source}: key: {problem}")
+    for value in swept_values(space):
+        trial = cfg.copy()
+        OmegaConf.update(trial, space.key, value, merge=False)
+        try:
+            harness_config.validate(trial)
+        except ConfigError as e:
+            raise ConfigError(f"{space.source}: {space.key}={value!r}, a value of the sweep: {e}") from None
+
+
+def check_outputs(out: Path, sweep: str, study_name: str) -> None:
+    """The report's paths (its markdown, figure and CSV; `sweeps.report`) are free for it, before any study or run: a
+    folder or file in the way is one line now, not after the sweep has trained."""
+    from harness.report.writer import check_outputs as check_report
+    from harness.report.writer import check_paths
+
+    check_report(out, f"sweep_{sweep}")
+    check_paths(out, [f"sweeps/{study_name}.csv", f"figures/sweep_{sweep}.png"])
+
+
 def check_trial_config(args: argparse.Namespace, space: Space, env: str) -> None:
-    """Compose a trial's config (checks env and overrides) and that K workers' runs fit in memory at once."""
+    """Compose a trial's config (checks env and overrides), the swept key and its values against it, and that K workers'
+    runs fit in memory at once."""
     from harness import config as harness_config
     from harness.envs import check_env_spaces
 
     cfg = harness_config.load([*space.base, f"env={env}", f"budget={args.budget}", *args.overrides])
+    check_swept_values(space, cfg)
     harness_config.check_memory(harness_config.to_container(cfg)["algo"], *check_env_spaces(cfg.env.id), cfg.device,
                                 copies=args.workers, option="--workers")
 
@@ -192,6 +247,7 @@ def settings_from(args: argparse.Namespace):
     from .study import SweepSettings
 
     space = chosen_space(args)
+    check_space(space)
     plan = budget_plan(args.budget)
     check_options(args)
     refuse_owned(args.overrides, owned_keys(space))
@@ -200,6 +256,7 @@ def settings_from(args: argparse.Namespace):
     env = args.env or str(plan.env)
     check_trial_config(args, space, env)
     name = args.study_name or f"{space.name}-{env}-{args.budget}"
+    check_outputs(Path(args.out), space.name, name)
     return SweepSettings(sweep=space.name, budget=args.budget, env=env, trials=trials, seeds=args.seeds or int(plan.seeds),
                          storage=args.storage or f"sqlite:///{Path(args.studies) / (name + '.db')}", study_name=name,
                          studies_dir=args.studies, workers=args.workers, pruner=args.pruner or space.pruner,
@@ -221,25 +278,60 @@ def launch(settings):
     return study
 
 
+RECORD = "{study}.json"  # beside the study (<studies>/<study>.db): every launch of it, as reproduce.json records reproduce's
+
+
+def record_path(settings) -> Path:
+    return Path(settings.studies_dir) / RECORD.format(study=settings.study_name)
+
+
+def recorded_launch(settings, command: str, argv: list[str]):
+    """Launch the study (`launch`), recorded in `<studies>/<study>.json` from its start to its end (`harness.history`'s
+    form: command, argv, cwd, commit, host, pid, started, finished, status, wall time, and the trials finished by then)."""
+    from harness import history, provenance
+    from harness.status import FAILED, FINISHED, INTERRUPTED, host_name
+
+    from .study import finished_count
+
+    extra = {"argv": argv, "cwd": os.getcwd(), "commit": provenance.git_commit(), "host": host_name(), "storage": settings.storage,
+             "sweep": settings.sweep, "budget": settings.budget, "trials_requested": settings.trials}
+    sitting = history.Sitting(Path(settings.studies_dir), settings.study_name, command, settings.workers,
+                              file=record_path(settings).name, extra=extra)
+    status, study = FAILED, None
+    try:
+        study = launch(settings)
+        status = FINISHED
+    except KeyboardInterrupt:
+        status = INTERRUPTED
+        raise
+    finally:
+        done = finished_count(study, include_running=False) if study is not None else None
+        sitting.close(status, {"trials_finished": done})
+    return study
+
+
 def run(args: argparse.Namespace) -> int:
     from harness import layout
 
     from .report import write_report
     from .storage import check_storage_reachable
-    from .study import open_study, stored_settings
+    from .study import check_continuation, open_study, stored_settings
 
     settings = settings_from(args)
     check_storage_reachable(settings.storage, must_exist=args.report_only)
+    if not args.report_only:
+        check_continuation(settings)  # a stored study of other settings: refused before any folder is stamped
     t0 = time.perf_counter()
+    argv = list(getattr(args, "argv", sys.argv[1:]))
+    command = "python -m sweeps " + shlex.join(argv)
     if args.report_only:  # a missing study is one line (study.open_study), none is created
         study = open_study(settings, create=False)
         settings = stored_settings(study, settings, given_keys(args))
     else:
         layout.claim_out(Path(args.out), settings.budget)
         layout.claim_out(Path(settings.studies_dir), settings.budget, "--studies")
-        study = launch(settings)
-    run_info = {"device": "cpu", "jobs": settings.workers, "wall_time_s": time.perf_counter() - t0,
-                "command": "python -m sweeps " + shlex.join(sys.argv[1:])}
+        study = recorded_launch(settings, command, argv)
+    run_info = {"device": "cpu", "jobs": settings.workers, "wall_time_s": time.perf_counter() - t0, "command": command}
     if args.report_only:  # nothing ran: the report says so instead of a wall time
         del run_info["wall_time_s"]
     path = write_report(study, settings, Path(args.out), run_info)
@@ -249,8 +341,11 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        return run(parse(sys.argv[1:] if argv is None else argv))
+        args = parse(argv)
+        args.argv = argv
+        return run(args)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -145,6 +145,20 @@ def stored_settings(study, settings: SweepSettings, given: set[str] | None) -> S
     return settings
 
 
+def check_continuation(settings: SweepSettings) -> None:
+    """Before anything is written: a study of this name already in the storage must have been made with these settings
+    (`reconcile`, which `prepare_study` applies again when it opens the study). A SQLite file not made yet holds none."""
+    from .storage import SQLITE
+
+    if settings.storage.startswith(SQLITE) and not Path(settings.storage[len(SQLITE):]).is_file():
+        return
+    try:
+        study = open_study(settings, create=False)
+    except ConfigError:  # no study of this name there yet: the launch creates it
+        return
+    stored_settings(study, settings, None)
+
+
 def prepare_study(settings: SweepSettings):
     """Create or continue the study: refuse a changed sweep, record the settings, enqueue the points it still needs."""
     from harness import provenance
