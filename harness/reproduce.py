@@ -18,9 +18,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import estimate, history, layout, report, timing
+from .config import ConfigError
 from .plan import Plan, build
 from .report import writer
-from .status import FINISHED, INTERRUPTED
+from .rundir import read_meta
+from .status import FINISHED, INTERRUPTED, RUNNING, effective_status
 
 
 @dataclass
@@ -92,9 +94,30 @@ def write_reports(plan: Plan, ran: Ran) -> int:
         rendered = [(spec.output, report.render(report.load(spec, trials, context, ran.profiles.get(spec.name)), spec))
                     for spec in plan.reports]
         written = writer.write(out, rendered)
-    failed = [r for r in ran.results if r["status"] != FINISHED]
-    for r in failed:
-        print(f"FAILED {r['trial_id']}: {r['error']}", file=sys.stderr)
+    unfinished = print_unfinished(plan, ran.results)
     print("report written: " + ", ".join(str(p) for p in written), flush=True)
-    return 1 if failed else 0
+    return 1 if unfinished else 0
+
+
+def print_unfinished(plan: Plan, results: list[dict]) -> list[dict]:
+    """One line per trial this command did not finish, in the words its record says (`harness.status`: interrupted for a
+    full disk or a killed worker, failed for an error ...), not one word for all; returns those rows."""
+    run_dirs = {s.trial_id: s.run_dir for s in plan.trials + plan.to_run}
+    unfinished = [r for r in results if r["status"] != FINISHED]
+    for r in unfinished:
+        status = _record_status(run_dirs.get(r["trial_id"]), r["status"])
+        print(f"{str(status).upper()} {r['trial_id']}: {r['error']}", file=sys.stderr)
+    return unfinished
+
+
+def _record_status(run_dir: Path | None, runner_word: str) -> str:
+    """The status a trial's meta.json says, read honestly; the runner's word where there is no readable record. Its worker
+    has returned, so a record still `running` is one whose end could not be written (a full disk): interrupted, as a
+    dead `running` reads (the worker process itself may live on, to run the next trial)."""
+    try:
+        meta = read_meta(run_dir) if run_dir is not None else None
+    except ConfigError:
+        return runner_word
+    status = effective_status(meta) if meta is not None else runner_word
+    return INTERRUPTED if status == RUNNING else status
 
