@@ -11,6 +11,8 @@ import ast
 import copy
 import dataclasses
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +25,7 @@ from algorithms.base import Agent, CommonConfig
 from algorithms.config import ConfigError
 from algorithms.td3 import TD3
 
-from .conftest import ACT_DIM, OBS_DIM, algo_config, box, make_agent
+from .conftest import ACT_DIM, OBS_DIM, algo_config, box, clean_env, make_agent
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "extending.md"
@@ -205,6 +207,39 @@ def test_what_is_not_an_agent_class_is_refused(registry):
     for thing in (TD3(OBS_DIM, ACT_DIM, -np.ones(ACT_DIM), np.ones(ACT_DIM), algorithms.make_config("td3", algo_config("td3")), 0),
                   dict, "td3"):
         assert "allowed is an algorithms.Agent subclass" in refusal(thing)
+
+
+HALF_PLUGIN = """
+import algorithms
+from algorithms.base import Agent
+from algorithms.td3 import TD3Config
+
+
+@algorithms.register
+class Half(Agent):  # a subclass of algorithms.Agent, and nothing more than its four obvious methods
+    name, Config = "half", TD3Config
+
+    def greedy_action(self, obs): ...
+
+    def train_step(self): ...
+
+    def networks(self): return {}
+
+    def optimizers(self): return {}
+"""
+
+
+def test_a_plugin_named_in_algorithms_plugins_that_lacks_a_member_stops_a_command_in_one_line(tmp_path):
+    """As a user meets it: `python -m harness train` with the plugin's module in ALGORITHMS_PLUGINS exits 2 before any
+    file, with one line naming the member (not a traceback after training, as `memory_bytes` gave before)."""
+    (tmp_path / "half_plugin.py").write_text(HALF_PLUGIN)
+    run_dir = tmp_path / "run"
+    res = subprocess.run([sys.executable, "-m", "harness", "train", "algo=td3", "env=pendulum", "budget=smoke", f"run_dir={run_dir}"],
+                         cwd=tmp_path, env=clean_env(PYTHONPATH=f"{tmp_path}:{ROOT}", ALGORITHMS_PLUGINS="half_plugin"),
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 2 and not run_dir.exists(), res.stderr[-2000:]
+    assert res.stderr.startswith("error: algorithms.register(Half): lacks actor_layout of the Agent interface (actor_layout: ")
+    assert len(res.stderr.strip().splitlines()) == 1
 
 
 # --- an agent whose __init__ leaves a member unset is refused when it is built -----------------------------------------
