@@ -75,6 +75,17 @@ def compose(name: str, env: str, variant: str, overrides: list[str], seed: int, 
     return TrialSpec(trial_id, name, variant, env, seed, harness_config.to_container(cfg), priority)
 
 
+def seeds_at(exp, env: str, seeds: int) -> int:
+    """Trials per variant at `env`: `seeds`, or fewer where the experiment's `seeds_on` caps that env (env: the most
+    seeds run there; a positive control needs fewer runs than the comparison it guards)."""
+    cap = (exp.get("seeds_on") or {}).get(env)
+    if cap is None:
+        return seeds
+    if isinstance(cap, bool) or not isinstance(cap, int) or cap < 1:
+        raise ConfigError(f"seeds_on.{env}={cap!r}: allowed is a whole number >= 1 (the most seeds run at that env)")
+    return min(seeds, cap)
+
+
 def trials_of(name: str, budget: str, out: Path, seeds: int | None = None, extra: list[str] = (), strict: bool = True) -> list[TrialSpec]:
     """Every trial of one experiment. `strict=False`: a trial whose config the extra overrides do not fit (another
     algorithm's key) is left out instead of refused: what another experiment's runs are, to copy from."""
@@ -82,7 +93,7 @@ def trials_of(name: str, budget: str, out: Path, seeds: int | None = None, extra
     n_seeds, priority, first = seeds or experiment.seeds(exp, budget), _priority(exp), experiment.first_seed(exp)
     specs = []
     for env, variant, overrides in cells(name, exp):
-        for seed in range(first, first + n_seeds):
+        for seed in range(first, first + seeds_at(exp, env, n_seeds)):
             try:
                 specs.append(compose(name, env, variant, overrides, seed, budget, out, extra, priority[variant]))
             except ConfigError:
@@ -94,7 +105,8 @@ def trials_of(name: str, budget: str, out: Path, seeds: int | None = None, extra
 def trial_count(name: str, budget: str, seeds: int | None = None) -> int:
     """How many trials `trials_of` will compose (without composing them)."""
     exp = experiment.load(name, budget)
-    return len(cells(name, exp)) * (seeds or experiment.seeds(exp, budget))
+    n_seeds = seeds or experiment.seeds(exp, budget)
+    return sum(seeds_at(exp, env, n_seeds) for env, _, _ in cells(name, exp))
 
 
 def expand(targets: list[str], budget: str, out: Path, seeds: int | None = None, extra: list[str] = ()) -> list[TrialSpec]:

@@ -321,3 +321,16 @@ def test_the_control_line_prints_randoms_chance_and_the_primary_line_its_power()
     line = scaling._primary(exp, table, {"7a e8 solved": 0.5}, {"7a e8 solved": 1.0})[0]
     assert "0.71 at 30 v 30 as designed" in line and f"{survival.fisher_power(3, 3, 0.5, 0.2):.2f} at the 3 v 3 runs counted" in line
     assert "p = 0.5, Holm-adjusted 1" in line
+
+
+def test_the_power_design_runs_fresh_seeds_and_fewer_at_its_control(tmp_path):
+    from harness import runner
+
+    specs = runner.trials_of("deep_sea_power", "evidence", tmp_path)
+    seeds = {(s.env, s.variant): sorted(x.seed for x in specs if (x.env, x.variant) == (s.env, s.variant)) for s in specs}
+    assert seeds[("deep_sea_8", "TD3")] == list(range(10, 40)) == seeds[("deep_sea_8", "Multi-TD3 (N=10, beta=1e-6)")]
+    assert seeds[("deep_sea_5", "TD3")] == list(range(10, 20))  # seeds_on caps the control at 10 a side
+    assert runner.trial_count("deep_sea_power", "evidence") == len(specs) == 80
+    assert all(s.config["env"]["solved"]["after_warmup"] for s in specs)
+    with pytest.raises(ConfigError, match="seeds_on.e=0"):
+        runner.seeds_at({"seeds_on": {"e": 0}}, "e", 5)

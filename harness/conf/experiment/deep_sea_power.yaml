@@ -14,6 +14,9 @@
 #   Its power against 0.2 solved (TD3) v 0.5 (Multi-TD3) at 30 runs a side: 0.71 (exact, alpha 0.05, before Holm;
 #   `primary.alternative` below: the report prints it from survival.fisher_power).
 # - 1,000 episodes, as `deep_sea` (bsuite uses 10,000: ten times the cost); widths (64, 64) as `deep_sea`.
+# - Budget, decided during the first sitting (the primary pair ran at ~1/3 of its quiet speed beside the test suites):
+#   the control runs 10 seeds a side (seeds_on), enough to show "most runs"; beta = 0 (claim 7b) is left out of this
+#   design, so that the primary pair fits the session; 7b stays decided on `deep_sea`'s runs.
 name: deep_sea_power
 report: scaling
 title: "Deep exploration on DeepSea, a design chosen for power: depth 8, 30 fresh seeds a side"
@@ -21,6 +24,7 @@ envs: ${oc.select:budget.reproduce.deep_sea_power_envs,${.default_envs}}
 default_envs: [deep_sea_4, deep_sea_5]   # at a budget that names no deep_sea_power_envs (smoke, ci): the pipeline only
 seeds: ${oc.select:budget.reproduce.deep_sea_power_seeds,${budget.reproduce.trials}}
 first_seed: 10
+seeds_on: {deep_sea_5: 10}     # the control: at most 10 seeds a side (seeds 10-19)
 run_keys:
   - "algo.hidden=[64,64]"
   - "+env.solved.after_warmup=true"
@@ -48,7 +52,6 @@ outside_score:                 # an outside definition of "solved", in its own c
 variants:
   Multi-TD3 (N=10, beta=1e-6): [algo=multi_td3, algo.n_heads=10, algo.beta=1.0e-6]
   TD3: [algo=td3]
-  Multi-TD3 (N=10, beta=0): [algo=multi_td3, algo.n_heads=10, algo.beta=0.0]
 variants_on:                   # the control needs only the primary pair
   deep_sea_4: ["Multi-TD3 (N=10, beta=1e-6)", TD3]
   deep_sea_5: ["Multi-TD3 (N=10, beta=1e-6)", TD3]
@@ -56,6 +59,3 @@ run_first: ["Multi-TD3 (N=10, beta=1e-6)", TD3]
 claims:
   - {id: 7a, text: Multi-TD3 solves DeepSea in more seeds and sooner than TD3, test: time_to_solve,
      metrics: [solved, episodes_to_solve], a: "Multi-TD3 (N=10, beta=1e-6)", b: TD3, direction: greater, envs: [deep_sea_8]}
-  - {id: 7b, text: "the penalty adds: beta = 1e-6 solves in more seeds and sooner than beta = 0", test: time_to_solve,
-     metrics: [solved, episodes_to_solve], a: "Multi-TD3 (N=10, beta=1e-6)", b: "Multi-TD3 (N=10, beta=0)", direction: greater,
-     envs: [deep_sea_8]}
