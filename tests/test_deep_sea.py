@@ -323,14 +323,20 @@ def test_the_control_line_prints_randoms_chance_and_the_primary_line_its_power()
     assert "p = 0.5, Holm-adjusted 1" in line
 
 
-def test_the_power_design_runs_fresh_seeds_and_fewer_at_its_control(tmp_path):
-    from harness import runner
+def test_the_power_design_runs_fresh_seeds_and_fewer_at_its_control(tmp_path, monkeypatch):
+    from harness import experiment, runner
 
+    composed = []  # every trial the experiment composes (composing each config for real costs seconds: one is enough)
+    monkeypatch.setattr(runner, "compose", lambda name, env, variant, overrides, seed, *a, **k: composed.append((env, variant, seed)) or
+                        runner.TrialSpec(f"{name}/{env}/{variant}/seed{seed}", name, variant, env, seed, {}))
     specs = runner.trials_of("deep_sea_power", "evidence", tmp_path)
-    seeds = {(s.env, s.variant): sorted(x.seed for x in specs if (x.env, x.variant) == (s.env, s.variant)) for s in specs}
+    seeds = {(e, v): sorted(x for e2, v2, x in composed if (e2, v2) == (e, v)) for e, v, _ in composed}
     assert seeds[("deep_sea_8", "TD3")] == list(range(10, 40)) == seeds[("deep_sea_8", "Multi-TD3 (N=10, beta=1e-6)")]
     assert seeds[("deep_sea_5", "TD3")] == list(range(10, 20))  # seeds_on caps the control at 10 a side
     assert runner.trial_count("deep_sea_power", "evidence") == len(specs) == 80
-    assert all(s.config["env"]["solved"]["after_warmup"] for s in specs)
+    monkeypatch.undo()
+    exp = experiment.load("deep_sea_power", "evidence")
+    one = runner.compose("deep_sea_power", "deep_sea_5", "TD3", list(exp.variants["TD3"]), 10, "evidence", tmp_path)
+    assert one.config["env"]["solved"]["after_warmup"] is True
     with pytest.raises(ConfigError, match="seeds_on.e=0"):
         runner.seeds_at({"seeds_on": {"e": 0}}, "e", 5)
