@@ -148,6 +148,19 @@ def test_the_shipped_four_meet_the_interface():
         interface.check_agent(make_agent(name))  # algorithms.make ran it too
 
 
+def test_the_buffers_observations_are_what_was_stored_as_a_read_only_view():
+    from .conftest import fill
+
+    agent = make_agent("td3", buffer_size=50)
+    fill(agent, 30)
+    obs = agent.buffer.observations()
+    assert obs.shape == (30, OBS_DIM) and not obs.flags.writeable
+    assert np.array_equal(obs, agent.buffer.state_dict()["obs"])
+    fill(agent, 40, seed=1)  # the storage stays writable (the view alone is read-only); the ring wraps: all 50 slots held
+    assert np.array_equal(agent.buffer.observations(), agent.buffer.state_dict()["obs"]) and len(agent.buffer.observations()) == 50
+    assert np.shares_memory(obs, agent.buffer.observations())  # a view of the storage, not a copy
+
+
 # --- a class that lacks a member is refused when it registers ----------------------------------------------------------
 def plain(**members) -> type:
     """The page's algorithm on Agent alone (tiny_ddpg.py), as a class named `plain` with `members` set, or removed where
