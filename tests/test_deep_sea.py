@@ -270,7 +270,7 @@ def test_an_undecided_solve_count_says_what_it_rules_out():
     claim = {"id": "x", "text": "A beats B", "a": "A", "b": "B", "metrics": ["solved"]}
     line = next(x for x in scaling_data.time_to_solve(claim, runs).lines if "e8, solved" in x)
     _, low, high = difference_interval(2, 10, 2, 10)
-    assert "undecided" in line and f"rules out a difference of solve rates (a - b) below {low:+.2f} or beyond {high:+.2f}" in line
+    assert "undecided" in line and f"rules out a difference of solve rates (a - b) below {low:+.2f} or above {high:+.2f}" in line
     decided = _runs({("e8", "A"): [(30, True)] * 9 + [(50, False)], ("e8", "B"): [(50, False)] * 10}, scales)
     assert "rules out" not in " ".join(scaling_data.time_to_solve(claim, decided).lines)  # supported: no bound line
 

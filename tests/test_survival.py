@@ -425,7 +425,15 @@ def test_the_bound_of_an_undecided_verdict_says_what_it_rules_out_and_flags_disa
 
     _, p_more, p_less = fisher_verdict(2, 10, 2, 10)
     text = bound_text(2, 10, 2, 10, p_more, p_less)
-    assert text.startswith("rules out a difference of solve rates (a - b) below -0.3") and "disagree" not in text
+    assert text.startswith("rules out a difference of solve rates (a - b) below -0.3") and " or above +0.3" in text and "disagree" not in text
     # 5 of 12 against 0 of 8: the interval excludes 0 (low +0.02), while the one-sided Fisher p is 0.051 (they disagree)
     _, p_more, p_less = fisher_verdict(5, 12, 0, 8)
     assert p_more > 0.05 and "disagree" in bound_text(5, 12, 0, 8, p_more, p_less)
+
+
+def test_ruled_out_leaves_out_a_side_whose_interval_reaches_the_end_of_the_range():
+    from harness.report.counts import ruled_out
+
+    assert ruled_out("P(a > b)", 0.0, 0.64, 0.0, 1.0) == "rules out P(a > b) above 0.64"
+    assert ruled_out("P(a > b)", 0.2, 0.9, 0.0, 1.0) == "rules out P(a > b) below 0.20 or above 0.90"
+    assert ruled_out("d", -1.0, 1.0, -1.0, 1.0, "+.2f") == "rules out no value of d (its interval spans the whole range)"

@@ -89,9 +89,11 @@ def rank(claim, data: Data) -> Decision:
     by = ", ".join(f"{label}={n:g}: {fmt(iqm(sc[sc.variant == v].score))}" for n, v in sorted(values.items())) if len(sc) else "n/a"
     if c is None:
         return Decision([f"{head}: undecided (no finished runs of {label}={hi:g} and {label}={lo:g} yet); IQM of the metric by {label}: {by}"])
-    take = evidence.what_it_would_take(sc, values[hi], values[lo], on, c, (f'{label}={hi:g}', f'{label}={lo:g}'))
+    names = (f'{label}={hi:g}', f'{label}={lo:g}')
+    take = evidence.what_it_would_take(sc, values[hi], values[lo], on, c, names)
+    bound = evidence.rules_out(c, *names)
     return Decision([f"{head}: **{flip(c.verdict, claim)}**. {label}={hi:g} against {label}={lo:g}: "
-                     f"{exact_text(c, f'{label}={hi:g}', f'{label}={lo:g}')}; IQM of the metric by {label}: {by}", *([take] if take else [])],
+                     f"{exact_text(c, *names)}; IQM of the metric by {label}: {by}", *([bound] if bound else []), *([take] if take else [])],
                     {f"({claim.id})": c.pvalue})
 
 
@@ -128,7 +130,8 @@ def interior_optimum(claim, data: Data) -> Decision:
     p = max(c.pvalue for c in cs)
     verdict, where = _optimum_verdict(best, ends, all(c.verdict == "supported" for c in cs))
     detail = "; ".join(f"{best} against {o}: {exact_text(c, best, o)}" for o, c in zip(rivals, cs))
-    return Decision([f"{head}: **{flip(verdict, claim)}** (p = {p:.3g}). The highest IQM is {where}; {detail}"], {f"({claim.id})": p})
+    bounds = [b for b in (evidence.rules_out(c, best, o) for o, c in zip(rivals, cs)) if b] if verdict == "undecided" else []
+    return Decision([f"{head}: **{flip(verdict, claim)}** (p = {p:.3g}). The highest IQM is {where}; {detail}", *bounds], {f"({claim.id})": p})
 
 
 TESTS = {"rank": rank, "interior_optimum": interior_optimum}

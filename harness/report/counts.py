@@ -20,7 +20,7 @@ import scipy.stats
 
 from .exact_tests import ALPHA
 
-__all__ = ["bound_text", "difference_interval", "survival_data", "fisher_one_sided", "fisher_verdict", "kaplan_meier", "km_median",
+__all__ = ["bound_text", "difference_interval", "ruled_out", "survival_data", "fisher_one_sided", "fisher_verdict", "kaplan_meier", "km_median",
            "smallest_decisive_count", "wilson_interval"]
 
 
@@ -58,13 +58,21 @@ def bound_text(k_a: int, n_a: int, k_b: int, n_b: int, p_more: float, p_less: fl
     d, low, high = difference_interval(k_a, n_a, k_b, n_b)
     if not np.isfinite(d):
         return "no bound: a side has no runs"
-    text = (f"rules out a difference of solve rates (a - b) below {low:+.2f} or beyond {high:+.2f} (observed {d:+.2f}; "
-            f"Newcombe's hybrid score 95% interval)")
+    text = (f"{ruled_out('a difference of solve rates (a - b)', low, high, -1.0, 1.0, '+.2f')} (observed {d:+.2f}; "
+            f"Newcombe's hybrid score 95% interval [{low:+.2f}, {high:+.2f}])")
     excludes = low > 0 or high < 0
     if excludes != (min(p_more, p_less) < alpha):
         text += (f"; at this n the interval and the exact test disagree (the interval {'excludes' if excludes else 'includes'} 0, "
                  f"the one-sided Fisher p is {min(p_more, p_less):.3g}): the exact test decides")
     return text
+
+
+def ruled_out(effect: str, low: float, high: float, lowest: float, highest: float, form: str = ".2f") -> str:
+    """'rules out EFFECT below L or above H': the values outside a 95% interval [low, high], leaving out a side where the
+    interval reaches the end of the effect's range [lowest, highest] (nothing lies beyond it to rule out)."""
+    sides = [f"below {low:{form}}" if low > lowest + 5e-3 else "", f"above {high:{form}}" if high < highest - 5e-3 else ""]
+    sides = [x for x in sides if x]
+    return f"rules out {effect} {' or '.join(sides)}" if sides else f"rules out no value of {effect} (its interval spans the whole range)"
 
 
 def fisher_one_sided(k_a: int, n_a: int, k_b: int, n_b: int) -> float:

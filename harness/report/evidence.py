@@ -244,6 +244,21 @@ def claim_exact(norm: pd.DataFrame, x: str, y: str, envs: list[str], *, reps: in
     return ExactClaim(verdict_exact(p, iv.point, alpha), u, p, (len(mx), len(my)), tuple(envs), iv)
 
 
+def rules_out(c: ExactClaim | None, x: str, y: str) -> str | None:
+    """For an undecided claim: the effects its runs rule out, the ends of the 95% stratified bootstrap interval of
+    P(x > y) (`stats.probability_of_improvement_ci`, REPS samples, seed 0), and a warning where that interval and the exact
+    test disagree (the interval excludes 0.5 though p > ALPHA: at small n the exact test decides). None where decided or
+    the interval is undefined (fewer than MIN_RUNS runs a side)."""
+    if c is None or c.verdict != "undecided" or not np.isfinite([c.poi.low, c.poi.high]).all():
+        return None
+    line = (f"  - {stats.ruled_out(f'P({x} > {y})', c.poi.low, c.poi.high, 0.0, 1.0)} (outside its 95% stratified bootstrap "
+            f"interval [{c.poi.low:.2f}, {c.poi.high:.2f}], {REPS:,} samples; 0.5 is no difference)")
+    if c.poi.low > 0.5 or c.poi.high < 0.5:
+        line += (f"; at {c.runs[0]} v {c.runs[1]} runs this interval excludes 0.5 while the exact test's p = {c.pvalue:.3g} does not "
+                 "decide: the exact test decides, the interval is too narrow at this n")
+    return line
+
+
 def what_it_would_take(norm: pd.DataFrame, x: str, y: str, envs: list[str], c: ExactClaim | None,
                        names: tuple[str, str] | None = None) -> str | None:
     """For an undecided claim with at least MIN_RUNS runs a side: the runs a side the same exact test would need to decide it

@@ -23,7 +23,7 @@ from .explore_data import SOLVED_FRACTION, exploration_per_run, load_head_spread
 from .explore_figures import first_success_plot, head_spread_plot, heatmaps
 from .sections import failures_section, holm_lines, note_lines
 from .spec import Records, Rendered, Spec
-from .stats import ALPHA, bootstrap_ci, fisher_verdict, smallest_decisive_count
+from .stats import ALPHA, bootstrap_ci, bound_text, fisher_verdict, smallest_decisive_count
 from .text import fmt
 
 METRICS = ("solved", "reached")
@@ -123,6 +123,8 @@ def fisher_line(text: str, a: str, b: str, summary: pd.DataFrame, measure: str) 
         k_min = smallest_decisive_count(n_a, n_b)
         nums += (f". No seed of either variant reached the goal, so the test has nothing to compare; with these seeds, {a} would "
                  + (f"need at least {k_min} of {n_a} against {b}'s 0 for p < {ALPHA}" if k_min else f"not reach p < {ALPHA} even at {n_a} of {n_a}"))
+    if verdict == "undecided" and n_a and n_b:
+        nums += "; it " + bound_text(k_a, n_a, k_b, n_b, p_more, p_less).replace("solve rates", "success rates")
     return f"- **{text}** ({what}): **{verdict} at this budget**. {nums}.", (p_more if n_a and n_b else None)
 
 

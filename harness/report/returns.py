@@ -63,8 +63,8 @@ def rank(claim, data: Data) -> Decision:
     scope = f"; on {', '.join(on)} only, {', '.join(missing)} not run (or not finished) for both" if missing else ""
     pooled = "Pooled over " + ", ".join(on) + " (within-env permutations)" if len(on) > 1 else "On " + on[0]
     line = f"- {t}: **{flip(c.verdict, claim)}**{scope}. {pooled}: {exact_text(c, x, y)}" + (f"; per env: {per_env}" if per_env else "")
-    take = evidence.what_it_would_take(data.norm, x, y, on, c)
-    return Decision([line, *([take] if take else [])], {f"({claim.id})": c.pvalue})
+    bound, take = evidence.rules_out(c, x, y), evidence.what_it_would_take(data.norm, x, y, on, c)
+    return Decision([line, *([bound] if bound else []), *([take] if take else [])], {f"({claim.id})": c.pvalue})
 
 
 def gain_difference(claim, data: Data) -> Decision:
@@ -89,7 +89,9 @@ def gain_difference(claim, data: Data) -> Decision:
             f"[95% CI {g.low:+.3f}, {g.high:+.3f}] in {'normalised score' if data.pooled else 'return'}, over {', '.join(on)}; "
             f"bootstrap p {_bootstrap_p(g.pvalue)}")
     take = evidence.gain_what_it_would_take(mats, g)
-    return Decision([line, *([take] if take else [])])
+    bound = (f"  - rules out a difference of gains below {g.low:+.3f} or above {g.high:+.3f} (outside its 95% stratified "
+             "bootstrap interval)") if evidence.verdict_interval(g.low, g.high) == "undecided" else None
+    return Decision([line, *([bound] if bound else []), *([take] if take else [])])
 
 
 def _bootstrap_p(p: float) -> str:

@@ -64,7 +64,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.stats
 
-from .counts import fisher_one_sided, fisher_verdict, kaplan_meier, km_median, smallest_decisive_count, wilson_interval
+from .counts import bound_text, difference_interval, ruled_out, fisher_one_sided, fisher_verdict, kaplan_meier, km_median, smallest_decisive_count, wilson_interval
 from .exact_tests import ALPHA, holm, rank_test, stratified_rank_test
 
 __all__ = [
@@ -72,7 +72,7 @@ __all__ = [
     "aggregate_median", "aggregate_optimality_gap", "probability_of_improvement", "score_distribution",
     "average_score_distribution", "stratified_bootstrap", "aggregate_metrics", "probability_of_improvement_ci",
     "pairwise_probability_of_improvement", "performance_profile", "tau_grid", "ALPHA", "rank_test", "stratified_rank_test",
-    "rank_test_tasks", "holm", "wilson_interval", "fisher_one_sided", "fisher_verdict", "smallest_decisive_count", "kaplan_meier",
+    "rank_test_tasks", "holm", "wilson_interval", "bound_text", "difference_interval", "ruled_out", "fisher_one_sided", "fisher_verdict", "smallest_decisive_count", "kaplan_meier",
     "km_median", "gain_difference_ci", "gain_difference_samples", "percentile_interval", "bootstrap_asl",
 ]
 
