@@ -130,8 +130,13 @@ def interior_optimum(claim, data: Data) -> Decision:
     p = max(c.pvalue for c in cs)
     verdict, where = _optimum_verdict(best, ends, all(c.verdict == "supported" for c in cs))
     detail = "; ".join(f"{best} against {o}: {exact_text(c, best, o)}" for o, c in zip(rivals, cs))
-    bounds = [b for b in (evidence.rules_out(c, best, o) for o, c in zip(rivals, cs)) if b] if verdict == "undecided" else []
+    bounds = _bounds(best, rivals, cs) if verdict == "undecided" else []
     return Decision([f"{head}: **{flip(verdict, claim)}** (p = {p:.3g}). The highest IQM is {where}; {detail}", *bounds], {f"({claim.id})": p})
+
+
+def _bounds(best: str, rivals: list[str], cs: list) -> list[str]:
+    """An undecided optimum's bounds: what each comparison of the best point against a rival rules out."""
+    return [b for b in (evidence.rules_out(c, best, o) for o, c in zip(rivals, cs)) if b]
 
 
 TESTS = {"rank": rank, "interior_optimum": interior_optimum}

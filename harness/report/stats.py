@@ -64,7 +64,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.stats
 
-from .counts import bound_text, difference_interval, ruled_out, fisher_one_sided, fisher_verdict, kaplan_meier, km_median, smallest_decisive_count, wilson_interval
+from .counts import bound_text, difference_interval, fisher_one_sided, fisher_verdict, kaplan_meier, km_median, ruled_out, smallest_decisive_count, wilson_interval
 from .exact_tests import ALPHA, holm, rank_test, stratified_rank_test
 
 __all__ = [
