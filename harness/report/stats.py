@@ -72,8 +72,8 @@ __all__ = [
     "aggregate_median", "aggregate_optimality_gap", "probability_of_improvement", "score_distribution",
     "average_score_distribution", "stratified_bootstrap", "aggregate_metrics", "probability_of_improvement_ci",
     "pairwise_probability_of_improvement", "performance_profile", "tau_grid", "ALPHA", "rank_test", "stratified_rank_test",
-    "rank_test_tasks", "holm", "wilson_interval", "bound_text", "difference_interval", "ruled_out", "fisher_one_sided", "fisher_verdict", "smallest_decisive_count", "kaplan_meier",
-    "km_median", "gain_difference_ci", "gain_difference_samples", "percentile_interval", "bootstrap_asl",
+    "rank_test_tasks", "holm", "wilson_interval", "bound_text", "difference_interval", "ruled_out", "fisher_one_sided",
+    "fisher_verdict", "smallest_decisive_count", "kaplan_meier", "km_median", "gain_difference_ci", "gain_difference_samples", "percentile_interval", "bootstrap_asl",
 ]
 
 METRICS = ("iqm", "mean", "median", "optimality_gap")
