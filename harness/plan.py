@@ -179,16 +179,24 @@ def check_claim_shapes(name: str, claims, section: str) -> None:
         raise ConfigError(f"{where}: holds {type(_plain(claims)).__name__} {_plain(claims)!r}; allowed is a list of claims, each a mapping "
                           "of id, text, test, metric, a, b ...")
     for i, claim in enumerate(claims):
-        if not isinstance(claim, DictConfig | dict):
-            raise ConfigError(f"{where}[{i}]: {_plain(claim)!r}; allowed is a mapping of id, text, test, metric, a, b ...")
-        for pair in SIDES:
-            given = [k for k in pair if claim.get(k) is not None]
-            if len(given) == 1:
-                missing = next(k for k in pair if k not in given)
-                raise ConfigError(f"{where}[{i}]: has {given[0]} but no {missing}; a claim compares two sides: give both {' and '.join(pair)} "
-                                  f"({SIDE_RULE})")
-            for key in pair:
-                _check_side(f"{where}[{i}]", key, claim.get(key))
+        _check_claim(f"{where}[{i}]", claim, section)
+
+
+def _check_claim(where: str, claim, section: str) -> None:
+    if not isinstance(claim, DictConfig | dict):
+        raise ConfigError(f"{where}: {_plain(claim)!r}; allowed is a mapping of id, text, test, metric, a, b ...")
+    named = ("id", "text") if section == "claims" else ("text",)  # a report names a claim "(id) text", a check by its text
+    missing = [k for k in named if claim.get(k) is None]
+    if missing:
+        raise ConfigError(f"{where}: has no {missing[0]}; every entry of {section} names itself ({', '.join(named)})")
+    for pair in SIDES:
+        given = [k for k in pair if claim.get(k) is not None]
+        if len(given) == 1:
+            other = next(k for k in pair if k not in given)
+            raise ConfigError(f"{where}: has {given[0]} but no {other}; a claim compares two sides: give both {' and '.join(pair)} "
+                              f"({SIDE_RULE})")
+        for key in pair:
+            _check_side(where, key, claim.get(key))
 
 
 def check_claims(spec: Spec) -> None:

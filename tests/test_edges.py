@@ -88,6 +88,7 @@ def test_an_experiment_yaml_that_holds_a_list_is_one_line(conf, tmp_path, capsys
     ({"a": "B"}, "claims[0]: has a but no b; a claim compares two sides: give both a and b"),
     ({"b": "A"}, "claims[0]: has b but no a; a claim compares two sides: give both a and b"),
     ({"a": "B", "b": "A", "a_base": "A"}, "claims[0]: has a_base but no b_base; a claim compares two sides: give both a_base and b_base"),
+    ({"a": "B", "b": "A", "id": None}, "claims[0]: has no id; every entry of claims names itself (id, text)"),
 ])
 def test_a_claim_whose_side_is_not_a_side_is_one_line_naming_the_file_and_the_key(conf, tmp_path, capsys, claim, message):
     path = experiment_yaml(conf, "mine", claims=[{"id": "1", "text": "B beats A", "test": "rank", "metric": "score", **claim}])
