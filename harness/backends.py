@@ -1,0 +1,546 @@
+"""The trial backends, in one place: name -> `Backend`. `reproduce` and `sweeps` ask this module (`get`, `names`,
+`help_text`) instead of branching on a backend's name.
+
+    loky    local processes (joblib's loky); `--jobs` of them at once, checked against this machine's free memory
+    dask    joblib's Dask backend: a local cluster, or the scheduler at `--scheduler` (any machines that share the disk)
+    slurm   one trial = one Slurm array task, submitted through submitit (`pip install -e '.[slurm]'`); cluster settings
+            from `--cluster NAME|FILE.yaml` (harness/conf/cluster/NAME.yaml, `Cluster`)
+
+On loky and dask a worker process runs several trials in turn, one at a time (`reuses_workers`; a trial closes its envs
+and seeds itself, but shares the process with the trials before it). On slurm each trial is its own job and process.
+Whatever the backend, a trial resumes byte-identically from its checkpoint when it runs again (`harness.train.run_trial`),
+which is what makes a requeued or rescheduled trial safe.
+
+Slurm, signals and requeue: submitit asks Slurm for USR2 `signal_delay_s` before the time limit (`--signal`); its
+`Checkpointable` handler requeues the job (`scontrol requeue`, through submitit) and the trial, stopped by `Requeued`,
+records itself `interrupted` and resumes from its last periodic checkpoint in the next job. SIGTERM (a preemption, a
+`scontrol requeue`, a cancel) ends the trial the same way; Slurm requeues it (preemption's REQUEUE mode, scontrol
+requeue) or, cancelled, the client reports it from its record. A SIGKILL (a lost node) leaves the last checkpoint.
+The client takes progress from the job folder and Slurm's queue (`squeue`: submitit's own state reads UNKNOWN without
+accounting, and its sacct call prints a warning at every poll), and results from submitit's result files.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .config import ConfigError
+
+DEFAULT = "loky"
+
+
+class Backend(ABC):
+    """How the trials of one command run. `check(args)` refuses, in one line, what this backend cannot do, before any
+    work or file; `run(fn, items, ...)` yields `fn(item)` for every item as each finishes (any order)."""
+
+    name: str = ""
+    reuses_workers: bool = True  # a worker process runs several trials in turn
+    local_memory: bool = False  # `--jobs` trials train at once on this machine: checked against its free memory
+    takes_scheduler: bool = False  # --scheduler means something here
+    takes_cluster: bool = False  # --cluster means something here
+    install_hint: str | None = None
+
+    @abstractmethod
+    def describe(self) -> str:
+        """One line for --help."""
+
+    def check(self, args) -> None:
+        """Refusals before any work: options this backend does not take, a missing library, an unreachable service."""
+        scheduler, cluster = getattr(args, "scheduler", None), getattr(args, "cluster", None)
+        if scheduler is not None and not self.takes_scheduler:
+            raise ConfigError(f"--scheduler={scheduler!r}: only with --backend dask (the {self.name} backend {self._where()})")
+        if cluster is not None and not self.takes_cluster:
+            raise ConfigError(f"--cluster={cluster!r}: only with --backend slurm (the {self.name} backend {self._where()})")
+
+    def _where(self) -> str:
+        return "runs on this machine" if self.name == "loky" else "takes no cluster file"
+
+    def check_trials(self, specs: list, jobs: int, cluster: str | None = None) -> None:  # noqa: B027 (optional hook)
+        """Refusals that need the composed trials (`runner.TrialSpec`s): memory, above all. Nothing by default."""
+
+    @contextlib.contextmanager
+    def context(self, jobs: int, scheduler: str | None = None) -> Iterator[None]:
+        """The joblib configuration under which `joblib.Parallel` runs on this backend."""
+        yield
+
+    def run(self, fn: Callable, items: Iterable, jobs: int, scheduler: str | None = None, **kwargs) -> Iterator:
+        """`fn(item)` for every item, yielded as each finishes; a worker's exception is raised here."""
+        from joblib import Parallel, delayed
+
+        with self.context(jobs, scheduler):
+            yield from Parallel(return_as="generator_unordered")(delayed(fn)(x) for x in items)
+
+
+class Loky(Backend):
+    name, reuses_workers, local_memory = "loky", True, True
+
+    def describe(self) -> str:
+        return ("loky: local processes, --jobs at once (default: one per core); a worker process runs several trials in turn, "
+                "one at a time (--jobs 1: each trial in a new process)")
+
+    @contextlib.contextmanager
+    def context(self, jobs: int, scheduler: str | None = None) -> Iterator[None]:
+        import joblib
+
+        with joblib.parallel_config(backend="loky", n_jobs=jobs, inner_max_num_threads=1):
+            yield
+
+    def run(self, fn: Callable, items: Iterable, jobs: int, scheduler: str | None = None, **kwargs) -> Iterator:
+        if jobs == 1:  # joblib would run n_jobs=1 in this process: still one process per trial
+            from .isolate import in_fresh_process
+
+            fn = functools.partial(in_fresh_process, fn)
+        yield from super().run(fn, items, jobs, scheduler)
+
+    def check_trials(self, specs: list, jobs: int, cluster: str | None = None) -> None:
+        """`jobs` trials train at once on this machine: together they must fit in its free memory (each alone was checked
+        when its config was validated)."""
+        if not specs:
+            return
+        from . import config as harness_config
+        from .envs import check_env_spaces
+
+        def need(s) -> float:
+            return sum(harness_config.memory_need(s.config["algo"], *check_env_spaces(s.config["env"]["id"])).values())
+
+        largest = max(specs, key=need)
+        harness_config.check_memory(largest.config["algo"], *check_env_spaces(largest.config["env"]["id"]), largest.config["device"],
+                                    copies=min(jobs, len(specs)), option="--jobs")
+
+
+class Dask(Backend):
+    name, reuses_workers, takes_scheduler = "dask", True, True
+    install_hint = "pip install -e '.[dask]'"
+    timeout_s = 3.0
+
+    def describe(self) -> str:
+        return ("dask: joblib's Dask backend, a local cluster or the one at --scheduler; a worker process runs several trials in turn, "
+                f"one at a time ({self.install_hint})")
+
+    def check(self, args) -> None:
+        """Dask must be installed, and a scheduler address must answer now (a TCP connect with a short timeout), not after
+        Dask's 30 s."""
+        super().check(args)
+        try:
+            import dask.distributed  # noqa: F401
+        except ImportError:
+            raise ConfigError(f"--backend=dask: needs dask[distributed]; {self.install_hint}") from None
+        scheduler = getattr(args, "scheduler", None)
+        if scheduler is not None:
+            check_scheduler(scheduler, self.timeout_s)
+
+    @contextlib.contextmanager
+    def context(self, jobs: int, scheduler: str | None = None) -> Iterator[None]:
+        import joblib
+
+        try:
+            from dask.distributed import Client, LocalCluster
+        except ImportError:
+            raise ConfigError(f"--backend=dask: needs dask[distributed]; {self.install_hint}") from None
+        cluster = None if scheduler else LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None)
+        client = Client(scheduler or cluster)
+        try:
+            with joblib.parallel_config(backend="dask", n_jobs=jobs):
+                yield
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+
+
+def check_scheduler(scheduler: str, timeout_s: float = 3.0) -> None:
+    """A Dask scheduler address that answers as one within `timeout_s` (`plan.check_backend`'s rule, moved here)."""
+    import socket
+
+    m = re.fullmatch(r"(?:(\w+)://)?\[?([^\[\]/]+?)\]?(?::(\d+))?/?", scheduler)
+    if not m or (m.group(1) or "tcp") not in ("tcp", "tls"):
+        raise ConfigError(f"--scheduler={scheduler!r}: expected a scheduler address like tcp://HOST:8786")
+    host, port = m.group(2), int(m.group(3) or 8786)
+    hint = "start the scheduler there (dask scheduler) or leave --scheduler out for a local cluster"
+    try:
+        socket.create_connection((host, port), timeout=timeout_s).close()
+    except OSError as e:
+        raise ConfigError(f"--scheduler={scheduler!r}: nothing answers at {host}:{port} within {timeout_s:g} s ({e.strerror or e}); {hint}") from None
+    from dask.distributed import Client  # something listens there: it must speak Dask (a proxy accepts, then sends garbage)
+
+    try:
+        Client(scheduler, timeout=f"{timeout_s:g}s").close()
+    except Exception as e:  # noqa: BLE001 (TimeoutError, OSError, a MemoryError from a garbage handshake: all mean the same here)
+        raise ConfigError(f"--scheduler={scheduler!r}: {host}:{port} does not answer as a Dask scheduler within {timeout_s:g} s "
+                          f"({type(e).__name__}); {hint}") from None
+
+
+# --- Slurm ---------------------------------------------------------------------------------------------------------
+def _optional_text(v) -> bool:
+    return v is None or (isinstance(v, str) and bool(v.strip()) and not any(c.isspace() for c in v))
+
+
+def _whole(low: int, high: int | None = None) -> Callable:
+    return lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= low and (high is None or v <= high)
+
+
+RULES: dict[str, tuple[str, Callable]] = {  # key -> (what is allowed, its test)
+    "partition": ("null (Slurm's default) or a partition name that sinfo lists", _optional_text),
+    "account": ("null or an account name (no spaces)", _optional_text),
+    "qos": ("null or a QOS name (no spaces)", _optional_text),
+    "time_limit_min": ("a whole number of minutes from 1 to 525600", _whole(1, 525_600)),
+    "cpus_per_task": ("a whole number from 1 to 1024", _whole(1, 1024)),
+    "mem_gb": ("a number of GB above 0 and at most 65536",
+               lambda v: isinstance(v, int | float) and not isinstance(v, bool) and 0 < v <= 65536 and math.isfinite(v)),
+    "gpus_per_node": ("a whole number from 0 to 64", _whole(0, 64)),
+    "constraint": ("null or a Slurm constraint expression (no spaces)", _optional_text),
+    "array_parallelism": ("a whole number from 1 to 100000", _whole(1, 100_000)),
+    "signal_delay_s": ("a whole number of seconds from 10, below time_limit_min", _whole(10)),
+    "setup": ("a list of shell lines (text)", lambda v: isinstance(v, list) and all(isinstance(x, str) for x in v)),
+}
+MAX_REQUEUES = 1000  # submitit's max_num_timeout: a trial longer than one job spans as many jobs as it needs
+
+
+@dataclass(frozen=True)
+class Cluster:
+    """The Slurm settings of one `--cluster`, every key checked (`load_cluster`)."""
+
+    source: str
+    partition: str | None = None
+    account: str | None = None
+    qos: str | None = None
+    time_limit_min: int = 180
+    cpus_per_task: int = 1
+    mem_gb: float = 4
+    gpus_per_node: int = 0
+    constraint: str | None = None
+    array_parallelism: int = 64
+    signal_delay_s: int = 120
+    setup: tuple[str, ...] = field(default_factory=tuple)
+
+    def executor_parameters(self) -> dict:
+        """submitit.SlurmExecutor's parameters for these settings (a key left null is left to Slurm)."""
+        p = {"time": self.time_limit_min, "cpus_per_task": self.cpus_per_task, "mem": f"{int(math.ceil(self.mem_gb * 1024))}MB",
+             "array_parallelism": self.array_parallelism, "signal_delay_s": self.signal_delay_s, "setup": list(self.setup),
+             "ntasks_per_node": 1, "nodes": 1}
+        p.update({k: getattr(self, k) for k in ("partition", "account", "qos", "constraint") if getattr(self, k) is not None})
+        if self.gpus_per_node:
+            p["gpus_per_node"] = self.gpus_per_node
+        return p
+
+    def trial_overrides(self) -> list[str]:
+        """What every trial's config gets from these settings: device=cuda where the jobs ask for GPUs."""
+        return ["device=cuda"] if self.gpus_per_node else []
+
+
+def cluster_names() -> list[str]:
+    from .config import conf_files
+
+    return sorted(conf_files("cluster"))
+
+
+def cluster_path(name: str | None) -> Path:
+    """`--cluster NAME` (harness/conf/cluster/NAME.yaml, or HARNESS_EXTRA_CONF's) or `--cluster FILE.yaml`; default: default."""
+    from .config import conf_files
+
+    name = name or "default"
+    if name.endswith((".yaml", ".yml")) or os.sep in name:
+        path = Path(name)
+        if not path.is_file():
+            raise ConfigError(f"--cluster={name!r}: no such file; allowed is a cluster name ({', '.join(cluster_names())}) or a .yaml file")
+        return path
+    files = conf_files("cluster")
+    if name not in files:
+        raise ConfigError(f"--cluster={name!r}: no cluster of that name; allowed are {', '.join(sorted(files))} "
+                          "(harness/conf/cluster), or the path of a .yaml file")
+    return files[name]
+
+
+def load_cluster(name: str | None = None, partitions: Callable[[], list[str]] | None = None) -> Cluster:
+    """The checked settings of `--cluster` (see `cluster_path`): an unknown key, a bad value, a signal delay not below the
+    time limit and (where `partitions` is given: `sinfo_partitions`) a partition that Slurm does not list are each one line
+    naming the file, the key, the value and what is allowed."""
+    from omegaconf import OmegaConf
+
+    from .config import load_yaml
+
+    path = cluster_path(name)
+    raw = OmegaConf.to_container(load_yaml(path, "a mapping of " + ", ".join(RULES)), resolve=True)
+    where = str(path)
+    unknown = [k for k in raw if k not in RULES]
+    if unknown:
+        raise ConfigError(f"{where}: {unknown[0]}: not a cluster key; allowed are {', '.join(RULES)}")
+    for key, value in raw.items():
+        allowed, ok = RULES[key]
+        if not ok(value):
+            raise ConfigError(f"{where}: {key}={value!r}: allowed is {allowed}")
+    cluster = Cluster(source=where, **{k: tuple(v) if k == "setup" else v for k, v in raw.items()})
+    if cluster.signal_delay_s >= cluster.time_limit_min * 60:
+        raise ConfigError(f"{where}: signal_delay_s={cluster.signal_delay_s}: allowed is a whole number of seconds from 10 below "
+                          f"time_limit_min ({cluster.time_limit_min} min = {cluster.time_limit_min * 60} s)")
+    if cluster.partition is not None and partitions is not None:
+        listed = partitions()
+        if cluster.partition not in listed:
+            raise ConfigError(f"{where}: partition={cluster.partition!r}: not a partition of this cluster; allowed are "
+                              f"{', '.join(listed) or '(sinfo lists none)'}, or null for Slurm's default")
+    return cluster
+
+
+SLURM_TIMEOUT_S = 10.0
+
+
+def _slurm_query(argv: list[str], what: str) -> str:
+    """The output of a read-only Slurm command (sinfo, squeue); one line when Slurm cannot be reached."""
+    try:
+        proc = subprocess.run(argv, capture_output=True, text=True, timeout=SLURM_TIMEOUT_S)
+    except FileNotFoundError:
+        raise ConfigError(f"--backend=slurm: {argv[0]} is not on PATH; run this on a Slurm login node (scripts/local_slurm.sh starts "
+                          "a one-node Slurm on this machine)") from None
+    except subprocess.TimeoutExpired:
+        raise ConfigError(f"--backend=slurm: {argv[0]} did not answer within {SLURM_TIMEOUT_S:g} s ({what})") from None
+    if proc.returncode != 0:
+        said = (proc.stderr or proc.stdout).strip().splitlines()
+        raise ConfigError(f"--backend=slurm: {' '.join(argv)} failed ({said[-1] if said else f'exit status {proc.returncode}'}; {what})")
+    return proc.stdout
+
+
+def sinfo_partitions() -> list[str]:
+    """The partitions Slurm lists (sinfo), in its order."""
+    out = _slurm_query(["sinfo", "-h", "-o", "%R"], "listing the partitions")
+    return list(dict.fromkeys(line.strip() for line in out.splitlines() if line.strip()))
+
+
+ACTIVE = {"PENDING", "RUNNING", "REQUEUED", "REQUEUE_HOLD", "REQUEUE_FED", "COMPLETING", "CONFIGURING", "SUSPENDED", "RESIZING",
+          "SIGNALING", "STAGE_OUT", "RESV_DEL_HOLD", "SPECIAL_EXIT"}
+
+
+def queue_states(array_job_id: str) -> dict[str, tuple[str, int]]:
+    """{task job id (`123_4`): (state, restarts)} of an array's tasks that Slurm still knows (MinJobAge keeps finished ones
+    for a while); {} when it knows none. Read-only: squeue."""
+    try:
+        proc = subprocess.run(["squeue", "-h", "-r", "--states=all", "-j", str(array_job_id), "-O", "JobArrayID:|,State:|,RestartCnt:|"],
+                              capture_output=True, text=True, timeout=SLURM_TIMEOUT_S)
+    except (OSError, subprocess.TimeoutExpired):
+        return {}
+    states = {}
+    for line in proc.stdout.splitlines():
+        parts = line.split("|")
+        if len(parts) >= 3 and parts[0].strip():
+            states[parts[0].strip()] = (parts[1].strip(), int(parts[2]) if parts[2].strip().isdigit() else 0)
+    return states
+
+
+class Requeued(KeyboardInterrupt):
+    """Slurm's signal (USR2: the time limit is near, or a preemption notice) while a trial trains: the job has been requeued
+    through submitit; the trial records itself `interrupted` (as on SIGTERM) and resumes from its checkpoint in the next job."""
+
+
+def _requeue_on_signal() -> None:
+    """In a Slurm job: wrap submitit's handler of its signal (USR2) so that, after submitit has requeued the job, the trial
+    in this process ends as on SIGTERM (`Requeued`, a KeyboardInterrupt: meta.json `interrupted`) instead of with
+    submitit's `SystemExit` (which the trial would record as failed). SIGTERM is ignored from then on: the requeue sends
+    one, and the trial is ending already."""
+    import submitit
+
+    sig = submitit.JobEnvironment._usr_sig()
+    theirs = signal.getsignal(sig)
+    if not callable(theirs):
+        return
+
+    def handler(signum, frame):
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        signal.signal(signum, signal.SIG_IGN)
+        name = signal.Signals(signum).name
+        try:
+            theirs(signum, frame)  # Checkpointable.checkpoint, scontrol requeue (through submitit), then SystemExit
+        except SystemExit:
+            raise Requeued(f"{name}: the job was requeued (its time limit is near, or it was preempted)") from None
+        except Exception as e:  # noqa: BLE001 (submitit's UncompletedJobError: not requeued; the record says interrupted)
+            raise Requeued(f"{name}: the job was not requeued ({type(e).__name__}: {e})") from None
+        raise Requeued(f"{name}: the job is ending")
+
+    signal.signal(sig, handler)
+
+
+class SlurmTrialJob:
+    """What runs in one array task: `fn(item)`. Checkpointable in submitit's sense (it has `checkpoint`, all that submitit
+    asks of a `helpers.Checkpointable`): on Slurm's signal the next job calls it again with the same item, and the trial
+    resumes from its own checkpoint. An interrupted trial ends the process without a result, so the client waits for the
+    job's next attempt (or sees it leave the queue). Not a subclass of submitit's class, so that this module imports
+    without submitit."""
+
+    def __init__(self, fn: Callable):
+        self.fn = fn
+
+    def __call__(self, item):
+        try:
+            _requeue_on_signal()
+            return self.fn(item)
+        except KeyboardInterrupt as e:  # Requeued, or SIGTERM (requeue, preemption, cancel) as the trial's Terminated
+            print(f"harness: {type(e).__name__}: {e}; this attempt ends here, the run resumes from its checkpoint when the job "
+                  "runs again", file=sys.stderr, flush=True)
+            sys.exit(143)
+
+    def checkpoint(self, item):
+        """Call this again, with the same item, in the requeued job (`helpers.Checkpointable.checkpoint`)."""
+        import submitit
+
+        return submitit.helpers.DelayedSubmission(self, item)
+
+
+def _say(text: str) -> None:
+    print(f"slurm: {text}", file=sys.stderr, flush=True)
+
+
+class Slurm(Backend):
+    name, reuses_workers, takes_cluster = "slurm", False, True
+    install_hint = "pip install -e '.[slurm]'"
+    poll_s = 2.0
+    lost_after_s = 10.0  # a job that Slurm says ended, with no result file for this long, ended without one
+
+    def describe(self) -> str:
+        return ("slurm: one trial per Slurm array task (its own process), through submitit; settings from --cluster NAME|FILE.yaml "
+                f"(harness/conf/cluster); a preempted or timed-out job is requeued and its trial resumes ({self.install_hint})")
+
+    def check(self, args) -> None:
+        super().check(args)
+        if getattr(args, "jobs", None) is not None:
+            raise ConfigError(f"--jobs={args.jobs}: not with --backend slurm; the cluster file's array_parallelism sets how many "
+                              "trials run at once")
+        try:
+            import submitit  # noqa: F401
+        except ImportError:
+            raise ConfigError(f"--backend=slurm: needs submitit; {self.install_hint}") from None
+        self.cluster(getattr(args, "cluster", None))
+
+    def cluster(self, name: str | None) -> Cluster:
+        """The checked settings of `--cluster`, its partition against what sinfo lists."""
+        return load_cluster(name, sinfo_partitions)
+
+    def check_trials(self, specs: list, jobs: int, cluster: str | None = None) -> None:
+        """Each trial must fit in one job's memory (mem_gb of `--cluster`)."""
+        if not specs:
+            return
+        from . import config as harness_config
+        from .envs import check_env_spaces
+
+        settings = load_cluster(cluster)
+
+        def need(s) -> float:
+            return sum(harness_config.memory_need(s.config["algo"], *check_env_spaces(s.config["env"]["id"])).values())
+
+        largest = max(specs, key=need)
+        gb = need(largest) / 2**30
+        if gb > settings.mem_gb:
+            raise ConfigError(f"{settings.source}: mem_gb={settings.mem_gb:g}: trial {largest.trial_id} needs about {gb:.1f} GB; "
+                              f"allowed is mem_gb >= {math.ceil(gb * 1.25)} for these trials")
+
+    def run(self, fn: Callable, items: Iterable, jobs: int = 0, scheduler: str | None = None, *, cluster: str | None = None,
+            folder: str | Path | None = None, lost: Callable | None = None, **kwargs) -> Iterator:
+        """Submit one array task per item (`fn(item)` in each, requeued on Slurm's signal) and yield each result as its job
+        finishes. A job that leaves the queue without a result (cancelled, failed outside Python, out of requeues) yields
+        `lost(item, why)`, or raises when no `lost` is given. Progress (pending, running, done, requeued) is printed
+        whenever it changes. `folder`: submitit's job files and logs (default: ./slurm)."""
+        import submitit
+
+        settings = self.cluster(cluster)
+        items = list(items)
+        if not items:
+            return
+        folder = Path(folder or "slurm").resolve()
+        executor = submitit.SlurmExecutor(folder=folder, max_num_timeout=MAX_REQUEUES)
+        executor.update_parameters(job_name="harness", **settings.executor_parameters())
+        submitted = executor.map_array(SlurmTrialJob(fn), items)
+        array_id = submitted[0].job_id.split("_")[0]
+        _say(f"submitted {len(items)} trial(s) as job array {array_id} ({settings.source}); logs in {folder}; "
+             f"cancel with: scancel {array_id}")
+        try:
+            yield from self._follow(list(zip(submitted, items)), array_id, lost)
+        except KeyboardInterrupt:  # Ctrl-C on the client detaches: the jobs run on
+            _say(f"detached: job array {array_id} runs on (squeue -j {array_id}); scancel {array_id} cancels it; its runs' "
+                 "meta.json say how far each got. Re-attaching is not built yet: wait for the array to end before rerunning "
+                 "the command")
+            raise
+
+    def _follow(self, jobs: list, array_id: str, lost: Callable | None) -> Iterator:
+        waiting = {job.job_id: (job, item) for job, item in jobs}
+        ended_since: dict[str, float] = {}
+        last = None
+        done = 0
+        while waiting:
+            states = queue_states(array_id)
+            for job_id, (job, item) in list(waiting.items()):
+                if job.paths.result_pickle.exists():  # done: read without submitit's sacct poll (job.done() is True now)
+                    del waiting[job_id]
+                    done += 1
+                    yield job.result()
+                    continue
+                state = states.get(job_id, ("GONE", 0))[0]
+                if state in ACTIVE:
+                    ended_since.pop(job_id, None)
+                elif time.monotonic() - ended_since.setdefault(job_id, time.monotonic()) >= self.lost_after_s:
+                    del waiting[job_id]
+                    done += 1
+                    why = f"Slurm job {job_id} ended {state} without a result (log: {job.paths.stderr})"
+                    if lost is None:
+                        raise RuntimeError(why)
+                    yield lost(item, why)
+            counts = _counts(states, waiting, done)
+            if counts != last:
+                _say(counts)
+                last = counts
+            if waiting:
+                time.sleep(self.poll_s)
+
+
+def _counts(states: dict, waiting: dict, done: int) -> str:
+    mine = [states.get(j, ("GONE", 0)) for j in waiting]
+    pending = sum(s == "PENDING" for s, _ in mine)
+    running = sum(s in ("RUNNING", "COMPLETING", "CONFIGURING") for s, _ in mine)
+    requeued = sum(1 for s, r in states.values() if r > 0)
+    return f"{pending} pending, {running} running, {done} done, {requeued} requeued"
+
+
+def lost_row(spec, why: str) -> dict:
+    """A trial's result row when its job ended without a result: the status its meta.json says (interrupted, failed ...)."""
+    from .rundir import read_meta
+    from .status import INTERRUPTED, RUNNING, effective_status
+
+    try:
+        meta = read_meta(spec.run_dir) or {}
+    except ConfigError:
+        meta = {}
+    status = effective_status(meta) if meta else INTERRUPTED
+    return {"trial_id": spec.trial_id, "status": INTERRUPTED if status == RUNNING else status, "error": meta.get("error") or why,
+            "seconds": 0.0, "trained": False}
+
+
+BACKENDS: dict[str, Backend] = {b.name: b for b in (Loky(), Dask(), Slurm())}
+
+
+def names() -> list[str]:
+    return list(BACKENDS)
+
+
+def get(name: str) -> Backend:
+    """The backend of `--backend NAME`; one line naming the known ones."""
+    try:
+        return BACKENDS[name]
+    except KeyError:
+        raise ConfigError(f"--backend={name!r}: allowed are {', '.join(BACKENDS)}") from None
+
+
+def help_text() -> str:
+    """The lines --help shows for --backend: what each backend is, and what is true of its processes."""
+    return "\n".join(f"  {b.describe()}" for b in BACKENDS.values())
+
+
+__all__ = ["BACKENDS", "DEFAULT", "Backend", "Cluster", "Dask", "Loky", "Requeued", "Slurm", "check_scheduler", "cluster_names",
+           "cluster_path", "get", "help_text", "load_cluster", "lost_row", "names", "queue_states", "sinfo_partitions"]
