@@ -1,0 +1,243 @@
+"""`--backend slurm` (harness/backends.py) against a real one-node Slurm that scripts/local_slurm.sh starts on this machine.
+
+The cluster file's checks need no Slurm and always run. The rest skip, saying why, where the script cannot start Slurm
+here (not root, no apt-get, a slurm.conf of another cluster: its exit status 2) or submitit is not installed; with
+HARNESS_TEST_SLURM=1 they must run, and fail instead of skipping. A cluster this module started is stopped at its end.
+Measured on 2 shared cores under load: the whole module in about 2 minutes (the apt install, the first time, adds one).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import threading
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+from harness import backends
+from harness import config as harness_config
+from harness.config import ConfigError
+from harness.runner import TrialSpec, _run_one
+
+REPO = Path(__file__).resolve().parent.parent
+SCRIPT = REPO / "scripts" / "local_slurm.sh"
+MUST = os.environ.get("HARNESS_TEST_SLURM") == "1"
+SMALL = ["algo.hidden=[32,32]", "algo.buffer_size=5000", "progress=false", "eval_episodes=1"]
+
+
+def _write(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+def _one_line(e: pytest.ExceptionInfo) -> str:
+    message = str(e.value)
+    assert "\n" not in message, message
+    return message
+
+
+# --- the cluster file, no Slurm needed -------------------------------------------------------------------------------
+def test_the_shipped_default_names_no_partition_and_passes_its_own_checks():
+    cluster = backends.load_cluster(None, partitions=lambda: pytest.fail("default.yaml names no partition: sinfo is not asked"))
+    assert cluster.partition is None and cluster.source.endswith("conf/cluster/default.yaml")
+    params = cluster.executor_parameters()
+    assert "partition" not in params and "gpus_per_node" not in params and params["time"] == cluster.time_limit_min
+
+
+@pytest.mark.parametrize("text,words", [
+    ("partitoin: debug\n", ["partitoin", "not a cluster key", "allowed are partition, account"]),
+    ("time_limit_min: 0\n", ["time_limit_min=0", "allowed is a whole number of minutes"]),
+    ("mem_gb: -1\n", ["mem_gb=-1", "allowed is a number of GB above 0"]),
+    ("cpus_per_task: true\n", ["cpus_per_task=True", "allowed is a whole number"]),
+    ("setup: module load python\n", ["setup='module load python'", "allowed is a list of shell lines"]),
+    ("partition: two words\n", ["partition='two words'", "allowed is null"]),
+    ("time_limit_min: 1\nsignal_delay_s: 60\n", ["signal_delay_s=60", "below time_limit_min (1 min = 60 s)"]),
+    ("- a list\n", ["holds a list, not a mapping"]),
+])
+def test_a_bad_cluster_file_is_one_line_naming_key_value_and_what_is_allowed(tmp_path, text, words):
+    path = _write(tmp_path / "mine.yaml", text)
+    with pytest.raises(ConfigError) as e:
+        backends.load_cluster(str(path), partitions=lambda: ["debug"])
+    message = _one_line(e)
+    assert str(path) in message and all(w in message for w in words), message
+
+
+def test_a_cluster_name_that_is_not_shipped_names_the_shipped_ones():
+    with pytest.raises(ConfigError) as e:
+        backends.load_cluster("nosuch")
+    assert "--cluster='nosuch'" in _one_line(e) and "default" in str(e.value)
+
+
+def test_options_of_another_backend_are_refused_in_one_line():
+    with pytest.raises(ConfigError) as e:
+        backends.get("loky").check(SimpleNamespace(scheduler=None, cluster="default", jobs=None))
+    assert _one_line(e).startswith("--cluster='default': only with --backend slurm")
+    with pytest.raises(ConfigError) as e:
+        backends.get("slurm").check(SimpleNamespace(scheduler="tcp://h:8786", cluster=None, jobs=None))
+    assert _one_line(e).startswith("--scheduler='tcp://h:8786': only with --backend dask")
+    with pytest.raises(ConfigError) as e:
+        backends.get("nosuch")
+    assert _one_line(e) == "--backend='nosuch': allowed are loky, dask, slurm"
+    assert [b.reuses_workers for b in backends.BACKENDS.values()] == [True, True, False]
+
+
+# --- a real Slurm ----------------------------------------------------------------------------------------------------
+def _skip_or_fail(why: str):
+    if MUST:
+        pytest.fail(f"HARNESS_TEST_SLURM=1 but {why}")
+    pytest.skip(why)
+
+
+@pytest.fixture(scope="module")
+def slurm():
+    """A running local Slurm (started here, and stopped at the end, unless it was up already)."""
+    try:
+        import submitit  # noqa: F401
+    except ImportError:
+        _skip_or_fail("submitit is not installed (pip install -e '.[slurm]')")
+    if not SCRIPT.is_file():
+        pytest.fail(f"{SCRIPT} is missing")
+    proc = subprocess.run(["bash", str(SCRIPT), "start"], capture_output=True, text=True, timeout=900)
+    if proc.returncode == 2:
+        _skip_or_fail(f"Slurm cannot start here: {proc.stderr.strip()}")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    started = "already running" not in proc.stdout
+    yield
+    if started:
+        subprocess.run(["bash", str(SCRIPT), "stop"], capture_output=True, text=True, timeout=120)
+
+
+TOTAL = 1000  # steps of the test trial: Pendulum's episodes are 200 steps, a checkpoint at each episode's end
+
+
+def _spec(root: Path, name: str, total_steps: int = TOTAL) -> TrialSpec:
+    cfg = harness_config.load(["algo=td3", "env=pendulum", f"total_steps={total_steps}", "start_steps=100", "eval_every=200",
+                               "checkpoint_every=200", "log_every=50", f"run_dir={root / name}", *SMALL])
+    return TrialSpec(name, "test", name, "pendulum", 0, harness_config.to_container(cfg))
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The trial run in this process, uninterrupted: what every Slurm run of it must equal byte for byte."""
+    from harness.train import run_trial
+
+    spec = _spec(tmp_path_factory.mktemp("reference"), "in_process")
+    t0 = time.perf_counter()
+    run_trial(spec.config, progress=False)
+    return SimpleNamespace(evaluations=(spec.run_dir / "evaluations.csv").read_bytes(), seconds=time.perf_counter() - t0)
+
+
+def _queue_ids() -> set[str]:
+    out = subprocess.run(["squeue", "-h", "-r", "--states=all", "-o", "%i"], capture_output=True, text=True, timeout=30).stdout
+    return set(out.split())
+
+
+@pytest.mark.slow  # > 10 s: starts Slurm (installing it the first time) or trains
+def test_a_partition_slurm_does_not_list_is_refused_in_one_line_before_any_file(slurm, tmp_path):
+    mine = _write(tmp_path / "mine.yaml", "partition: nosuchpartition\n")
+    args = SimpleNamespace(backend="slurm", scheduler=None, cluster=str(mine), jobs=None)
+    before_files, before_jobs = sorted(tmp_path.rglob("*")), _queue_ids()
+    with pytest.raises(ConfigError) as e:
+        backends.get("slurm").check(args)
+    message = _one_line(e)
+    listed = backends.sinfo_partitions()
+    assert listed and f"partition='nosuchpartition': not a partition of this cluster; allowed are {', '.join(listed)}" in message
+    folder = tmp_path / "jobs"
+    with pytest.raises(ConfigError):  # run() itself checks again: nothing is submitted, no folder made
+        next(backends.get("slurm").run(_run_one, [_spec(tmp_path, "t")], cluster=str(mine), folder=folder))
+    assert sorted(tmp_path.rglob("*")) == before_files and not folder.exists() and _queue_ids() == before_jobs
+
+
+@pytest.mark.slow  # > 10 s: starts Slurm (installing it the first time) or trains
+def test_a_trial_through_slurm_equals_the_same_trial_in_process(slurm, reference, tmp_path, capsys):
+    spec = _spec(tmp_path, "through_slurm")
+    t0 = time.perf_counter()
+    rows = list(backends.get("slurm").run(_run_one, [spec], folder=tmp_path / "jobs", lost=backends.lost_row))
+    wall = time.perf_counter() - t0
+    assert [r["status"] for r in rows] == ["finished"], rows
+    assert (spec.run_dir / "evaluations.csv").read_bytes() == reference.evaluations
+    meta = json.loads((spec.run_dir / "meta.json").read_text())
+    assert len(meta["attempts"]) == 1 and meta["pid"] != os.getpid()  # trained by the job's process, not this one
+    err = capsys.readouterr().err
+    assert "submitted 1 trial(s) as job array" in err and "0 pending, 0 running, 1 done" in err
+    assert "accounting storage is disabled" not in err  # submitit's sacct poll is never made
+    print(f"in process {reference.seconds:.1f} s, through slurm {wall:.1f} s (submit to result)")
+
+
+def _wait(what: str, ok, timeout_s: float = 240.0, every_s: float = 0.2):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = ok()
+        if value:
+            return value
+        time.sleep(every_s)
+    pytest.fail(f"timed out after {timeout_s:g} s waiting for {what}")
+
+
+def _job_state(job_id: str) -> str:
+    out = subprocess.run(["scontrol", "show", "job", "-o", job_id], capture_output=True, text=True, timeout=30).stdout
+    return next((w.split("=", 1)[1] for w in out.split() if w.startswith("JobState=")), "")
+
+
+def _progress(run_dir: Path) -> int:
+    try:
+        return int((run_dir / "progress").read_text())
+    except (OSError, ValueError):
+        return 0
+
+
+def _requeue_mid_training(jobs: dict[str, tuple[Path, list[str]]]) -> None:
+    """Once each trial has written its first checkpoint, end its job with its Slurm command, wait for each requeued job
+    to pend, and lift its BeginTime delay (`scontrol requeue` holds a requeued job back for a while)."""
+    for job_id, (run_dir, _) in jobs.items():
+        _wait(f"{job_id} past its first checkpoint", lambda d=run_dir: (d / "checkpoint.pt").exists() and _progress(d) > 200)
+    for job_id, (run_dir, how) in jobs.items():
+        assert _progress(run_dir) < TOTAL, f"{job_id} finished before it could be requeued"
+        subprocess.run([*how, job_id], check=True, capture_output=True, timeout=30)
+    for job_id in jobs:
+        _wait(f"{job_id} requeued (pending)", lambda j=job_id: _job_state(j) == "PENDING")
+        subprocess.run(["scontrol", "update", f"JobId={job_id}", "StartTime=now"], check=True, capture_output=True, timeout=30)
+
+
+@pytest.mark.slow  # > 10 s: starts Slurm (installing it the first time) or trains
+def test_a_trial_requeued_mid_training_finishes_byte_identical_with_two_attempts(slurm, reference, tmp_path):
+    """Task 0 gets USR2, as Slurm sends it signal_delay_s before the time limit (submitit's Checkpointable requeue); task 1
+    a hard `scontrol requeue` (SIGTERM, as on a preemption). Each resumes from its checkpoint in a second attempt."""
+    specs = [_spec(tmp_path, "usr2"), _spec(tmp_path, "scontrol_requeue")]
+    folder, rows, errors = tmp_path / "jobs", [], []
+
+    def client():
+        try:
+            rows.extend(backends.get("slurm").run(_run_one, specs, folder=folder, lost=backends.lost_row))
+        except BaseException as e:  # noqa: BLE001 (reported by the test below)
+            errors.append(e)
+
+    thread = threading.Thread(target=client, daemon=True)
+    thread.start()
+    array = _wait("the array's submission", lambda: next((p.name.split("_")[0] for p in folder.glob("*_submission.sh")), None)
+                  if folder.is_dir() else None)
+    _requeue_mid_training({f"{array}_0": (specs[0].run_dir, ["scancel", "--signal=USR2"]),
+                           f"{array}_1": (specs[1].run_dir, ["scontrol", "requeue"])})
+    thread.join(timeout=300)
+    assert not thread.is_alive(), "the client did not see both trials finish"
+    assert not errors, errors
+    assert sorted(r["status"] for r in rows) == ["finished", "finished"], rows
+    for spec in specs:
+        assert (spec.run_dir / "evaluations.csv").read_bytes() == reference.evaluations, spec.trial_id
+        attempts = json.loads((spec.run_dir / "meta.json").read_text())["attempts"]
+        assert len(attempts) == 2, attempts
+        assert attempts[0]["status"] == "interrupted" and attempts[1]["status"] == "finished", attempts
+        assert 200 <= attempts[1]["from_step"] <= attempts[0]["to_step"] < TOTAL, attempts  # resumed from a checkpoint, not step 0
+
+
+@pytest.mark.slow  # > 10 s: starts Slurm (installing it the first time) or trains
+def test_the_registrys_loky_runs_a_trial_as_runner_does_today(reference, tmp_path):
+    """loky through the registry, --jobs 1 (each trial in a fresh process): the reference's bytes (no Slurm needed)."""
+    spec = _spec(tmp_path, "loky")
+    rows = list(backends.get("loky").run(_run_one, [spec], jobs=1))
+    assert [r["status"] for r in rows] == ["finished"] and rows[0]["trained"], rows
+    assert (spec.run_dir / "evaluations.csv").read_bytes() == reference.evaluations
