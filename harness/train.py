@@ -21,6 +21,7 @@ seeded episodes on a fresh env (`harness.episodes`), so evaluations are comparab
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import math
 import os
@@ -347,8 +348,11 @@ def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None, on_evalua
         trial = TRIALS.get(cfg["algo"]["name"], Trial)(cfg, run_dir, cfg["progress"] if progress is None else progress, on_evaluation)
         try:
             trial.run()
-        finally:
-            close_trial(trial)  # on every way out (TrialStopped, Ctrl-C, a failure): no env outlives its trial
+        except BaseException:  # TrialStopped, Ctrl-C, SIGTERM, a failure: no env outlives its trial
+            with contextlib.suppress(Exception):
+                close_trial(trial)  # the trial's own error is the one to report
+            raise
+        close_trial(trial)
         _finish(trial, run_dir, meta)
     except BaseException as e:
         run_meta.write_ended(run_dir, meta, trial, e)
