@@ -462,24 +462,24 @@ def test_kaplan_meier_is_the_hand_written_one_on_random_seeds_with_ties_and_cens
         times = rng.integers(1, 6, n).astype(float) * 100  # few distinct steps: ties among events and with censoring
         observed = rng.random(n) < rng.uniform(0.2, 1.0)
         times[~observed] = np.where(rng.random((~observed).sum()) < 0.5, 500.0, times[~observed])  # censored at the end or earlier
-        steps, reached = kaplan_meier(times, observed)
+        steps, surviving = kaplan_meier(times, observed)  # the step function: [0, t_1, ...] and [1, S(t_1), ...]
         ref_steps, ref_reached = explore_kaplan_meier(times, observed)
-        assert np.array_equal(steps, ref_steps)
-        assert reached == pytest.approx(ref_reached, rel=1e-12, abs=1e-15)
+        assert steps[0] == 0 and surviving[0] == 1 and np.array_equal(steps[1:], ref_steps)
+        assert 1 - surviving[1:] == pytest.approx(ref_reached, rel=1e-12, abs=1e-15)
         assert km_median(times, observed) == explore_km_median(times, observed)
         medians.add(km_median(times, observed))
     assert None in medians and len(medians) > 3  # both outcomes are exercised
 
 
 def test_kaplan_meier_hand_values_and_the_median_at_exactly_one_half():
-    steps, reached = kaplan_meier([100, 200, 200, 300], [True, True, False, False])
-    assert steps.tolist() == [100, 200] and reached == pytest.approx([0.25, 0.5])  # 1 - (3/4)(2/3); none at 300
+    steps, surviving = kaplan_meier([100, 200, 200, 300], [True, True, False, False])
+    assert steps.tolist() == [0, 100, 200] and 1 - surviving == pytest.approx([0, 0.25, 0.5])  # 1 - (3/4)(2/3); none at 300
     # 1 - (8/10)(6/8)(5/6) = 0.5 exactly, 0.4999... in floating point: half the seeds have reached the goal by step 3
     times, observed = [1, 1, 2, 2, 3, 100, 100, 100, 100, 100], [True] * 5 + [False] * 5
     assert km_median(times, observed) == 3 == explore_km_median(times, observed)
     assert km_median([100, 300, 300], [True, False, False]) is None
-    assert [a.size for a in kaplan_meier([100, 300], [False, False])] == [0, 0] and km_median([100], [False]) is None
-    with pytest.raises(ValueError, match="one entry per seed"):
+    assert [a.tolist() for a in kaplan_meier([100, 300], [False, False])] == [[0.0], [1.0]] and km_median([100], [False]) is None
+    with pytest.raises(ValueError, match="2 times but 1 event flags"):
         kaplan_meier([1, 2], [True])
 
 

@@ -80,10 +80,10 @@ def fisher_one_sided(k_a: int, n_a: int, k_b: int, n_b: int) -> float:
     successes, the hypergeometric probability that A holds at least `k_a` of them (`scipy.stats.fisher_exact`, "greater",
     on [[k_a, n_a - k_a], [k_b, n_b - k_b]]). The reverse test is `fisher_one_sided(k_b, n_b, k_a, n_a)`. nan when either
     has no trials."""
-    if not (0 <= k_a <= max(n_a, 0) and 0 <= k_b <= max(n_b, 0)):
-        raise ValueError(f"{k_a} of {n_a}, {k_b} of {n_b}: counts must be within 0..n")
     if n_a == 0 or n_b == 0:
         return float("nan")
+    if not (0 <= k_a <= n_a and 0 <= k_b <= n_b):
+        raise ValueError(f"{k_a} of {n_a}, {k_b} of {n_b}: counts must be within 0..n")
     table = [[k_a, n_a - k_a], [k_b, n_b - k_b]]
     return float(scipy.stats.fisher_exact(table, alternative="greater").pvalue)
 
