@@ -36,11 +36,15 @@ def outside_seconds_per_step(cfg: dict, iterations: int, warmup: int = 300) -> f
 
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)
-    model = build_model(cfg["algo"], make_env(cfg["env"]["id"]), int(cfg["seed"]), learning_starts=warmup // 2)
-    model.learn(warmup)
-    t0 = time.perf_counter()
-    model.learn(iterations, reset_num_timesteps=False)
-    return (time.perf_counter() - t0) / iterations
+    env = make_env(cfg["env"]["id"])
+    try:
+        model = build_model(cfg["algo"], env, int(cfg["seed"]), learning_starts=warmup // 2)
+        model.learn(warmup)
+        t0 = time.perf_counter()
+        model.learn(iterations, reset_num_timesteps=False)
+        return (time.perf_counter() - t0) / iterations
+    finally:
+        env.close()  # a probe on a Bullet env would otherwise hold a physics client until the collector frees it
 
 
 def _line(s, costs: dict, twins: dict) -> tuple[str, float]:

@@ -63,7 +63,7 @@ def test_trial_flushes_denormals_to_zero():
     cfg = harness_config.to_container(harness_config.load(["env=pendulum", "budget=smoke", "algo.hidden=[8,8]", "algo.buffer_size=100",
                                                                   "algo.batch_size=8"]))  # a batch fits the buffer
     try:
-        Trial(cfg, Path("/tmp/unused-run-dir"), progress=False)
-        assert (torch.tensor([1e-39]) * 1.0).item() == 0.0
+        with Trial(cfg, Path("/tmp/unused-run-dir"), progress=False):
+            assert (torch.tensor([1e-39]) * 1.0).item() == 0.0
     finally:
         torch.set_flush_denormal(False)
