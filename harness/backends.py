@@ -50,6 +50,7 @@ class Backend(ABC):
     local_memory: bool = False  # `--jobs` trials train at once on this machine: checked against its free memory
     takes_scheduler: bool = False  # --scheduler means something here
     takes_cluster: bool = False  # --cluster means something here
+    owns_processes: bool = True  # the trials are this command's child processes: its SIGTERM is passed on to them
     install_hint: str | None = None
 
     @abstractmethod
@@ -400,7 +401,7 @@ def _say(text: str) -> None:
 
 
 class Slurm(Backend):
-    name, reuses_workers, takes_cluster = "slurm", False, True
+    name, reuses_workers, takes_cluster, owns_processes = "slurm", False, True, False  # SIGTERM to the client detaches
     install_hint = "pip install -e '.[slurm]'"
     poll_s = 2.0
     lost_after_s = 10.0  # a job that Slurm says ended, with no result file for this long, ended without one
@@ -539,7 +540,9 @@ def get(name: str) -> Backend:
 
 def help_text() -> str:
     """The lines --help shows for --backend: what each backend is, and what is true of its processes."""
-    return "\n".join(f"  {b.describe()}" for b in BACKENDS.values())
+    import textwrap
+
+    return "\n".join(textwrap.fill(b.describe(), 118, initial_indent="  ", subsequent_indent="    ") for b in BACKENDS.values())
 
 
 __all__ = ["BACKENDS", "DEFAULT", "Backend", "Cluster", "Dask", "Loky", "Requeued", "Slurm", "check_scheduler", "cluster_names",
