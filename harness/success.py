@@ -70,17 +70,20 @@ def solved_rule(cfg: Mapping) -> SolvedRule | None:
     if not isinstance(solved, Mapping) or set(solved) - set(SOLVED_KEYS) or "fraction" not in solved:
         raise ConfigError(f"env.solved={solved!r}: allowed is a mapping with fraction (0 <= F < 1) and optionally "
                           "stop_after_greedy_successes (a whole number >= 1) and after_warmup (true or false)")
-    fraction, k = solved["fraction"], solved.get("stop_after_greedy_successes")
+    fraction, k, after = solved["fraction"], solved.get("stop_after_greedy_successes"), solved.get("after_warmup", False)
+    _check_solved_values(fraction, k, after)
+    if success_rule(cfg) is None:
+        raise ConfigError("env.solved: needs env.success (terminated or is_success): solving counts successful episodes")
+    return SolvedRule(float(fraction), k, after)
+
+
+def _check_solved_values(fraction, k, after) -> None:
     if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0 <= fraction < 1:
         raise ConfigError(f"env.solved.fraction={fraction!r}: allowed is a number with 0 <= fraction < 1")
     if k is not None and (isinstance(k, bool) or not isinstance(k, int) or k < 1):
         raise ConfigError(f"env.solved.stop_after_greedy_successes={k!r}: allowed is a whole number >= 1, or no key")
-    after = solved.get("after_warmup", False)
     if not isinstance(after, bool):
         raise ConfigError(f"env.solved.after_warmup={after!r}: allowed is true or false, or no key")
-    if success_rule(cfg) is None:
-        raise ConfigError("env.solved: needs env.success (terminated or is_success): solving counts successful episodes")
-    return SolvedRule(float(fraction), k, after)
 
 
 @dataclass

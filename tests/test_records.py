@@ -243,7 +243,8 @@ def test_running_with_a_dead_pid_is_interrupted(copy_of):
     meta = json.loads((run_dir / "meta.json").read_text())
     proc = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True, check=True)
     meta.update(status="running", pid=int(proc.stdout))  # a process that has exited: killed without a word
-    meta.pop("host", None)
+    for key in ("host", "seal", "manifest"):  # a running run's meta.json holds neither seal nor manifest (a sealed one edited is altered)
+        meta.pop(key, None)
     (run_dir / "meta.json").write_text(json.dumps(meta))
     rec = load_record(run_dir, cfg)
     assert rec.status == "interrupted" and not rec.counted

@@ -90,8 +90,8 @@ def _budget_note(exp, budget: str) -> str:
 
 
 def _row(variant: str, results: dict, exp, base: tuple[float, float]) -> str:
-    if variant not in results:
-        return f"| {variant} | failed | | | | | |"
+    if variant not in results:  # no profile on disk (not profiled yet, or its profile.json deleted): nothing failed
+        return f"| {variant} | missing | | | | | |"
     t, i = results[variant]["training_ms"], results[variant]["inference_ms"]
     pt, pi = exp.paper.training.get(variant), exp.paper.inference.get(variant)
     return (f"| {variant} | {t['mean']:.2f} ± {t['std']:.2f} | {t['mean'] / base[0]:.3f} | {'-' if pt is None else pt} "

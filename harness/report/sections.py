@@ -51,7 +51,8 @@ def failures_section(trials: pd.DataFrame) -> str:
 
 
 def diverged_section(trials: pd.DataFrame) -> str:
-    bad = [r for r in trials.itertuples() if isinstance(getattr(r, "diverged", None), dict)]
+    # counted runs only: an altered run's meta.json (its `diverged` included) is not believed, and is listed as altered instead
+    bad = [r for r in trials.itertuples() if isinstance(getattr(r, "diverged", None), dict) and r.status == FINISHED]
     if not bad:
         return f"No run was flagged as diverged ({DIVERGENCE_RULE})\n"
     lines = ["## Diverged runs", "", DIVERGENCE_RULE, "", "| trial | step | q_mean | bound |", "|---|---|---|---|"]
