@@ -49,9 +49,30 @@ def _registry() -> dict[str, type[Agent]]:
         for module in filter(None, (m.strip() for m in os.environ.get(PLUGINS, "").split(","))):
             try:
                 importlib.import_module(module)
-            except ImportError as e:
-                raise ConfigError(f"{PLUGINS}={os.environ[PLUGINS]!r}: cannot import {module!r} ({e}); put it on PYTHONPATH") from None
+            except ConfigError:  # its own register() refused it, in one line
+                globals().pop("REGISTRY", None)
+                raise
+            except Exception as e:  # not found, or its code raised at import: SyntaxError, NameError, anything
+                globals().pop("REGISTRY", None)  # the next use fails the same way, never with the plugin silently left out
+                raise ConfigError(_plugin_error(module, e)) from None
     return registry
+
+
+def _plugin_error(module: str, e: Exception) -> str:
+    """One line for a module of ALGORITHMS_PLUGINS that did not import: the module, where it broke and why, what to do."""
+    import traceback
+
+    head = f"{PLUGINS}={os.environ.get(PLUGINS, '')!r}: "
+    if isinstance(e, ImportError) and e.name is not None and (module == e.name or module.startswith(e.name + ".")):
+        return f"{head}cannot import {module!r} ({e}); put it on PYTHONPATH"
+    if isinstance(e, SyntaxError):
+        where = f"{e.filename}, line {e.lineno}"
+    else:
+        frames = traceback.extract_tb(e.__traceback__)
+        where = f"{frames[-1].filename}, line {frames[-1].lineno}" if frames else module
+    reason = str(e).strip().splitlines()[0][:160] if str(e).strip() else ""
+    return (f"{head}importing {module!r} raised {type(e).__name__}" + (f" ({reason})" if reason else "")
+            + f" at {where}; allowed is a module that imports cleanly and calls algorithms.register (docs/extending.md)")
 
 
 def register(cls: type[Agent]) -> type[Agent]:
