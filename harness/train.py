@@ -176,8 +176,7 @@ class Trial:
         if self.visit_bounds is None:
             return
         buffer = self.agent.buffer
-        obs = buffer._arrays["obs"][: buffer.size]  # a read of the buffer's storage, no copy of the whole buffer
-        write_visits(self.run_dir / VISITS, obs, self.visit_bounds, self.step, buffer.capacity)
+        write_visits(self.run_dir / VISITS, buffer.observations(), self.visit_bounds, self.step, buffer.capacity)  # a read-only view, no copy
 
     def open_logger(self) -> None:
         """logger=tensorboard: a writer that purges what an interrupted process wrote at or after this step, then the rows at

@@ -58,7 +58,7 @@ CLASS_MEMBERS = {*interface.TO_IMPLEMENT, *interface.PROVIDED, *interface.FLAGS}
 AGENT_MEMBERS = CLASS_MEMBERS | set(interface.INSTANCE)
 # Uses of an undeclared member still to remove, each in a file another change owns: (file, what, member). The set may
 # only shrink: a new use fails the test, and so does a fixed one left here.
-PENDING = {("harness/train.py", "buffer", "_arrays")}  # train.save_visits: buffer.observations() instead
+PENDING: set = set()  # members the harness still reads undeclared (none: train.save_visits reads buffer.observations())
 
 
 def _is_agent(node: ast.AST) -> bool:
