@@ -1,8 +1,10 @@
 """`--backend slurm` (harness/backends.py) against a real one-node Slurm that scripts/local_slurm.sh starts on this machine.
 
-The cluster file's checks need no Slurm and always run. The rest skip, saying why, where the script cannot start Slurm
-here (not root, no apt-get, a slurm.conf of another cluster: its exit status 2) or submitit is not installed; with
-HARNESS_TEST_SLURM=1 they must run, and fail instead of skipping. A cluster this module started is stopped at its end.
+The cluster file's checks need no Slurm and always run. The rest start a real Slurm (as root: apt-get install slurm-wlm
+munge, /etc/slurm/slurm.conf written, three daemons), so they run only with HARNESS_TEST_SLURM=1 (the project's own
+variable, not the generic CI, which many users' machines set) and then must run: they fail instead of skipping where
+the script cannot start Slurm (not root, no apt-get, a slurm.conf of another cluster) or submitit is not installed.
+Without it they skip, saying so. A cluster this module started is stopped at its end.
 Measured on 2 shared cores under load: the whole module in about 2 minutes (the apt install, the first time, adds one).
 """
 
@@ -95,6 +97,9 @@ def _skip_or_fail(why: str):
 @pytest.fixture(scope="module")
 def slurm():
     """A running local Slurm (started here, and stopped at the end, unless it was up already)."""
+    if not MUST:
+        pytest.skip("a real Slurm is started only with HARNESS_TEST_SLURM=1 (it installs slurm-wlm and munge as root and "
+                    "writes /etc/slurm/slurm.conf; .ci/run sets it)")
     try:
         import submitit  # noqa: F401
     except ImportError:
