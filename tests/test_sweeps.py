@@ -3,6 +3,7 @@ yaml spaces (a new one over another algorithm's key), what a stored study was ma
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import sqlite3
@@ -19,6 +20,13 @@ from algorithms.config import ConfigError
 from tests.conftest import default_sigint
 
 ROOT = Path(__file__).resolve().parent.parent
+
+
+# Small networks and buffers in every trial: what these tests check is the sweep's bookkeeping, not what a 256-wide net
+# learns in 300 steps, and a trial then costs a third of the CPU time. Tests that count completed trials switch the median
+# pruner off: whether it prunes a trial depends on the returns that trial happens to reach.
+SMALL = ("algo.hidden=[16,16]", "algo.buffer_size=1000")
+UNPRUNED = ("--pruner", "none", *SMALL)
 
 
 def sweep_cmd(tmp: Path, *args: str) -> list[str]:
@@ -49,7 +57,7 @@ def last5_from_csv(run_dir: str, studies: Path) -> float:
 
 @pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
 def test_beta_sweep_writes_report_and_objective_matches_evaluations(tmp_path):
-    res = run_sweep(tmp_path, "beta", "--seeds", "2")
+    res = run_sweep(tmp_path, "beta", "--seeds", "2", *UNPRUNED)
     assert res.returncode == 0, res.stderr[-2000:]
     report = (tmp_path / "out" / "sweep_beta.md").read_text()
     assert (tmp_path / "out" / "figures" / "sweep_beta.png").stat().st_size > 1000
@@ -68,7 +76,20 @@ def test_beta_sweep_writes_report_and_objective_matches_evaluations(tmp_path):
     assert f"**{best.value:.1f}**" in report
 
 
-def _wait_for_complete_and_running(db: Path, proc, timeout: float = 300) -> None:
+def _training(studies: Path) -> bool:
+    """A seed run is inside its training: its meta.json says running and it has logged a step (its `progress` file)."""
+    for meta in studies.glob("*/runs/*/seed*/meta.json"):
+        try:
+            if json.loads(meta.read_text()).get("status") == "running" and (meta.parent / "progress").exists():
+                return True
+        except (OSError, ValueError):  # between its creation and its first whole write
+            pass
+    return False
+
+
+def _wait_for_complete_and_running(db: Path, proc, timeout: float = 600) -> None:
+    """Until one trial is complete and the next is inside its training (then return at once: a fixed wait there could
+    outlast a small trial, and the whole study)."""
     deadline = time.time() + timeout
     while time.time() < deadline:
         if proc.poll() is not None:
@@ -78,16 +99,15 @@ def _wait_for_complete_and_running(db: Path, proc, timeout: float = 300) -> None
                 rows = [r[0] for r in sqlite3.connect(db, timeout=30).execute("SELECT state FROM trials ORDER BY number")]
             except sqlite3.OperationalError:
                 rows = []
-            if rows.count("COMPLETE") >= 1 and "RUNNING" in rows:
-                time.sleep(2.0)  # inside the running trial's training
+            if rows.count("COMPLETE") >= 1 and "RUNNING" in rows and _training(db.parent):
                 return
-        time.sleep(0.2)
+        time.sleep(0.05)
     pytest.fail("the sweep never had a complete and a running trial")
 
 
 @pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
 def test_sigkill_mid_study_then_rerun_keeps_completed_and_reaches_count(tmp_path):
-    args = ("beta", "--trials", "3", "--heartbeat", "1")
+    args = ("beta", "--trials", "3", "--heartbeat", "1", *UNPRUNED)
     db = tmp_path / "studies" / "beta-hopper-smoke.db"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen(sweep_cmd(tmp_path, *args), cwd=tmp_path, env=env, start_new_session=True,
@@ -118,7 +138,7 @@ def test_sigkill_mid_study_then_rerun_keeps_completed_and_reaches_count(tmp_path
 def test_ctrl_c_stops_with_one_line_then_rerun_reaches_the_count(tmp_path):
     """Ctrl-C (SIGINT to the process group) mid-trial: exit 130 with one line and no traceback; the same command then
     completes the study to its count, keeping what had completed."""
-    args = ("beta", "--trials", "3", "--heartbeat", "1")
+    args = ("beta", "--trials", "3", "--heartbeat", "1", *UNPRUNED)
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen(sweep_cmd(tmp_path, *args), cwd=tmp_path, env=env, start_new_session=True, preexec_fn=default_sigint,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -151,7 +171,7 @@ def test_ctrl_c_stops_with_one_line_then_rerun_reaches_the_count(tmp_path):
 
 @pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
 def test_two_workers_share_one_storage(tmp_path):
-    res = run_sweep(tmp_path, "n", "--trials", "3", "--workers", "2")
+    res = run_sweep(tmp_path, "n", "--trials", "3", "--workers", "2", *SMALL)
     assert res.returncode == 0, res.stderr[-2000:]
     study = load(tmp_path, "n-hopper-smoke")
     numbers = [t.number for t in study.trials]
@@ -161,7 +181,7 @@ def test_two_workers_share_one_storage(tmp_path):
     assert len(done) == 3
     assert "| 5 |" in (tmp_path / "out" / "sweep_n.md").read_text().split("## All trials")[1]
 
-    res = run_sweep(tmp_path, "n", "--trials", "2")  # fewer than done: nothing runs, nothing is lost
+    res = run_sweep(tmp_path, "n", "--trials", "2", *SMALL)  # fewer than done: nothing runs, nothing is lost
     assert res.returncode == 0, res.stderr[-2000:]
     assert sorted(t.params["n_heads"] for t in load(tmp_path, "n-hopper-smoke").trials if t.state.name == "COMPLETE") == [1, 2, 5]
 
@@ -212,7 +232,7 @@ def test_a_sweep_over_another_algorithms_key_is_one_yaml_file_and_its_report_fin
     directory, with relative paths, finds every run."""
     (tmp_path / "tau.yaml").write_text(TAU_SPACE)
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    cmd = [sys.executable, "-m", "sweeps", "tau.yaml", "--budget", "smoke", "--studies", "studies", "--out", "out"]
+    cmd = [sys.executable, "-m", "sweeps", "tau.yaml", "--budget", "smoke", "--studies", "studies", "--out", "out", *SMALL]
     res = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
     study = load(tmp_path, "tau-hopper-smoke")
