@@ -172,10 +172,10 @@ def _alive(pid: int) -> bool:
 def test_sigkill_of_reproduce_leaves_no_worker_behind_and_the_rerun_resumes(tmp_path, jobs):
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "harness", "reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--jobs", jobs,
-           "total_steps=3000", "checkpoint_every=500", "algo.hidden=[16,16]", "algo.buffer_size=4000", "eval_episodes=1"]
+           "total_steps=1000", "checkpoint_every=200", "algo.hidden=[16,16]", "algo.buffer_size=4000", "eval_episodes=1"]
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
-        end = time.time() + 120
+        end = time.time() + 600  # a first checkpoint, 800 steps before its trial's end: killed mid-training
         while time.time() < end and not list(out.glob("runs/fig2/*/*/seed0/checkpoint.pt")):
             time.sleep(0.2)
         assert list(out.glob("runs/fig2/*/*/seed0/checkpoint.pt")), "no trial checkpointed in time"
@@ -184,7 +184,7 @@ def test_sigkill_of_reproduce_leaves_no_worker_behind_and_the_rerun_resumes(tmp_
         assert descendants
         proc.send_signal(signal.SIGKILL)
         proc.wait()
-        end = time.time() + 20
+        end = time.time() + 120  # an orphan records its trial first (harness.isolate.PARENT_GONE_GRACE_S at most), on busy cores
         while time.time() < end and any(_alive(p) for p in descendants):
             time.sleep(0.2)
         assert not [p for p in descendants if _alive(p)], "workers or trackers outlived the killed launcher"
