@@ -393,25 +393,48 @@ def test_table1_claim_needs_the_same_order_in_every_round():
     assert "**supported**" in next(x for x in claims_section(results, exp) if x.startswith("- (6) training"))
 
 
-@pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
-def test_table1_profiles_each_variant_once_and_reports_ratios_with_provenance(tmp_path):
-    """`reproduce table1`: one profile per variant (in its own process), normalised by Multi-TD3 N=5, the profiles'
-    commit in the header; a rerun reuses the profiles instead of timing again."""
+def _table1_args(out: Path) -> list[str]:
+    return ["reproduce", "table1", "--budget", "smoke", "--out", str(out), "algo.hidden=[32,32]", "algo.buffer_size=2000"]
+
+
+@pytest.fixture(scope="module")
+def table1_profiled(tmp_path_factory) -> tuple[Path, str]:
+    """`reproduce table1` at the smoke budget, profiled once for the tests below (five profiles, each in its own process),
+    and the commit it ran at; each test works on its own copy (`_table1_copy`): a profile's config does not hold where it
+    lives, so a copy is the same record."""
     from harness import provenance
     from harness.__main__ import main
 
+    out = tmp_path_factory.mktemp("table1") / "out"
+    assert main(_table1_args(out)) == 0
+    return out, provenance.git_commit()
+
+
+def _table1_copy(profiled: tuple[Path, str], tmp_path: Path) -> tuple[Path, list[str]]:
+    import shutil
+
     out = tmp_path / "out"
-    args = ["reproduce", "table1", "--budget", "smoke", "--out", str(out), "algo.hidden=[32,32]", "algo.buffer_size=2000"]
-    assert main(args) == 0
+    shutil.copytree(profiled[0], out)
+    return out, _table1_args(out)
+
+
+@pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
+def test_table1_profiles_each_variant_once_and_reports_ratios_with_provenance(table1_profiled, tmp_path):
+    """`reproduce table1`: one profile per variant (in its own process), normalised by Multi-TD3 N=5, the profiles'
+    commit in the header; a rerun reuses the profiles instead of timing again."""
+    from harness.__main__ import main
+
+    out, args = _table1_copy(table1_profiled, tmp_path)
+    commit = table1_profiled[1]  # the checkout's commit when it profiled (a commit landing since must not fail this test)
     profiles = sorted((out / "runs" / "table1").glob("*/profile.json"))
     assert len(profiles) == 5
     first = {p: p.read_bytes() for p in profiles}
     for p in profiles:
         prof = json.loads(first[p])
-        assert prof["commit"] == provenance.git_commit() and prof["config"]["algo"]["hidden"] == [32, 32]
+        assert prof["commit"] == commit and prof["config"]["algo"]["hidden"] == [32, 32]
         assert prof["iterations"] == 50 and prof["actions"] == 100 and prof["training_ms"]["mean"] > 0
     text = (out / "table1.md").read_text()
-    assert f"- commit(s) of the runs: `{provenance.git_commit()}`" in text
+    assert f"- commit(s) of the runs: `{commit}`" in text
     assert "one profile at a time" in text and "parallel trials" not in text  # profiles never share the machine
     ref = json.loads((out / "runs" / "table1" / "multi_td3_n_5" / "profile.json").read_text())
     td3 = json.loads((out / "runs" / "table1" / "td3" / "profile.json").read_text())
@@ -434,15 +457,13 @@ def test_table1_profiles_each_variant_once_and_reports_ratios_with_provenance(tm
 
 
 @pytest.mark.slow  # > 10 s: profiles every variant
-def test_a_tampered_cut_or_swapped_profile_is_refused_in_one_line_naming_it(tmp_path, capsys):
+def test_a_tampered_cut_or_swapped_profile_is_refused_in_one_line_naming_it(table1_profiled, tmp_path, capsys):
     """Table 1 reads its timings only from profiles whose seal holds, whose times are finite and positive, and which are
     their variant's: an edited time, a NaN, a cut file or another variant's profile is refused (exit 2), even by
     --report-only (which accepts a profile of another config), and the report is not rewritten."""
     from harness.__main__ import main
 
-    out = tmp_path / "out"
-    args = ["reproduce", "table1", "--budget", "smoke", "--out", str(out), "algo.hidden=[32,32]", "algo.buffer_size=2000"]
-    assert main(args) == 0
+    out, args = _table1_copy(table1_profiled, tmp_path)
     report = (out / "table1.md").read_bytes()
     runs = out / "runs" / "table1"
     td3_path, original = runs / "td3" / "profile.json", (runs / "td3" / "profile.json").read_text()
