@@ -19,7 +19,8 @@ def test_an_undecided_rank_claim_rules_out_the_effects_outside_its_interval():
     assert line.startswith("  - rules out P(A > B) below 0.04 or above 0.64 (outside its 95% stratified bootstrap interval [0.04, 0.64]")
     assert "disagree" not in line and "exact test decides" not in line
     assert evidence.rules_out(_claim("supported", 0.01, 0.7, 1.0), "A", "B") is None  # a decided claim needs no bound
-    assert evidence.rules_out(_claim("undecided", 0.31, float("nan"), float("nan")), "A", "B") is None  # too few runs: no interval
+    few = evidence.rules_out(_claim("undecided", 0.31, float("nan"), float("nan")), "A", "B")  # too few runs: no interval
+    assert few.startswith("  - rules out nothing yet: with 5 v 5 runs")
 
 
 def test_where_the_interval_excludes_no_difference_but_the_exact_test_does_not_decide_the_report_says_so():

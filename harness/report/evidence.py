@@ -247,10 +247,13 @@ def claim_exact(norm: pd.DataFrame, x: str, y: str, envs: list[str], *, reps: in
 def rules_out(c: ExactClaim | None, x: str, y: str) -> str | None:
     """For an undecided claim: the effects its runs rule out, the ends of the 95% stratified bootstrap interval of
     P(x > y) (`stats.probability_of_improvement_ci`, REPS samples, seed 0), and a warning where that interval and the exact
-    test disagree (the interval excludes 0.5 though p > ALPHA: at small n the exact test decides). None where decided or
-    the interval is undefined (fewer than MIN_RUNS runs a side)."""
-    if c is None or c.verdict != "undecided" or not np.isfinite([c.poi.low, c.poi.high]).all():
+    test disagree (the interval excludes 0.5 though p > ALPHA: at small n the exact test decides); with fewer than
+    MIN_RUNS runs a side (no interval), that nothing is ruled out yet. None where decided."""
+    if c is None or c.verdict != "undecided":
         return None
+    if not np.isfinite([c.poi.low, c.poi.high]).all():
+        return (f"  - rules out nothing yet: with {c.runs[0]} v {c.runs[1]} runs (fewer than {MIN_RUNS} a side) no interval of "
+                f"P({x} > {y}) is computed, so no effect size is excluded")
     line = (f"  - {stats.ruled_out(f'P({x} > {y})', c.poi.low, c.poi.high, 0.0, 1.0)} (outside its 95% stratified bootstrap "
             f"interval [{c.poi.low:.2f}, {c.poi.high:.2f}], {REPS:,} samples; 0.5 is no difference)")
     if c.poi.low > 0.5 or c.poi.high < 0.5:

@@ -81,7 +81,10 @@ def _budget_note(spec: Spec, specs, envs: list[str]) -> str:
     steps = spec.experiment.scale.episode_steps
     episodes = sorted({_episodes(specs, env, steps) for env in envs})
     warmups = sorted({_warmup(specs, env, steps) for env in envs})
-    seeds = len({s.seed for s in specs})
+    per_env = {env: len({s.seed for s in specs if s.env == env}) for env in envs}
+    seeds = str(max(per_env.values(), default=0))
+    if len(set(per_env.values())) > 1:  # an env that `seeds_on` caps (a positive control with fewer runs)
+        seeds += f" ({', '.join(f'{e}: {n}' for e, n in per_env.items() if n != max(per_env.values()))})"
     return (f"The `{spec.budget}` budget's runs of this experiment: {', '.join(map(str, episodes))} episodes a run at every "
             f"{spec.experiment.scale.name.split()[0]} ({', '.join(map(str, warmups))} of them a warm-up of random actions), {seeds} "
             "seeds per variant planned (the tables count the finished ones); a solved run may stop early. An undecided verdict "
