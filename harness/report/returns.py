@@ -111,8 +111,10 @@ def outside_check(claim, data: Data) -> Decision:
     if c is None:
         return Decision([f"- Outside reference, {claim.text}: undecided (no seed of both finished on every one of {', '.join(on)})"])
     labels = list(claim.get("labels") or [x, y])
+    bound = evidence.rules_out(c, labels[0], labels[1])  # "no difference detected" still says how large one may be
     return Decision([f"- Outside reference, {claim.text} (not a claim of the paper; outside the Holm family) on "
-                     f"{', '.join(on)}: {claim.meaning[flip(c.verdict, claim)]}; {exact_text(c, labels[0], labels[1])}"])
+                     f"{', '.join(on)}: {claim.meaning[flip(c.verdict, claim)]}; {exact_text(c, labels[0], labels[1])}",
+                     *([bound] if bound else [])])
 
 
 TESTS = {"rank": rank, "gain_difference": gain_difference}
