@@ -12,7 +12,7 @@ import yaml
 from harness import experiment, report
 from harness.report import evidence
 from harness.rundir import backfill_manifest
-from harness.runner import expand
+from tests.specs_cache import expand  # composed once per session: the set-up, not the thing tested
 
 
 def _write_runs(tmp_path, level: dict[str, float], spread: float = 10.0, seeds: int = 5):
@@ -74,10 +74,22 @@ def test_fig2_scores_csv_holds_the_normalised_scores_in_the_crosschecks_format(t
     assert sets[f"{both} ({row.task})"]["DDPG"].shape == (5, 1)
 
 
-def test_overlapping_runs_are_undecided_and_few_runs_decide_nothing(tmp_path):
+def test_overlapping_runs_are_undecided_and_few_runs_decide_nothing(tmp_path, monkeypatch):
+    import functools
+
+    from harness.report import power_gain
+
+    # An undecided difference of gains gets a line saying what it would take, by simulation; its numbers are
+    # tests/test_power_gain.py's to check, here only that it is there: 50 data sets of 200 resamples, not 500 of 1,000
+    monkeypatch.setattr(power_gain, "runs_needed_line", functools.partial(power_gain.runs_needed_line, sims=50, reps=200))
     specs = _write_runs(tmp_path / "a", {"Multi-TD3 (N=10)": 200.0, "TD3": 200.0, "DDPG": 200.0, "DBDDPG (K=5)": 200.0}, spread=50.0)
-    claims = _claims(report.fig2_report(specs, "smoke", tmp_path / "a", {"command": "test"}))
+    path = report.fig2_report(specs, "smoke", tmp_path / "a", {"command": "test"})
+    claims = _claims(path)
     assert claims["(1)"] == "undecided" and claims["(2)"] == "undecided"
+    lines = path.read_text().splitlines()
+    gains = next(i for i, x in enumerate(lines) if x.startswith("- (3b"))
+    under = [x for x in lines[gains + 1:gains + 4] if x.startswith("  - what it would take: ")]  # among its sub-lines
+    assert claims["(3b"] == "undecided" and len(under) == 1 and "200 samples each, on 50 smoothed-bootstrap data sets" in under[0]
     # an exact test holds at any size: a huge gap at 4 v 4 runs decides (p = 2 / C(8, 4) = 0.029), at 2 v 2 it cannot
     # (the smallest two-sided p is 2 / C(4, 2) = 0.33), and below 5 runs there is no bootstrap interval beside it
     specs = _write_runs(tmp_path / "b", {"Multi-TD3 (N=10)": 900.0, "TD3": 100.0, "DDPG": 100.0, "DBDDPG (K=5)": 100.0}, seeds=4)

@@ -21,8 +21,8 @@ from harness.report import explore_report
 from harness.report.explore_data import load_explore, summarise_success
 from harness.report.stats import fisher_verdict, kaplan_meier, km_median, smallest_decisive_count, wilson_interval
 from harness.rundir import backfill_manifest
-from harness.runner import expand
 from harness.train import EVAL_COLUMNS, Trial, episode_seed, evaluate_episodes, visit_histogram
+from tests.specs_cache import expand  # composed once per session: the set-up, not the thing tested
 
 MC = "MountainCarContinuous-v0"
 

@@ -20,7 +20,7 @@ import yaml
 from harness import report
 from harness.records import load_record
 from harness.rundir import SEAL, backfill_manifest
-from harness.runner import expand
+from tests.specs_cache import expand  # composed once per session: the set-up, not the thing tested
 
 REPO = Path(__file__).resolve().parents[1]
 SMALL = ["algo.hidden=[16,16]", "algo.buffer_size=2000", "eval_episodes=1"]

@@ -20,8 +20,9 @@ from harness import report
 from harness.io import atomic_write_text
 from harness.report.stats import bootstrap_ci, iqm
 from harness.rundir import sealed
-from harness.runner import TrialSpec, expand, run_trials
+from harness.runner import TrialSpec, run_trials
 from tests.conftest import default_sigint
+from tests.specs_cache import expand  # composed once per session: the set-up, not the thing tested
 
 REPO = Path(__file__).resolve().parent.parent
 SMALL = ["algo.hidden=[32,32]", "algo.buffer_size=5000", "progress=false", "eval_episodes=1"]
