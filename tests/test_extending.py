@@ -129,7 +129,7 @@ def test_an_algorithm_registered_from_outside_the_package_trains_reports_and_swe
     for cfg_path in (tmp_path / "out" / "runs" / "toy" / "pendulum" / "td3_every_step").glob("seed*/config.yaml"):
         algo = yaml.safe_load(cfg_path.read_text())["algo"]
         assert algo["name"] == "td3_every_step" and algo["policy_delay"] == 1
-    res = subprocess.run([sys.executable, "-m", "sweeps", "tau.yaml", "--budget", "smoke", "--studies", "studies", "--out", "out"],
+    res = subprocess.run([sys.executable, "-m", "sweeps", "tau.yaml", "--budget", "smoke", "--studies", "studies", "--out", "out", *small],
                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stderr[-3000:]
     configs = [yaml.safe_load(p.read_text())["algo"] for p in (tmp_path / "studies").glob("**/config.yaml")]
