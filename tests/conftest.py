@@ -202,3 +202,11 @@ def default_sigint() -> None:
     """`preexec_fn` of a child that a test stops with Ctrl-C: a test run launched in the background (`nohup ... &`)
     ignores SIGINT, and children inherit that; the child must see Ctrl-C as a user's terminal sends it."""
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    """The shuffle's seed on the last lines too (`-q` hides pytest-randomly's header): a failing order can be replayed
+    with `python -m pytest --randomly-seed=N`."""
+    seed = getattr(config.option, "randomly_seed", None)
+    if seed is not None:
+        terminalreporter.write_line(f"shuffled by pytest-randomly, seed {seed} (replay: python -m pytest --randomly-seed={seed})")
