@@ -186,6 +186,31 @@ def test_two_workers_share_one_storage(tmp_path):
     assert sorted(t.params["n_heads"] for t in load(tmp_path, "n-hopper-smoke").trials if t.state.name == "COMPLETE") == [1, 2, 5]
 
 
+def test_the_median_pruner_stops_a_trial_below_the_median_after_the_warm_up_and_none_never_does(tmp_path):
+    """What `--pruner` switches (the sweep tests above that count completed trials run with it off): after two finished
+    trials, a trial whose running objective is below their median at the same step is pruned once past half of the
+    budget's steps (smoke: 300, so from step 150), and never with `none`."""
+    import optuna
+
+    from sweeps.__main__ import parse, settings_from
+    from sweeps.study import TrialWriter, make_pruner
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    for pruner, pruned in (("median", True), ("none", False)):
+        settings = settings_from(parse(["beta", "--budget", "smoke", "--pruner", pruner, "--studies", str(tmp_path / "s"),
+                                        "--out", str(tmp_path / "o")]))
+        study = optuna.create_study(direction="maximize", pruner=make_pruner(settings))
+        for value in (100.0, 110.0):
+            done = study.ask()
+            for step in (100, 200, 300):
+                done.report(value, step)
+            study.tell(done, value)
+        writer = TrialWriter(study.ask())
+        assert not writer.report(0.0, 100)  # inside the warm-up: never pruned
+        assert bool(writer.report(50.0, 200)) is pruned  # below the median (105) at step 200
+        assert bool(writer.report(50.0, 200)) is pruned and writer.reported == {100, 200}  # a step reported twice is kept once
+
+
 @pytest.mark.parametrize("args, key", [
     (("beta", "--trials", "0"), "--trials=0"),
     (("gamma",), "sweep='gamma'"),
