@@ -226,13 +226,29 @@ class SB3Trial:
                   "loop); its CSVs are the record", file=sys.stderr, flush=True)
         self.device = resolve_device(cfg["device"])
         torch_settings(int(cfg["threads"]))
-        self.env = SeededResets(make_env(self.env_id), self.seed)
-        self.model = build_model(self.algo, self.env, self.seed, int(cfg["start_steps"]), self.device)
+        self.env, self._closed = SeededResets(make_env(self.env_id), self.seed), False
+        try:
+            self.model = build_model(self.algo, self.env, self.seed, int(cfg["start_steps"]), self.device)
+        except BaseException:  # the env is closed on every exit path (a PyBullet env holds a physics client until then)
+            self.close()
+            raise
         self.step, self.episode, self.wall = 0, 0, 0.0
         self.start_step = 0  # no resume: every attempt trains from step 0
         self.evaluations: list[dict] = []
         self.metrics: list[dict] = []
         self.diverged: dict | None = None  # SB3 logs no q_mean: the divergence rule cannot fire
+
+    def close(self) -> None:
+        """Close the env now (idempotent), as `harness.train.Trial.close` does."""
+        if not self._closed:
+            self._closed = True
+            self.env.close()  # the wrapper stays: episode_returns and the counters are read after the run
+
+    def __enter__(self) -> SB3Trial:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
     @property
     def checkpoint_path(self) -> Path:
@@ -262,7 +278,7 @@ class SB3Trial:
                 self.record_evaluation(bar)
         self.wall = time.perf_counter() - t0
         bar.close()
-        self.env.close()
+        self.close()
 
     def record_evaluation(self, bar) -> None:
         self.evaluations.append(evaluation_row(GreedyPolicy(self.model), self.cfg, self.step, rule=None))

@@ -350,6 +350,19 @@ def test_a_stochastic_policy_that_asks_for_gaussian_noise_gets_it(registry):
     assert drew and np.array_equal(acted, _gaussian(agent, own))
 
 
+def test_the_outside_reference_names_no_gaussian_noise_for_a_stochastic_policy(registry):
+    """The MountainCar report says which Gaussian noise each variant's agent adds: the config's expl_noise for a shipped
+    algorithm (and SB3's TD3), none for a stochastic plugin that explores by its own sampling, expl_noise again once it asks."""
+    from harness.report.explore import _added_noise
+
+    sampled = exec_block("sampled_td3.py")["SampledTD3"]
+    algorithms.register(type("AskingTD3", (sampled,), {"name": "asking_td3", "exploration_noise": True}))
+    assert _added_noise({"name": "td3", "expl_noise": 0.1}) == 0.1
+    assert _added_noise({"name": "sb3_td3", "expl_noise": 0.1}) == 0.1
+    assert _added_noise({"name": "sampled_td3", "expl_noise": 0.3}) is None
+    assert _added_noise({"name": "asking_td3", "expl_noise": 0.3}) == 0.3
+
+
 @pytest.mark.parametrize("stochastic, asks, adds", [(False, None, True), (True, None, False), (True, True, True),
                                                     (False, False, False), (True, False, False), (False, True, True)])
 def test_who_gets_gaussian_noise(stochastic, asks, adds):

@@ -198,3 +198,27 @@ def test_a_whole_sb3_run_leaves_a_sealed_record_of_its_own_files(tmp_path, capsy
     before = (run_dir / "meta.json").read_bytes()
     run_trial(_smoke_cfg(run_dir, logger="tensorboard"))
     assert (run_dir / "meta.json").read_bytes() == before
+
+
+def test_an_sb3_trial_whose_model_cannot_be_built_closes_its_env(tmp_path, monkeypatch):
+    """The env is opened before SB3's model is built: when the build raises, the PyBullet client is released at once, not
+    whenever the collector finds it (a leaked low client id broke another test's rendering, issue 34)."""
+    import pybullet
+
+    def connected() -> list[int]:
+        return [c for c in range(64) if pybullet.isConnected(c)]
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("no model today")
+
+    cfg = {**sb3_config("budget=smoke", "env=hopper", "algo.hidden=[16,16]"), "run_dir": str(tmp_path), "progress": False}
+    before = connected()
+    monkeypatch.setattr(outside, "build_model", broken)
+    with pytest.raises(RuntimeError, match="no model today"):
+        outside.SB3Trial(cfg, tmp_path, progress=False)
+    assert connected() == before
+    monkeypatch.undo()
+    with outside.SB3Trial(cfg, tmp_path, progress=False) as trial:  # the context manager closes it too, once
+        assert len(connected()) == len(before) + 1
+    trial.close()
+    assert connected() == before

@@ -187,6 +187,18 @@ def return_statistics(scores: pd.DataFrame, trials: pd.DataFrame, variants: list
     return lines
 
 
+def _added_noise(algo: dict) -> float | None:
+    """The Gaussian action noise a variant's agent adds on top of its policy (its `expl_noise`), or None where it adds none:
+    a stochastic policy explores by its own sampling unless its class asks (`Agent.adds_exploration_noise`); an outside
+    library's algorithm (SB3's TD3) is asked by its config alone."""
+    import algorithms
+
+    sigma = algo.get("expl_noise")
+    if sigma is None or algo["name"] not in algorithms.REGISTRY:
+        return sigma
+    return sigma if algorithms.get(algo["name"]).adds_exploration_noise() else None
+
+
 def outside_reference(scores: pd.DataFrame, variants: list[str], specs: list[TrialSpec], env_id: str, threshold: float | None,
                       ref) -> list[str]:
     """The experiment's `outside_reference` (published returns on this task, with the steps and noise they took), the task's
@@ -194,7 +206,7 @@ def outside_reference(scores: pd.DataFrame, variants: list[str], specs: list[Tri
     scores (`evidence.run_scores`) reach it."""
     if ref is None or env_id != ref["env_id"] or threshold is None:
         return []
-    noise = {s.variant: s.config["algo"].get("expl_noise") for s in specs}  # every agent adds it (Multi-TD3 to its sampled head)
+    noise = {s.variant: _added_noise(s.config["algo"]) for s in specs}
     ours = ", ".join(f"{v} sigma {n:g}" for v, n in noise.items() if n is not None)
     steps = ", ".join(f"{t:,}" for t in sorted({int(s.config["total_steps"]) for s in specs}))
     lines = ["## Outside reference", "",
