@@ -53,24 +53,32 @@ REPRODUCE_HELP = """\
 Regenerate a report of an experiment (harness/conf/experiment/<name>.yaml) as <out>/<output>.md with PNG figures.
 Experiments (each yaml found by its name; `all` runs those marked in_all):
 {experiments}
-Trials run one process each (joblib); rerunning the same command skips finished trials and resumes
-unfinished ones from their last checkpoint. Budgets: {budgets}.
+Trials run on a backend (--backend):
+{backends}
+Rerunning the same command skips finished trials and resumes unfinished ones from their last checkpoint.
+Budgets: {budgets}.
 """
 
 
 def cmd_reproduce(argv: list[str]) -> int:
-    from . import config, experiment
+    from . import backends, config, experiment
 
-    description = REPRODUCE_HELP.format(experiments="\n".join(experiment.help_lines()), budgets=", ".join(config.group_options("budget")))
+    description = REPRODUCE_HELP.format(experiments="\n".join(experiment.help_lines()), backends=backends.help_text(),
+                                        budgets=", ".join(config.group_options("budget")))
     parser = OneLineParser(prog="python -m harness reproduce", description=description,
                            formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("target", choices=experiment.targets(), help="an experiment (listed above), or all")
     parser.add_argument("--budget", default="ci", help=f"{' | '.join(config.group_options('budget'))} (default: ci)")
-    parser.add_argument("--jobs", type=int, default=None, help="parallel trials (default: number of cores)")
+    parser.add_argument("--jobs", type=int, default=None, help="parallel trials (default: number of cores; not with --backend slurm, "
+                        "where the cluster file's array_parallelism says)")
     parser.add_argument("--out", default=None, help="output folder for reports, figures and runs/ (default: results/<budget>, "
                         "git-ignored; the committed results are reports/<budget>, written only when named here)")
-    parser.add_argument("--backend", default="loky", choices=["loky", "dask"], help="joblib backend (default: loky, local processes)")
+    parser.add_argument("--backend", default=backends.DEFAULT, choices=backends.names(),
+                        help=f"where the trials run, listed above (default: {backends.DEFAULT})")
     parser.add_argument("--scheduler", default=None, help="Dask scheduler address (with --backend dask; default: a local cluster)")
+    parser.add_argument("--cluster", default=None, metavar="NAME|FILE.yaml",
+                        help=f"Slurm settings (with --backend slurm): harness/conf/cluster/NAME.yaml ({', '.join(backends.cluster_names())}) "
+                             "or a file of your own with its keys (default: default, Slurm's default partition)")
     parser.add_argument("--seeds", type=int, default=None, help="trials per variant (default: the budget's)")
     parser.add_argument("--only", action="append", default=None, metavar="PATTERN",
                         help="run only the trials whose id matches this glob (repeatable), e.g. 'fig2/halfcheetah/*' or 'fig3_n/*' "

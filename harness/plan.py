@@ -1,17 +1,16 @@
 """The plan of a `reproduce` command, built once from experiment + budget + command line and checked whole before any
 work: every trial's config (each override against each trial's own algorithm), every override of a key the command
 sets itself, every claim's variants, tests and metrics, every normalisation reference, every output path (the folder,
-each report's file, `figures/`), reproduce.json, the scheduler, memory for the parallel trials, and runs or profiles of
-another config in the way. A mistake costs one line, not the hours of training before it; nothing is written here.
+each report's file, `figures/`), reproduce.json, the backend (`harness.backends`: its scheduler or cluster, memory for
+its trials), and runs or profiles of another config in the way. A mistake costs one line, not the hours of training
+before it; nothing is written here.
 """
 
 from __future__ import annotations
 
 import fnmatch
 import os
-import re
 import shlex
-import socket
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -19,8 +18,8 @@ from pathlib import Path
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
+from . import backends, experiment, layout, timing
 from . import config as harness_config
-from . import experiment, layout, timing
 from .config import ConfigError
 from .history import FILE, read_run_info
 from .report import KINDS, Spec, kind_of, spec_for
@@ -44,6 +43,7 @@ class Plan:
     backend: str
     scheduler: str | None
     command: str
+    cluster: str | None = None
     report_only: bool = False
     dry_run: bool = False
     overrides: list[str] = field(default_factory=list)
@@ -71,40 +71,6 @@ def check_counts(args) -> None:
     for option, value, high in (("--jobs", args.jobs, MAX_JOBS), ("--seeds", args.seeds, MAX_SEEDS)):
         if value is not None and not 1 <= value <= high:
             raise ConfigError(f"{option}={value}: allowed is a whole number from 1 to {high}")
-
-
-def _dask_hint() -> ConfigError:
-    return ConfigError("--backend=dask: needs dask[distributed]; pip install -e '.[dask]'")
-
-
-def check_backend(backend: str, scheduler: str | None, timeout_s: float = 3.0) -> None:
-    """The Dask backend must be installed, and a scheduler address must answer now (a TCP connect with a short timeout),
-    not after Dask's 30 s."""
-    if backend == "dask":
-        try:
-            import dask.distributed  # noqa: F401
-        except ImportError:
-            raise _dask_hint() from None
-    if scheduler is None:
-        return
-    if backend != "dask":
-        raise ConfigError(f"--scheduler={scheduler!r}: only with --backend dask (the loky backend runs on this machine)")
-    m = re.fullmatch(r"(?:(\w+)://)?\[?([^\[\]/]+?)\]?(?::(\d+))?/?", scheduler)
-    if not m or (m.group(1) or "tcp") not in ("tcp", "tls"):
-        raise ConfigError(f"--scheduler={scheduler!r}: expected a scheduler address like tcp://HOST:8786")
-    host, port = m.group(2), int(m.group(3) or 8786)
-    hint = "start the scheduler there (dask scheduler) or leave --scheduler out for a local cluster"
-    try:
-        socket.create_connection((host, port), timeout=timeout_s).close()
-    except OSError as e:
-        raise ConfigError(f"--scheduler={scheduler!r}: nothing answers at {host}:{port} within {timeout_s:g} s ({e.strerror or e}); {hint}") from None
-    from dask.distributed import Client  # something listens there: it must speak Dask (a proxy accepts, then sends garbage)
-
-    try:
-        Client(scheduler, timeout=f"{timeout_s:g}s").close()
-    except Exception as e:  # noqa: BLE001 (TimeoutError, OSError, a MemoryError from a garbage handshake: all mean the same here)
-        raise ConfigError(f"--scheduler={scheduler!r}: {host}:{port} does not answer as a Dask scheduler within {timeout_s:g} s "
-                          f"({type(e).__name__}); {hint}") from None
 
 
 def check_out_path(out: Path) -> None:
@@ -259,21 +225,6 @@ def _warn_if_many(names: list[str], budget: str, seeds) -> None:
         print(f"composing and checking {n} trials before any work (~{n * 0.3 / 60:.0f} min)", file=sys.stderr, flush=True)
 
 
-def check_parallel_memory(specs: list[TrialSpec], jobs: int, backend: str) -> None:
-    """`jobs` trials train at once on this machine (loky): together they must fit in its free memory. (Each trial alone
-    was checked when its config was validated.)"""
-    if backend != "loky" or not specs:
-        return
-    from .envs import check_env_spaces
-
-    def need(s) -> float:
-        return sum(harness_config.memory_need(s.config["algo"], *check_env_spaces(s.config["env"]["id"])).values())
-
-    largest = max(specs, key=need)
-    harness_config.check_memory(largest.config["algo"], *check_env_spaces(largest.config["env"]["id"]), largest.config["device"],
-                                copies=min(jobs, len(specs)), option="--jobs")
-
-
 def _runtime(names: list[str]) -> set[str]:
     return {n for n in names if experiment.catalogue()[n].kind == "runtime"}
 
@@ -299,17 +250,17 @@ def build(args) -> Plan:
     harness_config.check_budget(args.budget)
     experiment.check_target(args.target)
     harness_config.refuse_owned(args.overrides, owned_keys(args.target, args.budget))
-    check_backend(args.backend, args.scheduler)
+    backends.get(args.backend).check(args)  # its options, its library, its scheduler or cluster (harness.backends)
     out = Path(args.out) if args.out else layout.default_out(args.budget)
     layout.check_out(out, args.budget)
     check_out_path(out)
     command = "python -m harness " + shlex.join(sys.argv[1:]) if sys.argv[1:] else "reproduce"
-    plan = Plan(args.target, args.budget, out, args.jobs or _cores(), args.backend, args.scheduler, command, args.report_only,
-                args.dry_run, list(args.overrides), previous=read_run_info(out / FILE))
+    plan = Plan(args.target, args.budget, out, args.jobs or _cores(), args.backend, args.scheduler, command, getattr(args, "cluster", None),
+                args.report_only, args.dry_run, list(args.overrides), previous=read_run_info(out / FILE))
     plan.reports = build_reports(args.target, args.budget, out)
     _compose(plan, args)
     if not plan.report_only:
-        check_parallel_memory(plan.to_run, plan.jobs, plan.backend)
+        backends.get(plan.backend).check_trials(plan.to_run, plan.jobs, plan.cluster)  # memory: this machine's (loky), a job's (slurm)
     if plan.training:  # never mix in, or overwrite, runs or profiles of another config
         refuse_stale([s for s in plan.trials if s.experiment in experiment.experiments_of(plan.target)])
         for specs in plan.profiles.values():

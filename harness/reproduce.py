@@ -68,7 +68,8 @@ def run(plan: Plan) -> Ran:
     results: list[dict] = []
     try:
         with sigterm_interrupts():
-            results = run_trials(plan.to_run, plan.jobs, plan.backend, plan.scheduler, sources=[*plan.sources, *plan.trials])
+            results = run_trials(plan.to_run, plan.jobs, plan.backend, plan.scheduler, sources=[*plan.sources, *plan.trials],
+                                 cluster=plan.cluster)
             profiles = {n: timing.run_profiles(n, plan.budget, specs, report_only=False) for n, specs in plan.profiles.items()}
     except KeyboardInterrupt:
         trained = [s.trial_id for s in plan.to_run if s.trial_id not in finished_before and status_of(s) == FINISHED]

@@ -1,4 +1,4 @@
-"""Experiment -> trials -> joblib (one process per trial; loky here, Dask across machines), resumable.
+"""Experiment -> trials -> a backend (`harness.backends`: loky here, Dask across machines, Slurm array tasks), resumable.
 
 A trial is identified by its place in the experiment (`<experiment>/<env>/<variant>/seed<k>`) and runs in
 `<out>/runs/<that id>`. Rerunning the same command skips finished trials (their `meta.json` says so and
@@ -9,7 +9,6 @@ recorded in its `meta.json` with its error; the others finish.
 from __future__ import annotations
 
 import contextlib
-import functools
 import os
 import re
 import threading
@@ -179,32 +178,6 @@ def refuse_stale(specs: list[TrialSpec]) -> None:
                           "choose another --out or delete those runs")
 
 
-@contextlib.contextmanager
-def backend_context(backend: str, jobs: int, scheduler: str | None) -> Iterator[None]:
-    """loky: local processes. dask: joblib's Dask backend on an existing cluster (or a local one)."""
-    import joblib
-
-    if backend == "loky":
-        with joblib.parallel_config(backend="loky", n_jobs=jobs, inner_max_num_threads=1):
-            yield
-        return
-    if backend != "dask":
-        raise ConfigError(f"--backend={backend!r}: allowed are loky, dask")
-    try:
-        from dask.distributed import Client, LocalCluster
-    except ImportError:
-        raise ConfigError("--backend=dask: needs dask[distributed]; pip install -e '.[dask]'") from None
-    cluster = None if scheduler else LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None)
-    client = Client(scheduler or cluster)
-    try:
-        with joblib.parallel_config(backend="dask", n_jobs=jobs):
-            yield
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-
-
 def run_order(specs: list[TrialSpec]) -> list[TrialSpec]:
     """One env at a time (in listed order), within it each experiment's `run_first` variants first, else as listed: a
     command cut short leaves whole envs and the variants its claims need most, not a little of each."""
@@ -260,26 +233,31 @@ def _copy_finished_twins(row: dict, twins: dict) -> list[dict]:
 
 
 def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", scheduler: str | None = None, progress: bool = True,
-               sources: list[TrialSpec] = ()) -> list[dict]:
-    """Run every trial that is not finished; returns one result row per trial (finished ones included).
+               sources: list[TrialSpec] = (), cluster: str | None = None) -> list[dict]:
+    """Run every trial that is not finished on `backend` (`harness.backends`); returns one result row per trial
+    (finished ones included).
 
     `sources`: other trials of the same output folder (fig2's, for a `reproduce fig3`): a trial whose config equals
-    a finished one of theirs is copied from it instead of trained again."""
-    from joblib import Parallel, delayed
-
-    from .isolate import in_fresh_process, sigterm_reaches_trials
+    a finished one of theirs is copied from it instead of trained again. `cluster`: the slurm backend's --cluster."""
+    from .backends import get, lost_row
+    from .isolate import sigterm_reaches_trials
 
     todo, twins, results = _todo(specs, sources)
     if not todo:
         return results
-    one = _run_one
-    if backend == "loky" and jobs == 1:  # joblib would run n_jobs=1 in this process: still one process per trial
-        one = functools.partial(in_fresh_process, _run_one)
-    with _Progress(todo, progress) as bar, backend_context(backend, jobs, scheduler), sigterm_reaches_trials([s.run_dir for s in todo]):
-        for row in Parallel(return_as="generator_unordered")(delayed(one)(s) for s in todo):
+    chosen = get(backend)
+    passed_on = sigterm_reaches_trials([s.run_dir for s in todo]) if chosen.owns_processes else contextlib.nullcontext()
+    rows = chosen.run(_run_one, todo, jobs, scheduler, cluster=cluster, folder=_out_of(todo[0]) / "slurm", lost=lost_row)
+    with _Progress(todo, progress) as bar, passed_on, contextlib.closing(rows):
+        for row in rows:
             results += [row, *_copy_finished_twins(row, twins)]
             bar.finished(row)
     return results
+
+
+def _out_of(spec: TrialSpec) -> Path:
+    """The output folder a trial's run dir lies in (`<out>/runs/<trial id>`)."""
+    return spec.run_dir.parents[len(Path(spec.trial_id).parts)]
 
 
 def _todo(specs: list[TrialSpec], sources: list[TrialSpec]) -> tuple[list[TrialSpec], dict, list[dict]]:

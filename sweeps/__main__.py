@@ -268,13 +268,16 @@ def launch(settings):
     """Create or continue the study, and run its workers to the trial count; the study."""
     from joblib import Parallel, delayed
 
+    from harness import backends
+
     from .study import prepare_study, wait_for_stale, worker
 
     study = prepare_study(settings)
     wait_for_stale(study, settings)
     print(f"sweep {settings.sweep}: study {settings.study_name!r} at {settings.storage}; {settings.trials} trials x "
           f"{settings.seeds} seed(s) on {settings.env} ({settings.budget} budget), {settings.workers} worker(s)", flush=True)
-    Parallel(n_jobs=settings.workers, backend="loky")(delayed(worker)(settings, k, os.getpid()) for k in range(settings.workers))
+    with backends.get(backends.DEFAULT).context(settings.workers):  # the registry's loky (harness.backends); --workers at once
+        Parallel()(delayed(worker)(settings, k, os.getpid()) for k in range(settings.workers))
     return study
 
 

@@ -246,3 +246,20 @@ def test_the_registrys_loky_runs_a_trial_as_runner_does_today(reference, tmp_pat
     rows = list(backends.get("loky").run(_run_one, [spec], jobs=1))
     assert [r["status"] for r in rows] == ["finished"] and rows[0]["trained"], rows
     assert (spec.run_dir / "evaluations.csv").read_bytes() == reference.evaluations
+
+
+@pytest.mark.slow  # > 10 s: trains fig2's smoke trials twice
+def test_smoke_fig2_through_slurm_equals_loky(slurm, tmp_path):
+    """`reproduce fig2 --budget smoke --backend slurm`: every trial one array task, each run's evaluations.csv the bytes
+    that loky's gives; the report is written, and the jobs' files lie under <out>/slurm."""
+    from harness.__main__ import main
+
+    small = ["algo.hidden=[32,32]", "algo.buffer_size=5000", "eval_episodes=1"]
+    runs = {}
+    for backend, extra in (("loky", ["--jobs", "2"]), ("slurm", [])):
+        out = tmp_path / backend
+        assert main(["reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--backend", backend, *extra, *small]) == 0
+        runs[backend] = {p.relative_to(out).as_posix(): p.read_bytes() for p in sorted((out / "runs").rglob("evaluations.csv"))}
+        assert (out / "fig2.md").is_file()
+    assert len(runs["slurm"]) == 4 and runs["slurm"] == runs["loky"]
+    assert sorted((tmp_path / "slurm" / "slurm").glob("*_submission.sh")), "the jobs' files are under <out>/slurm"
