@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 from pathlib import Path
 
@@ -41,7 +42,7 @@ def cmd_train(argv: list[str]) -> int:
     from .train import TrialFailed, run_trial
 
     try:
-        run_dir = run_trial(cfg)
+        run_dir = run_trial(cfg, launched={"command": "python -m harness train " + shlex.join(argv)})  # no sitting: a train alone
     except TrialFailed as e:  # recorded in the run's meta.json; a traceback would add nothing
         print(f"error: trial failed: {e} (recorded in {cfg.run_dir or 'its run dir'}/meta.json)", file=sys.stderr)
         return 1

@@ -340,7 +340,13 @@ def queue_states(array_job_id: str) -> dict[str, tuple[str, int]]:
 
 class Requeued(KeyboardInterrupt):
     """Slurm's signal (USR2: the time limit is near, or a preemption notice) while a trial trains: the job has been requeued
-    through submitit; the trial records itself `interrupted` (as on SIGTERM) and resumes from its checkpoint in the next job."""
+    through submitit; the trial records itself `interrupted` (as on SIGTERM) and resumes from its checkpoint in the next job.
+    `preempted`: the signal came well before the time limit (submitit's own test, `SignalHandler.has_timed_out`), so this
+    attempt is recorded `preempted` (`harness.run_meta.attempt_status`)."""
+
+    def __init__(self, message: str, preempted: bool = False):
+        super().__init__(message)
+        self.preempted = preempted
 
 
 def _requeue_on_signal() -> None:
@@ -359,13 +365,15 @@ def _requeue_on_signal() -> None:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         signal.signal(signum, signal.SIG_IGN)
         name = signal.Signals(signum).name
+        timed_out = getattr(getattr(theirs, "__self__", None), "has_timed_out", lambda: True)()
+        why = "its time limit is near" if timed_out else "it was preempted"
         try:
             theirs(signum, frame)  # Checkpointable.checkpoint, scontrol requeue (through submitit), then SystemExit
         except SystemExit:
-            raise Requeued(f"{name}: the job was requeued (its time limit is near, or it was preempted)") from None
+            raise Requeued(f"{name}: the job was requeued ({why})", preempted=not timed_out) from None
         except Exception as e:  # noqa: BLE001 (submitit's UncompletedJobError: not requeued; the record says interrupted)
-            raise Requeued(f"{name}: the job was not requeued ({type(e).__name__}: {e})") from None
-        raise Requeued(f"{name}: the job is ending")
+            raise Requeued(f"{name}: the job was not requeued ({why}; {type(e).__name__}: {e})", preempted=not timed_out) from None
+        raise Requeued(f"{name}: the job is ending ({why})", preempted=not timed_out)
 
     signal.signal(sig, handler)
 

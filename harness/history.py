@@ -2,7 +2,8 @@
 the same form, `<studies>/<study>.json`: every launch of a sweep's study, `sweeps.__main__`).
 
 Each entry: the target and command line, its parallel jobs, `started` and `finished` (UTC), its wall time, `status`
-(running, finished, interrupted), its pid, and what it made: `trials_trained` with their ids (`trials`: the trials whose
+(running, finished, interrupted), its pid and host, its `sitting` id (host:pid:started, recorded in the `attempts` of every
+run it launches, so a report credits a command with exactly the attempts that name it), and what it made: `trials_trained` with their ids (`trials`: the trials whose
 run this command's own processes trained, by the pid each run's meta.json records, so a command that found a trial
 trained by another counts nothing for it) and `profiles_made`. One writer at a time (a lock on the folder), so two commands
 in one folder each keep their own entry.
@@ -22,7 +23,7 @@ from pathlib import Path
 
 from .config import ConfigError
 from .io import atomic_write_json
-from .status import RUNNING
+from .status import RUNNING, host_name
 
 FILE = "reproduce.json"
 HEARTBEAT_S = 30.0  # how often a running command's entry updates its wall time (a SIGKILL loses at most this)
@@ -98,12 +99,19 @@ class Sitting:
 
     def __init__(self, out: Path, target: str, command: str, jobs: int, file: str = FILE, extra: dict | None = None):
         self.path, self.out, self.t0 = out / file, out, time.perf_counter()
+        started = _now()
         self.entry = {"target": target, "command": command, "wall_time_s": 0.0, "jobs": jobs, "finished": None, "trials_trained": None,
-                      "status": RUNNING, "pid": os.getpid(), "started": _now(), **(extra or {})}
+                      "status": RUNNING, "pid": os.getpid(), "host": host_name(), "started": started,
+                      "sitting": f"{host_name()}:{os.getpid()}:{started}", **(extra or {})}
         self._stop = threading.Event()
         self._update()
         self._beat = threading.Thread(target=self._heartbeat, name="reproduce-json-heartbeat", daemon=True)
         self._beat.start()
+
+    @property
+    def id(self) -> str:
+        """This entry's `sitting` id (host:pid:started), which every attempt this command launches records."""
+        return self.entry["sitting"]
 
     def _mine(self, history: list[dict]) -> int | None:
         return next((i for i, h in enumerate(history) if h.get("pid") == self.entry["pid"] and h.get("started") == self.entry["started"]), None)

@@ -69,7 +69,7 @@ def run(plan: Plan) -> Ran:
     try:
         with sigterm_interrupts():
             results = run_trials(plan.to_run, plan.jobs, plan.backend, plan.scheduler, sources=[*plan.sources, *plan.trials],
-                                 cluster=plan.cluster)
+                                 cluster=plan.cluster, command=plan.command, sitting=sitting.id)
             profiles = {n: timing.run_profiles(n, plan.budget, specs, report_only=False) for n, specs in plan.profiles.items()}
     except KeyboardInterrupt:
         trained = [s.trial_id for s in plan.to_run if s.trial_id not in finished_before and status_of(s) == FINISHED]

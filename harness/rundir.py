@@ -39,7 +39,9 @@ Status: the words a run's status is said in, and how a dead `running` run is tol
 `harness.status`'s (re-exported here: `effective_status`, `pid_alive`, `host_name`).
 
 Attempts: `meta.json`'s `attempts` lists every process that trained the run, oldest first, each with its commit, start, end,
-status, the step it began at (`from_step`: 0, or the checkpoint it resumed) and the step it reached (`to_step`). A resume
+status, the step it began at (`from_step`: 0, or the checkpoint it resumed) and the step it reached (`to_step`); since issue
+33 also its host, pid, the command that launched it, the `sitting` (the reproduce.json entry, `harness.history.Sitting.id`,
+of the command that launched it; null for a `train` alone) and `slurm_job_id` (null off Slurm). A resume
 starts at the last checkpoint, so the steps an attempt trained past it are trained again by the next. A resume carries the
 list on; a run that starts from step 0 (no checkpoint to resume) starts a new one. `commit` stays the last attempt's, and
 `run_commits` gives them all, so a run trained under several commits is reported under each.

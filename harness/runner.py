@@ -35,6 +35,8 @@ class TrialSpec:
     config: dict = field(repr=False)
     priority: int = 0  # within an env, trials run in (priority, listed) order: an experiment's `run_first` variants first
     launcher_pid: int | None = None  # the process that dispatched this trial (its workers exit when it dies)
+    command: str | None = None  # the command line that dispatched it, and its reproduce.json entry: recorded in its attempt
+    sitting: str | None = None
 
     @property
     def run_dir(self) -> Path:
@@ -136,7 +138,7 @@ def _run_one(spec: TrialSpec) -> dict:
                 "seconds": 0.0, "trained": False}
     t0 = time.perf_counter()
     try:
-        run_trial(spec.config, progress=False)
+        run_trial(spec.config, progress=False, launched={"command": spec.command, "sitting": spec.sitting})
         status, error = FINISHED, None
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM (passed on by the launcher): recorded; the queued trials are not started
         _TERMINATED[0] = True
@@ -233,18 +235,21 @@ def _copy_finished_twins(row: dict, twins: dict) -> list[dict]:
 
 
 def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", scheduler: str | None = None, progress: bool = True,
-               sources: list[TrialSpec] = (), cluster: str | None = None) -> list[dict]:
+               sources: list[TrialSpec] = (), cluster: str | None = None, command: str | None = None, sitting: str | None = None) -> list[dict]:
     """Run every trial that is not finished on `backend` (`harness.backends`); returns one result row per trial
     (finished ones included).
 
     `sources`: other trials of the same output folder (fig2's, for a `reproduce fig3`): a trial whose config equals
-    a finished one of theirs is copied from it instead of trained again. `cluster`: the slurm backend's --cluster."""
+    a finished one of theirs is copied from it instead of trained again. `cluster`: the slurm backend's --cluster.
+    `command`, `sitting`: the launching command line and its reproduce.json entry's id, recorded in each trial's attempt."""
     from .backends import get, lost_row
     from .isolate import sigterm_reaches_trials
 
     todo, twins, results = _todo(specs, sources)
     if not todo:
         return results
+    for s in todo:
+        s.command, s.sitting = command, sitting
     chosen = get(backend)
     passed_on = sigterm_reaches_trials([s.run_dir for s in todo]) if chosen.owns_processes else contextlib.nullcontext()
     rows = chosen.run(_run_one, todo, jobs, scheduler, cluster=cluster, folder=_out_of(todo[0]) / "slurm", lost=lost_row)

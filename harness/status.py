@@ -11,6 +11,9 @@ Written into meta.json by the process that trains the run (`harness.train`):
   interrupted  Ctrl-C, SIGTERM or a full disk ended it; it resumes from its checkpoint
   stopped      the evaluation callback asked it to stop (an Optuna pruner)
 
+Written into one attempt of meta.json's `attempts` only (the run itself is `interrupted`, and resumes):
+  preempted    Slurm signalled the job well before its time limit (a preemption; submitit's rule) and requeued it
+
 Read from the disk, never written:
   missing      no meta.json: the run has not started
   unreadable   meta.json does not parse
@@ -34,6 +37,7 @@ from datetime import datetime
 from pathlib import Path
 
 RUNNING, FINISHED, FAILED, INTERRUPTED, STOPPED = "running", "finished", "failed", "interrupted", "stopped"
+PREEMPTED = "preempted"  # an attempt's status only
 MISSING, UNREADABLE, UNKNOWN, STALE, ALTERED, NOT_COUNTED, RESUMABLE = (
     "missing", "unreadable", "unknown", "stale", "altered", "not counted", "resumable")
 

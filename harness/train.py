@@ -303,11 +303,12 @@ class Trial:
         return self.successes.finished_fields(self.stopped_solved) if self.successes is not None else {}
 
 
-def run_trial(cfg: DictConfig | Mapping, progress: bool | None = None, on_evaluation=None) -> Path:
+def run_trial(cfg: DictConfig | Mapping, progress: bool | None = None, on_evaluation=None, launched: dict | None = None) -> Path:
     """Train one trial to completion (or resume it) and return its run directory.
 
     `on_evaluation(step, evaluations)` is called after each evaluation; returning True stops the trial
-    with `TrialStopped` (how a sweep prunes).
+    with `TrialStopped` (how a sweep prunes). `launched`: the launching command's `command` and `sitting` id, recorded in
+    this process's attempt (`run_meta.attempt_record`).
 
     A finished run directory with the same config is left as it is; one with a different config is
     refused rather than overwritten. A failure is recorded in `meta.json` and re-raised.
@@ -325,7 +326,7 @@ def run_trial(cfg: DictConfig | Mapping, progress: bool | None = None, on_evalua
     held_run(cfg, run_dir)  # before the lock: a refused folder is left as it was
     with sigterm_interrupts(), run_lock(run_dir):  # one writer per run directory: a rerun waits for an orphaned worker
         try:
-            return _run_trial_locked(cfg, run_dir, progress, on_evaluation)
+            return _run_trial_locked(cfg, run_dir, progress, on_evaluation, launched)
         except OSError as e:
             if e.errno not in NO_ROOM:
                 raise
@@ -335,13 +336,13 @@ def run_trial(cfg: DictConfig | Mapping, progress: bool | None = None, on_evalua
                               "command: the run resumes from its last checkpoint") from None
 
 
-def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None, on_evaluation) -> Path:
+def _run_trial_locked(cfg: dict, run_dir: Path, progress: bool | None, on_evaluation, launched: dict | None) -> Path:
     remove_leftover_temporaries(run_dir)
     old, meta = held_run(cfg, run_dir)
     if old is not None and _finished_and_whole(cfg, run_dir, meta):
         return run_dir
     atomic_write_text(run_dir / CONFIG, yaml.safe_dump(cfg, sort_keys=False))
-    meta = run_meta.write_running(cfg, run_dir, rundir.earlier_attempts(meta, run_dir), resolve_device(cfg["device"]))
+    meta = run_meta.write_running(cfg, run_dir, rundir.earlier_attempts(meta, run_dir), resolve_device(cfg["device"]), launched)
     trial = None
     try:
         trial = TRIALS.get(cfg["algo"]["name"], Trial)(cfg, run_dir, cfg["progress"] if progress is None else progress, on_evaluation)

@@ -4,6 +4,7 @@ harness/conf/sweep (beta: Multi-TD3's beta; n: its N), or the path of one; addin
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import shlex
 import sys
@@ -302,7 +303,7 @@ def recorded_launch(settings, command: str, argv: list[str]):
                               file=record_path(settings).name, extra=extra)
     status, study = FAILED, None
     try:
-        study = launch(settings)
+        study = launch(dataclasses.replace(settings, launched=(("command", command), ("sitting", sitting.id))))
         status = FINISHED
     except KeyboardInterrupt:
         status = INTERRUPTED

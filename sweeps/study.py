@@ -56,6 +56,7 @@ class SweepSettings:
     heartbeat: int = 10
     overrides: tuple[str, ...] = field(default_factory=tuple)
     space: Space | None = None  # default: the space file of `sweep`
+    launched: tuple[tuple[str, str], ...] = ()  # (("command", ...), ("sitting", ...)): recorded in each run's attempt
 
     def __post_init__(self):
         if self.space is None:
@@ -311,7 +312,7 @@ def run_seeds(writer: TrialWriter, settings: SweepSettings, overrides: list[str]
         def on_evaluation(step, evaluations, offset=offset):
             return writer.report((sum(per_seed) + last_k_mean(evaluations)) / (len(per_seed) + 1), offset + step)
 
-        run_dir = run_trial(cfg, progress=False, on_evaluation=on_evaluation)
+        run_dir = run_trial(cfg, progress=False, on_evaluation=on_evaluation, launched=dict(settings.launched))
         per_seed.append(last_k_mean(read_evaluation_rows(run_dir)))
         run_dirs.append(str(run_dir_of(settings, key, k)))
         writer.report(sum(per_seed) / len(per_seed), offset + int(cfg["total_steps"]))

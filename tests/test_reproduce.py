@@ -342,6 +342,11 @@ def test_reports_list_every_training_command_with_its_wall_time(tmp_path, monkey
     assert history[0] == {"target": "fig2", "command": "python -m harness reproduce fig2 --budget smoke", "wall_time_s": 600.0,
                           "jobs": 2, "finished": None, "trials_trained": None}
     assert [h["trials_trained"] for h in history[1:]] == [1, 1]
+    for h in history[1:]:  # each trained run's attempt names the sitting that launched it, and that sitting's command
+        (trial,) = h["trials"]
+        (attempt,) = json.loads((out / "runs" / trial / "meta.json").read_text())["attempts"]
+        assert h["sitting"] == f"{h['host']}:{h['pid']}:{h['started']}" and attempt["sitting"] == h["sitting"], (h, attempt)
+        assert attempt["command"] == h["command"] and attempt["pid"] != h["pid"] and attempt["slurm_job_id"] is None
     text = (out / "fig2.md").read_text()
     assert "  - `python -m harness reproduce fig2 --budget smoke`: 10.0 min, 2 parallel" in text
     lines = [x for x in text.splitlines() if x.startswith("  - `python -m harness reproduce fig2") and "--only" in x]

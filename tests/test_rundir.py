@@ -8,6 +8,7 @@ from __future__ import annotations
 import errno
 import json
 import os
+import shlex
 import signal
 import struct
 import subprocess
@@ -25,6 +26,7 @@ from harness import rundir
 from harness.__main__ import main
 from harness.config import ConfigError
 from harness.runner import TrialSpec, status_of
+from harness.status import host_name
 from harness.train import TrialStopped, resolve_device, run_trial
 
 REPO = Path(__file__).resolve().parent.parent
@@ -352,6 +354,8 @@ def test_a_run_resumed_under_another_commit_records_both_attempts_and_reports_bo
     assert main(["train", *LONGER, f"run_dir={run_dir}"]) == 2
     (first,) = _meta(run_dir)["attempts"]
     assert first["commit"] == "a" * 40 and first["status"] == "interrupted" and first["from_step"] == 0 and first["to_step"] == 600
+    assert first["host"] == host_name() and first["pid"] == os.getpid() and first["slurm_job_id"] is None and first["sitting"] is None
+    assert first["command"] == "python -m harness train " + shlex.join([*LONGER, f"run_dir={run_dir}"])  # who trained it, how
     monkeypatch.undo()
     monkeypatch.setattr(provenance, "git_commit", lambda: "b" * 40)
     assert main(["train", *LONGER, f"run_dir={run_dir}"]) == 0
@@ -451,3 +455,11 @@ def test_earlier_attempts_come_only_with_a_checkpoint_to_resume_and_old_meta_say
     assert att["status"] == "interrupted"  # a dead pid's attempt ends as what it was, not "running"
     assert rundir.run_commits({"commit": "b" * 40, "attempts": [{"commit": "a" * 40}, {"commit": "b" * 40}, {"commit": "a" * 40}]}) == ["a" * 40, "b" * 40]
     assert rundir.run_commits(old) == ["a" * 40] and rundir.run_commits(None) == []
+
+
+def test_an_attempt_names_its_slurm_job_as_squeue_does():
+    from harness.run_meta import slurm_job_id
+
+    assert slurm_job_id({}) is None
+    assert slurm_job_id({"SLURM_JOB_ID": "812"}) == "812"
+    assert slurm_job_id({"SLURM_JOB_ID": "815", "SLURM_ARRAY_JOB_ID": "812", "SLURM_ARRAY_TASK_ID": "3"}) == "812_3"

@@ -231,12 +231,16 @@ def test_a_trial_requeued_mid_training_finishes_byte_identical_with_two_attempts
     assert not thread.is_alive(), "the client did not see both trials finish"
     assert not errors, errors
     assert sorted(r["status"] for r in rows) == ["finished", "finished"], rows
-    for spec in specs:
+    for spec, task, first in ((specs[0], f"{array}_0", "preempted"), (specs[1], f"{array}_1", "interrupted")):
         assert (spec.run_dir / "evaluations.csv").read_bytes() == reference.evaluations, spec.trial_id
         attempts = json.loads((spec.run_dir / "meta.json").read_text())["attempts"]
         assert len(attempts) == 2, attempts
-        assert attempts[0]["status"] == "interrupted" and attempts[1]["status"] == "finished", attempts
+        # USR2 minutes before a 180-min limit is a preemption by submitit's rule; scontrol requeue's SIGTERM says nothing more
+        assert attempts[0]["status"] == first and attempts[1]["status"] == "finished", attempts
         assert 200 <= attempts[1]["from_step"] <= attempts[0]["to_step"] < TOTAL, attempts  # resumed from a checkpoint, not step 0
+        for a in attempts:  # each job's process recorded itself: its host, pid, Slurm job id and command
+            assert a["slurm_job_id"] == task and a["host"] and a["pid"] != os.getpid() and "submitit" in a["command"], a
+        assert attempts[0]["pid"] != attempts[1]["pid"] or attempts[0]["started"] != attempts[1]["started"], attempts
 
 
 @pytest.mark.slow  # > 10 s: starts Slurm (installing it the first time) or trains
