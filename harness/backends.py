@@ -526,7 +526,7 @@ def lost_row(spec, why: str) -> dict:
         meta = read_meta(spec.run_dir) or {}
     except ConfigError:
         meta = {}
-    status = effective_status(meta) if meta else INTERRUPTED
+    status = effective_status(meta, spec.run_dir) if meta else INTERRUPTED
     return {"trial_id": spec.trial_id, "status": INTERRUPTED if status == RUNNING else status, "error": meta.get("error") or why,
             "seconds": 0.0, "trained": False}
 

@@ -172,7 +172,7 @@ def _checked_status(run_dir: Path, meta: dict | None) -> str:
     problem = record_problem(meta, run_dir)
     if problem:
         raise ConfigError(f"{run_dir}: not as the run left it ({problem}); evaluate replays a run's own record only")
-    status = effective_status(meta)
+    status = effective_status(meta, run_dir)
     if meta is not None and status not in WRITTEN:
         said = f"status {meta['status']!r} is unknown" if "status" in meta else "has no status"
         raise ConfigError(f"{run_dir / META}: {said}; this harness writes {', '.join(WRITTEN)}, and evaluate checks a run by its "

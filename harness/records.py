@@ -281,7 +281,7 @@ def load_record(run_dir: Path | str, expected_config: Mapping | None = None) -> 
     run_dir = Path(run_dir)
     problems: list[str] = []
     meta = _read_mapping(run_dir / META, json.loads, problems)
-    status = (UNREADABLE if problems else MISSING) if meta is None else effective_status(meta)
+    status = (UNREADABLE if problems else MISSING) if meta is None else effective_status(meta, run_dir)
     config = _read_mapping(run_dir / CONFIG, yaml.safe_load, problems)
     finished = status == FINISHED
     if config is None and finished and not any(p.startswith(CONFIG) for p in problems):

@@ -119,6 +119,6 @@ def _record_status(run_dir: Path | None, runner_word: str) -> str:
         meta = read_meta(run_dir) if run_dir is not None else None
     except ConfigError:
         return runner_word
-    status = effective_status(meta) if meta is not None else runner_word
+    status = effective_status(meta, run_dir) if meta is not None else runner_word
     return INTERRUPTED if status == RUNNING else status
 

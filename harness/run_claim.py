@@ -13,6 +13,7 @@ import contextlib
 import fcntl
 import os
 import sys
+import threading
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -20,6 +21,7 @@ from algorithms.config import ConfigError
 
 from . import rundir
 from .rundir import AGENT, CHECKPOINT, CONFIG, EVALUATIONS, LOCK, META, METRICS, PROGRESS, VISITS, comparable_config
+from .status import LEASE_BEAT_S, host_name
 
 RUN_MARKERS = (CONFIG, META, CHECKPOINT, LOCK)  # a folder holding one of these is a run directory (perhaps one cut short)
 RUN_FILES = (CONFIG, META, CHECKPOINT, AGENT, EVALUATIONS, METRICS, PROGRESS, VISITS)  # what a trial writes atomically
@@ -65,10 +67,27 @@ def held_run(cfg: Mapping, run_dir: Path) -> tuple[dict | None, dict | None]:
     return old, rundir.read_meta(run_dir)
 
 
+def _holder() -> str:
+    """Who holds a run's lock, as its lock file says it: host, pid and Slurm job (read by whoever waits for it)."""
+    from .run_meta import slurm_job_id
+
+    job = slurm_job_id()
+    return f"host {host_name()} pid {os.getpid()}" + (f" (Slurm job {job})" if job else "")
+
+
+def _renew(path: Path, stop: threading.Event) -> None:
+    """Renew the lease (the lock file's modification time) every LEASE_BEAT_S until `stop`: a reader on another host takes
+    a lease older than LEASE_S for a lost holder (`harness.status.effective_status`)."""
+    while not stop.wait(LEASE_BEAT_S):
+        with contextlib.suppress(OSError):
+            os.utime(path)
+
+
 @contextlib.contextmanager
 def run_lock(run_dir: Path):
-    """The run dir's lock, held while inside (the folder is made first); says once, naming the holder's pid, when it has to
-    wait for it. The lock file stays: it marks the folder as a run's."""
+    """The run dir's lock, held while inside (the folder is made first); says once, naming its holder (host, pid, Slurm
+    job), when it has to wait for it. Its lease is renewed while it is held, so that a node lost with it is seen, from
+    any host, within LEASE_S. The lock file stays: it marks the folder as a run's."""
     run_dir = Path(run_dir)
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
@@ -81,13 +100,22 @@ def run_lock(run_dir: Path):
         except BlockingIOError:
             lock.seek(0)
             holder = lock.read().strip() or "unknown"
-            print(f"waiting for {run_dir}: pid {holder} is training it (its lock is freed when it ends)", file=sys.stderr, flush=True)
+            holder = holder if not holder.isdigit() else f"pid {holder}"
+            print(f"waiting for {run_dir}: {holder} is training it (its lock is freed when it ends)", file=sys.stderr, flush=True)
             fcntl.flock(lock, fcntl.LOCK_EX)
         lock.seek(0)
         lock.truncate()
-        lock.write(f"{os.getpid()}\n")
+        lock.write(f"{_holder()}\n")
         lock.flush()
-        yield
+        os.utime(run_dir / LOCK)
+        stop = threading.Event()
+        beat = threading.Thread(target=_renew, args=(run_dir / LOCK, stop), name="run-lease", daemon=True)
+        beat.start()
+        try:
+            yield
+        finally:
+            stop.set()
+            beat.join()
 
 
 def remove_leftover_temporaries(run_dir: Path) -> list[Path]:

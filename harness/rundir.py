@@ -382,7 +382,7 @@ def earlier_attempts(meta: Mapping | None, run_dir: Path) -> list[dict]:
         attempts = [{"commit": meta.get("commit"), "started": meta.get("started"), "from_step": None,
                      "note": "recorded before attempts were: any earlier attempt is not on disk"}]
     if attempts and "status" not in attempts[-1]:
-        attempts[-1]["status"] = effective_status(meta)
+        attempts[-1]["status"] = effective_status(meta, run_dir)
     return attempts
 
 

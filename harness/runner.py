@@ -162,7 +162,7 @@ def status_of(spec: TrialSpec) -> str:
     stored = read_config(spec.run_dir)
     if stored is not None and comparable_config(stored) != comparable_config(spec.config):
         return STALE
-    status = effective_status(meta)
+    status = effective_status(meta, spec.run_dir)
     if status == FINISHED:
         if finished_files_problem(spec.run_dir, end_step(spec.config, meta, int(spec.config["total_steps"]))):
             return NOT_COUNTED

@@ -32,6 +32,7 @@ from __future__ import annotations
 import os
 import platform
 import socket
+import time
 from collections.abc import Mapping
 from datetime import datetime
 from pathlib import Path
@@ -110,10 +111,25 @@ def pid_alive(pid, started: str | None = None) -> bool:
     return True
 
 
-def effective_status(meta: Mapping | None) -> str:
+LOCK_FILE = ".lock"  # harness.rundir.LOCK: the writer's lock, whose modification time is its lease
+LEASE_BEAT_S = 30.0  # how often a trial's process renews its lease (`harness.run_claim.run_lock`)
+LEASE_S = 300.0  # a lease not renewed for this long is lost: its holder is dead, or its host (a lost node)
+
+
+def lease_age_s(run_dir: Path | str) -> float | None:
+    """Seconds since the run's lock was last renewed by its holder (the lock file's modification time, which the holder
+    touches every LEASE_BEAT_S); None where there is no lock file."""
+    try:
+        return time.time() - (Path(run_dir) / LOCK_FILE).stat().st_mtime
+    except OSError:
+        return None
+
+
+def effective_status(meta: Mapping | None, run_dir: Path | str | None = None) -> str:
     """meta.json's status, read honestly: `running` whose process is dead on this host is `interrupted` (killed without a
-    word). A run recorded on another host cannot be checked from here and keeps `running`. No meta.json: `missing`;
-    one without a status: `unknown`."""
+    word). A run recorded on another host is checked by its lease (with `run_dir`): a lock not renewed for LEASE_S means
+    its process or its node is gone, so `interrupted`; without `run_dir` it cannot be checked from here and keeps
+    `running`. No meta.json: `missing`; one without a status: `unknown`."""
     if meta is None:
         return MISSING
     status = str(meta.get("status", UNKNOWN))
@@ -121,7 +137,8 @@ def effective_status(meta: Mapping | None) -> str:
         return status
     host = meta.get("host")
     if host is not None and host != host_name():
-        return status
+        age = lease_age_s(run_dir) if run_dir is not None else None
+        return INTERRUPTED if run_dir is not None and (age is None or age > LEASE_S) else status
     if "pid" in meta and not pid_alive(meta["pid"], meta.get("started")):
         return INTERRUPTED
     return status

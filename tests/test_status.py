@@ -116,3 +116,48 @@ def test_planner_and_records_name_each_state_in_the_vocabulary(tmp_path, meta, c
         (run_dir / CHECKPOINT).write_bytes(b"")
     assert status_of(_spec(run_dir, config)) == expected
     assert load_record(run_dir, {**config, "run_dir": str(run_dir)}).status in WORDS
+
+
+# --- the lease: a run on another host is checked by how recently its holder renewed its lock -------------------------
+def test_a_run_on_another_host_is_running_while_its_lease_is_renewed_and_interrupted_once_it_lapses(tmp_path):
+    import os
+    import time
+
+    from harness import rundir
+    from harness.status import LEASE_S, LOCK_FILE, effective_status
+
+    assert LOCK_FILE == rundir.LOCK
+    meta = {"status": "running", "host": "a-lost-node", "pid": 1, "started": "2026-01-01T00:00:00+00:00"}
+    assert effective_status(meta) == "running"  # no run dir: nothing to check from here
+    assert effective_status(meta, tmp_path) == "interrupted"  # no lock file: nobody holds it
+    lock = tmp_path / LOCK_FILE
+    lock.write_text("host a-lost-node pid 1\n")
+    assert effective_status(meta, tmp_path) == "running"  # just renewed
+    old = time.time() - LEASE_S - 5
+    os.utime(lock, (old, old))
+    assert effective_status(meta, tmp_path) == "interrupted"  # not renewed for longer than the lease: its node is gone
+    assert effective_status({**meta, "status": "finished"}, tmp_path) == "finished"
+
+
+def test_the_run_lock_names_its_holder_and_renews_its_lease_while_held(tmp_path, monkeypatch):
+    import os
+    import threading
+    import time
+
+    from harness import run_claim
+    from harness.status import LOCK_FILE, host_name
+
+    monkeypatch.setattr(run_claim, "LEASE_BEAT_S", 0.05)
+    monkeypatch.setenv("SLURM_JOB_ID", "4711")
+    lock = tmp_path / "run" / LOCK_FILE
+    with run_claim.run_lock(tmp_path / "run"):
+        assert lock.read_text() == f"host {host_name()} pid {os.getpid()} (Slurm job 4711)\n"
+        os.utime(lock, (1.0, 1.0))
+        deadline = time.monotonic() + 10
+        while lock.stat().st_mtime < 10 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert time.time() - lock.stat().st_mtime < 5  # renewed by the holder's heartbeat
+    assert not [t for t in threading.enumerate() if t.name == "run-lease"]  # the heartbeat ends with the lock
+    os.utime(lock, (1.0, 1.0))
+    time.sleep(0.2)
+    assert lock.stat().st_mtime == 1.0  # nobody renews a lock that is not held
