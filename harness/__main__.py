@@ -153,7 +153,27 @@ def cmd_evaluate(argv: list[str]) -> int:
     return cli(argv)
 
 
-COMMANDS = {"train": cmd_train, "reproduce": cmd_reproduce, "evaluate": cmd_evaluate, "profile": cmd_profile, "bench": cmd_bench}
+def cmd_cancel(argv: list[str]) -> int:
+    from . import backends
+
+    parser = OneLineParser(prog="python -m harness cancel",
+                           description="Cancel the Slurm jobs of an output folder: every job recorded in <out>/slurm/jobs.json that "
+                                       "Slurm still lists as pending or running, through submitit. Their trials end as "
+                                       "interrupted; rerunning the same reproduce command resumes them from their checkpoints.")
+    parser.add_argument("out", help="the output folder of a `reproduce --backend slurm` (its slurm/ holds the job record)")
+    args = parser.parse_args(argv)
+    folder = Path(args.out) / "slurm"
+    if not (folder / backends.JOBS_FILE).is_file():
+        raise ConfigError(f"{args.out}: no Slurm jobs recorded there ({folder / backends.JOBS_FILE} is missing); cancel takes the --out "
+                          "of a reproduce --backend slurm")
+    backends.get("slurm").check(argparse.Namespace(cluster=None, scheduler=None, jobs=None))  # submitit, and Slurm answering
+    cancelled = backends.cancel(folder)
+    print(f"cancelled {len(cancelled)} job(s)" + (f": {', '.join(cancelled)}" if cancelled else " (none was pending or running)"))
+    return 0
+
+
+COMMANDS = {"train": cmd_train, "reproduce": cmd_reproduce, "evaluate": cmd_evaluate, "profile": cmd_profile, "bench": cmd_bench,
+            "cancel": cmd_cancel}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -171,6 +191,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as e:  # Ctrl-C or SIGTERM: each running trial has checkpointed and recorded itself as interrupted
+        if type(e).__name__ == "Detached":  # a Slurm client: its jobs run on, and it has said how to re-attach and cancel
+            return 130
         print("\ninterrupted: finished runs are kept and interrupted ones checkpointed; rerun the same command to resume",
               file=sys.stderr)
         return 143 if type(e).__name__ == "Terminated" else 130  # 128 + the signal, as a shell reports it

@@ -322,11 +322,14 @@ ACTIVE = {"PENDING", "RUNNING", "REQUEUED", "REQUEUE_HOLD", "REQUEUE_FED", "COMP
           "SIGNALING", "STAGE_OUT", "RESV_DEL_HOLD", "SPECIAL_EXIT"}
 
 
-def queue_states(array_job_id: str) -> dict[str, tuple[str, int]]:
-    """{task job id (`123_4`): (state, restarts)} of an array's tasks that Slurm still knows (MinJobAge keeps finished ones
-    for a while); {} when it knows none. Read-only: squeue."""
+def queue_states(array_job_ids: Iterable[str]) -> dict[str, tuple[str, int]]:
+    """{task job id (`123_4`): (state, restarts)} of the arrays' tasks that Slurm still knows (MinJobAge keeps finished
+    ones for a while); {} when it knows none. Read-only: squeue."""
+    arrays = [array_job_ids] if isinstance(array_job_ids, str) else list(array_job_ids)
+    if not arrays:
+        return {}
     try:
-        proc = subprocess.run(["squeue", "-h", "-r", "--states=all", "-j", str(array_job_id), "-O", "JobArrayID:|,State:|,RestartCnt:|"],
+        proc = subprocess.run(["squeue", "-h", "-r", "--states=all", "-j", ",".join(arrays), "-O", "JobArrayID:|,State:|,RestartCnt:|"],
                               capture_output=True, text=True, timeout=SLURM_TIMEOUT_S)
     except (OSError, subprocess.TimeoutExpired):
         return {}
@@ -452,11 +455,18 @@ class Slurm(Backend):
                               f"allowed is mem_gb >= {math.ceil(gb * 1.25)} for these trials")
 
     def run(self, fn: Callable, items: Iterable, jobs: int = 0, scheduler: str | None = None, *, cluster: str | None = None,
-            folder: str | Path | None = None, lost: Callable | None = None, **kwargs) -> Iterator:
+            folder: str | Path | None = None, lost: Callable | None = None, key: Callable | None = None,
+            busy: Callable | None = None, **kwargs) -> Iterator:
         """Submit one array task per item (`fn(item)` in each, requeued on Slurm's signal) and yield each result as its job
         finishes. A job that leaves the queue without a result (cancelled, failed outside Python, out of requeues) yields
         `lost(item, why)`, or raises when no `lost` is given. Progress (pending, running, done, requeued) is printed
-        whenever it changes. `folder`: submitit's job files and logs (default: ./slurm)."""
+        whenever it changes. `folder`: submitit's job files and logs (default: ./slurm), with `jobs.json` (`key(item)` ->
+        its job) and `trials/<key>.out|.err`, links to each trial's job log.
+
+        Re-attaching (`key`): an item whose recorded job Slurm still lists as pending or running is followed, not
+        submitted again; `busy(item)` true (its run is trained by a live process elsewhere, by its lease) is followed by its
+        record until that process ends, then yields `lost(item, ...)` (its record's status). Ctrl-C detaches (`Detached`):
+        the jobs run on, and the same command re-attaches."""
         import submitit
 
         settings = self.cluster(cluster)
@@ -464,57 +474,176 @@ class Slurm(Backend):
         if not items:
             return
         folder = Path(folder or "slurm").resolve()
-        executor = submitit.SlurmExecutor(folder=folder, max_num_timeout=MAX_REQUEUES)
-        executor.update_parameters(job_name="harness", **settings.executor_parameters())
-        submitted = executor.map_array(SlurmTrialJob(fn), items)
-        array_id = submitted[0].job_id.split("_")[0]
-        _say(f"submitted {len(items)} trial(s) as job array {array_id} ({settings.source}); logs in {folder}; "
-             f"cancel with: scancel {array_id}")
+        key = key or (lambda item: None)
+        attached, followed, fresh = _sort(items, folder, key, busy)
+        jobs = [*attached, *_submit(submitit, settings, fn, fresh, folder, key)]
+        arrays = sorted({job.job_id.split("_")[0] for job, _ in jobs})
         try:
-            yield from self._follow(list(zip(submitted, items)), array_id, lost)
+            yield from self._follow(jobs, arrays, lost, followed, busy)
         except KeyboardInterrupt:  # Ctrl-C on the client detaches: the jobs run on
-            _say(f"detached: job array {array_id} runs on (squeue -j {array_id}); scancel {array_id} cancels it; its runs' "
-                 "meta.json say how far each got. Re-attaching is not built yet: wait for the array to end before rerunning "
-                 "the command")
-            raise
+            listed = ",".join(arrays) or "none"
+            _say(f"detached: job array(s) {listed} run on (squeue -j {listed}); rerun the same command to re-attach; "
+                 f"python -m harness cancel {folder.parent} cancels them; each run's meta.json says how far it got")
+            raise Detached(f"detached from Slurm job array(s) {listed}; they run on") from None
 
-    def _follow(self, jobs: list, array_id: str, lost: Callable | None) -> Iterator:
+    def _follow(self, jobs: list, arrays: list[str], lost: Callable | None, followed: list, busy: Callable | None) -> Iterator:
         waiting = {job.job_id: (job, item) for job, item in jobs}
         ended_since: dict[str, float] = {}
-        last = None
-        done = 0
-        while waiting:
-            states = queue_states(array_id)
-            for job_id, (job, item) in list(waiting.items()):
-                if job.paths.result_pickle.exists():  # done: read without submitit's sacct poll (job.done() is True now)
-                    del waiting[job_id]
-                    done += 1
-                    yield job.result()
-                    continue
-                state = states.get(job_id, ("GONE", 0))[0]
-                if state in ACTIVE:
-                    ended_since.pop(job_id, None)
-                elif time.monotonic() - ended_since.setdefault(job_id, time.monotonic()) >= self.lost_after_s:
-                    del waiting[job_id]
-                    done += 1
-                    why = f"Slurm job {job_id} ended {state} without a result (log: {job.paths.stderr})"
-                    if lost is None:
-                        raise RuntimeError(why)
-                    yield lost(item, why)
-            counts = _counts(states, waiting, done)
+        last, done = None, 0
+        while waiting or followed:
+            states = queue_states(arrays)
+            for row in self._ended(waiting, states, ended_since, lost):
+                done += 1
+                yield row
+            for item in [x for x in followed if not busy(x)]:
+                followed.remove(item)
+                done += 1
+                yield lost(item, "trained by another process, which has ended")
+            counts = _counts(states, waiting, done, len(followed))
             if counts != last:
                 _say(counts)
                 last = counts
-            if waiting:
+            if waiting or followed:
                 time.sleep(self.poll_s)
 
+    def _ended(self, waiting: dict, states: dict, ended_since: dict, lost: Callable | None) -> Iterator:
+        """The rows of the waiting jobs that have ended (removed from `waiting`): a job's result, or `lost(item, why)` for a
+        job that Slurm no longer lists and that left no result within lost_after_s."""
+        for job_id, (job, item) in list(waiting.items()):
+            if job.paths.result_pickle.exists():  # done: read without submitit's sacct poll (job.done() is True now)
+                del waiting[job_id]
+                yield job.result()
+                continue
+            state = states.get(job_id, ("GONE", 0))[0]
+            if state in ACTIVE:
+                ended_since.pop(job_id, None)
+            elif time.monotonic() - ended_since.setdefault(job_id, time.monotonic()) >= self.lost_after_s:
+                del waiting[job_id]
+                why = f"Slurm job {job_id} ended {state} without a result (log: {job.paths.stderr})"
+                if lost is None:
+                    raise RuntimeError(why)
+                yield lost(item, why)
 
-def _counts(states: dict, waiting: dict, done: int) -> str:
+
+class Detached(KeyboardInterrupt):
+    """Ctrl-C (or SIGTERM) on a Slurm client: the client stops following, its jobs run on; the same command re-attaches."""
+
+
+JOBS_FILE = "jobs.json"  # in a Slurm job folder: {item key: {"job_id", "submitted", "stdout", "stderr"}}, every submission
+
+
+def read_jobs(folder: Path) -> dict[str, dict]:
+    """The jobs recorded in `folder/jobs.json` ({} where none); a broken file is one line naming it and the way out."""
+    import json
+
+    path = Path(folder) / JOBS_FILE
+    try:
+        text = path.read_text()
+    except (FileNotFoundError, NotADirectoryError):
+        return {}
+    except OSError as e:
+        raise ConfigError(f"{path}: unreadable ({e.strerror}); move it aside to submit every unfinished trial again") from None
+    try:
+        jobs = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ConfigError(f"{path}: not valid JSON ({e.msg} at line {e.lineno}: cut or edited?); move it aside to submit every "
+                          "unfinished trial again (check squeue first: a job still running there would train beside it)") from None
+    if not isinstance(jobs, dict) or not all(isinstance(v, dict) and isinstance(v.get("job_id"), str) for v in jobs.values()):
+        raise ConfigError(f"{path}: not a job record (expected {{key: {{job_id: ...}}}}); move it aside to submit every unfinished "
+                          "trial again")
+    return jobs
+
+
+def _record_jobs(folder: Path, new: dict[str, dict]) -> None:
+    """Add `new` to folder/jobs.json, under the folder's lock (one writer at a time)."""
+    from .history import locked
+    from .io import atomic_write_json
+
+    folder.mkdir(parents=True, exist_ok=True)
+    with locked(folder):
+        atomic_write_json(folder / JOBS_FILE, {**read_jobs(folder), **new})
+
+
+def _sort(items: list, folder: Path, key: Callable, busy: Callable | None) -> tuple[list, list, list]:
+    """(jobs to re-attach to as (job, item), items to follow by their record, items to submit)."""
+    import submitit
+
+    recorded = read_jobs(folder)
+    ids = {key(item): (recorded.get(key(item)) or {}).get("job_id") for item in items if key(item) is not None}
+    states = queue_states(sorted({i.split("_")[0] for i in ids.values() if i}))
+    attached, followed, fresh = [], [], []
+    for item in items:
+        job_id = ids.get(key(item))
+        if job_id and states.get(job_id, ("GONE", 0))[0] in ACTIVE:
+            attached.append((submitit.SlurmJob(folder=folder, job_id=job_id), item))
+        elif busy is not None and busy(item):
+            followed.append(item)
+        else:
+            fresh.append(item)
+    if attached:
+        _say(f"re-attached to {len(attached)} trial(s) whose jobs are still queued or running: "
+             + ", ".join(sorted(j.job_id for j, _ in attached)))
+    if followed:
+        _say(f"{len(followed)} trial(s) are being trained by another live process (their run's lease): followed by their record, "
+             "not submitted again")
+    return attached, followed, fresh
+
+
+def _submit(submitit, settings: Cluster, fn: Callable, items: list, folder: Path, key: Callable) -> list:
+    """Submit `items` as one job array; record each job (jobs.json) and link its logs under folder/trials/<key>."""
+    if not items:
+        return []
+    executor = submitit.SlurmExecutor(folder=folder, max_num_timeout=MAX_REQUEUES)
+    executor.update_parameters(job_name="harness", **settings.executor_parameters())
+    submitted = executor.map_array(SlurmTrialJob(fn), items)
+    array_id = submitted[0].job_id.split("_")[0]
+    stamp = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    record = {}
+    for job, item in zip(submitted, items):
+        k = key(item)
+        if k is None:
+            continue
+        record[k] = {"job_id": job.job_id, "submitted": stamp, "stdout": str(job.paths.stdout), "stderr": str(job.paths.stderr)}
+        _link_logs(folder, k, job)
+    if record:
+        _record_jobs(folder, record)
+    _say(f"submitted {len(items)} trial(s) as job array {array_id} ({settings.source}); logs in {folder}/trials/<trial>.out|.err; "
+         f"cancel with: python -m harness cancel {folder.parent}")
+    return list(zip(submitted, items))
+
+
+def _link_logs(folder: Path, key: str, job) -> None:
+    """folder/trials/<key>.out and .err: links to the trial's job logs (submitit names them by job id)."""
+    base = folder / "trials" / key
+    base.parent.mkdir(parents=True, exist_ok=True)
+    for suffix, target in ((".out", job.paths.stdout), (".err", job.paths.stderr)):
+        link = base.with_name(base.name + suffix)
+        with contextlib.suppress(FileNotFoundError):
+            link.unlink()
+        link.symlink_to(target)
+
+
+def cancel(folder: Path) -> list[str]:
+    """Cancel, through submitit, every job recorded in folder/jobs.json that Slurm still lists as pending or running; the
+    job ids cancelled. Their trials end as on SIGTERM: interrupted, resumable by the same command."""
+    import submitit
+
+    recorded = read_jobs(folder)
+    ids = sorted({v["job_id"] for v in recorded.values()})
+    states = queue_states(sorted({i.split("_")[0] for i in ids}))
+    active = [i for i in ids if states.get(i, ("GONE", 0))[0] in ACTIVE]
+    for job_id in active:
+        submitit.SlurmJob(folder=folder, job_id=job_id).cancel(check=False)
+    return active
+
+
+def _counts(states: dict, waiting: dict, done: int, followed: int = 0) -> str:
     mine = [states.get(j, ("GONE", 0)) for j in waiting]
     pending = sum(s == "PENDING" for s, _ in mine)
     running = sum(s in ("RUNNING", "COMPLETING", "CONFIGURING") for s, _ in mine)
     requeued = sum(1 for s, r in states.values() if r > 0)
-    return f"{pending} pending, {running} running, {done} done, {requeued} requeued"
+    elsewhere = f", {followed} followed" if followed else ""
+    return f"{pending} pending, {running} running, {done} done, {requeued} requeued{elsewhere}"
 
 
 def lost_row(spec, why: str) -> dict:
@@ -553,5 +682,6 @@ def help_text() -> str:
     return "\n".join(textwrap.fill(b.describe(), 118, initial_indent="  ", subsequent_indent="    ") for b in BACKENDS.values())
 
 
-__all__ = ["BACKENDS", "DEFAULT", "Backend", "Cluster", "Dask", "Loky", "Requeued", "Slurm", "check_scheduler", "cluster_names",
-           "cluster_path", "get", "help_text", "load_cluster", "lost_row", "names", "queue_states", "sinfo_partitions"]
+__all__ = ["BACKENDS", "DEFAULT", "Backend", "Cluster", "Dask", "Detached", "Loky", "Requeued", "Slurm", "cancel", "check_scheduler",
+           "cluster_names", "cluster_path", "get", "help_text", "load_cluster", "lost_row", "names", "queue_states", "read_jobs",
+           "sinfo_partitions"]

@@ -2,8 +2,9 @@
 the same form, `<studies>/<study>.json`: every launch of a sweep's study, `sweeps.__main__`).
 
 Each entry: the target and command line, its parallel jobs, `started` and `finished` (UTC), its wall time, `status`
-(running, finished, interrupted), its pid and host, its `sitting` id (host:pid:started, recorded in the `attempts` of every
-run it launches, so a report credits a command with exactly the attempts that name it), and what it made: `trials_trained` with their ids (`trials`: the trials whose
+(running, finished, interrupted, or detached: a Slurm client that stopped following its jobs), its pid and host, its
+`sitting` id (host:pid:started, recorded in the `attempts` of every run it launches, so a report credits a command with
+exactly the attempts that name it), and what it made: `trials_trained` with their ids (`trials`: the trials whose
 run this command's own processes trained, by the pid each run's meta.json records, so a command that found a trial
 trained by another counts nothing for it) and `profiles_made`. One writer at a time (a lock on the folder), so two commands
 in one folder each keep their own entry.
@@ -26,6 +27,7 @@ from .io import atomic_write_json
 from .status import RUNNING, host_name
 
 FILE = "reproduce.json"
+DETACHED = "detached"  # an entry's status: a Slurm client stopped following its jobs, which ran on (`harness.backends.Detached`)
 HEARTBEAT_S = 30.0  # how often a running command's entry updates its wall time (a SIGKILL loses at most this)
 
 

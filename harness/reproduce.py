@@ -71,9 +71,9 @@ def run(plan: Plan) -> Ran:
             results = run_trials(plan.to_run, plan.jobs, plan.backend, plan.scheduler, sources=[*plan.sources, *plan.trials],
                                  cluster=plan.cluster, command=plan.command, sitting=sitting.id)
             profiles = {n: timing.run_profiles(n, plan.budget, specs, report_only=False) for n, specs in plan.profiles.items()}
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:  # a Slurm client detaches (its jobs run on): its entry says detached, not interrupted
         trained = [s.trial_id for s in plan.to_run if s.trial_id not in finished_before and status_of(s) == FINISHED]
-        sitting.end(INTERRUPTED, trained, _profiles_on_disk(plan) - profiles_before)
+        sitting.end(history.DETACHED if type(e).__name__ == "Detached" else INTERRUPTED, trained, _profiles_on_disk(plan) - profiles_before)
         raise
     device = plan.to_run[0].config["device"] if plan.to_run else "cpu"
     top = {"budget": plan.budget, "jobs": plan.jobs, "backend": plan.backend, "device": device,

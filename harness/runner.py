@@ -13,7 +13,6 @@ import os
 import re
 import threading
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -252,7 +251,8 @@ def run_trials(specs: list[TrialSpec], jobs: int, backend: str = "loky", schedul
         s.command, s.sitting = command, sitting
     chosen = get(backend)
     passed_on = sigterm_reaches_trials([s.run_dir for s in todo]) if chosen.owns_processes else contextlib.nullcontext()
-    rows = chosen.run(_run_one, todo, jobs, scheduler, cluster=cluster, folder=_out_of(todo[0]) / "slurm", lost=lost_row)
+    rows = chosen.run(_run_one, todo, jobs, scheduler, cluster=cluster, folder=_out_of(todo[0]) / "slurm", lost=lost_row,
+                      key=lambda s: s.trial_id, busy=lambda s: status_of(s) == RUNNING)
     with _Progress(todo, progress) as bar, passed_on, contextlib.closing(rows):
         for row in rows:
             results += [row, *_copy_finished_twins(row, twins)]

@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -85,6 +87,20 @@ def test_options_of_another_backend_are_refused_in_one_line():
         backends.get("nosuch")
     assert _one_line(e) == "--backend='nosuch': allowed are loky, dask, slurm"
     assert [b.reuses_workers for b in backends.BACKENDS.values()] == [True, True, False]
+
+
+def test_a_broken_job_record_is_one_line_naming_it_and_the_way_out(tmp_path):
+    folder = tmp_path / "slurm"
+    folder.mkdir()
+    assert backends.read_jobs(folder) == {}
+    for text, words in (('{"fig2/a": {"job_id": "12_0"', "not valid JSON"), ('["12_0"]', "not a job record"),
+                        ('{"fig2/a": {"job": 12}}', "not a job record")):
+        (folder / "jobs.json").write_text(text)
+        with pytest.raises(ConfigError) as e:
+            backends.read_jobs(folder)
+        assert str(folder / "jobs.json") in _one_line(e) and words in str(e.value) and "move it aside" in str(e.value)
+    (folder / "jobs.json").write_text('{"fig2/a": {"job_id": "12_0", "submitted": "2026-12-23T20:00:00Z"}}')
+    assert backends.read_jobs(folder) == {"fig2/a": {"job_id": "12_0", "submitted": "2026-12-23T20:00:00Z"}}
 
 
 # --- a real Slurm ----------------------------------------------------------------------------------------------------
@@ -267,3 +283,83 @@ def test_smoke_fig2_through_slurm_equals_loky(slurm, tmp_path):
         assert (out / "fig2.md").is_file()
     assert len(runs["slurm"]) == 4 and runs["slurm"] == runs["loky"]
     assert sorted((tmp_path / "slurm" / "slurm").glob("*_submission.sh")), "the jobs' files are under <out>/slurm"
+
+
+def _client(out: Path, *extra: str) -> subprocess.Popen:
+    """`reproduce fig2 --backend slurm` on one smoke trial, as a user types it, in its own process group."""
+    from tests.conftest import clean_env
+
+    cmd = [sys.executable, "-m", "harness", "reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--backend", "slurm",
+           "--only", "fig2/hopper/td3/seed0", "algo.hidden=[32,32]", "algo.buffer_size=5000", "eval_episodes=1", *extra]
+    return subprocess.Popen(cmd, cwd=REPO, env=clean_env(PYTHONUNBUFFERED="1"), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, start_new_session=True)
+
+
+def _read_until(proc: subprocess.Popen, words: str, seen: list[str], timeout_s: float = 180.0) -> None:
+    """Read the client's output line by line (into `seen`) until a line holds `words`."""
+    result: list[bool] = []
+
+    def reader():
+        for line in proc.stdout:
+            seen.append(line)
+            if words in line:
+                result.append(True)
+                return
+
+    thread = threading.Thread(target=reader, daemon=True)
+    thread.start()
+    thread.join(timeout_s)
+    assert result, f"no line with {words!r} within {timeout_s:g} s; the client said:\n{''.join(seen)}"
+
+
+@pytest.mark.slow  # > 10 s: starts Slurm (installing it the first time) or trains
+def test_a_killed_client_rerun_reattaches_to_its_job_and_never_starts_a_second_process(slurm, tmp_path):
+    """Client A submits the trial and is SIGKILLed while its job is held pending; client B, the same command, re-attaches
+    to that job (no second submission) and Ctrl-C detaches it (its entry in reproduce.json: detached); client C re-attaches
+    again and, once the job is released, finishes: one job, one attempt, the report written."""
+    out, seen = tmp_path / "out", []
+    a = _client(out)
+    jobs_file = out / "slurm" / "jobs.json"
+    _wait("the job record", jobs_file.is_file)
+    (job,) = {v["job_id"] for v in json.loads(jobs_file.read_text()).values()}
+    subprocess.run(["scontrol", "hold", job], check=True, capture_output=True, timeout=30)
+    os.killpg(a.pid, signal.SIGKILL)
+    a.wait(timeout=30)
+    b = _client(out)
+    _read_until(b, "re-attached to 1 trial(s)", seen)
+    os.killpg(b.pid, signal.SIGINT)
+    b_out, _ = b.communicate(timeout=60)
+    assert b.returncode == 130 and "detached:" in b_out and "rerun the same command to re-attach" in b_out, b_out
+    assert f"python -m harness cancel {out}" in b_out
+    history = json.loads((out / "reproduce.json").read_text())["history"]
+    assert [h["status"] for h in history] == ["running", "detached"], history  # A was killed without a word
+    c = _client(out)
+    _read_until(c, "re-attached to 1 trial(s)", seen)
+    subprocess.run(["scontrol", "release", job], check=True, capture_output=True, timeout=30)
+    c_out, _ = c.communicate(timeout=240)
+    assert c.returncode == 0, "".join(seen) + c_out
+    assert "submitted" not in "".join(seen) + c_out  # B and C submitted nothing
+    assert {v["job_id"] for v in json.loads(jobs_file.read_text()).values()} == {job}
+    assert len(list((out / "slurm").glob("*_submission.sh"))) == 1
+    meta = json.loads((out / "runs" / "fig2/hopper/td3/seed0" / "meta.json").read_text())
+    assert meta["status"] == "finished" and len(meta["attempts"]) == 1 and meta["attempts"][0]["slurm_job_id"] == job
+    assert meta["attempts"][0]["sitting"] == history[0]["sitting"]  # launched by A, the client that submitted it
+    assert (out / "fig2.md").is_file() and (out / "slurm" / "trials" / "fig2/hopper/td3/seed0.err").is_symlink()
+
+
+@pytest.mark.slow  # > 10 s: starts Slurm (installing it the first time) or trains
+def test_cancel_cancels_the_recorded_jobs_of_an_output_folder_through_submitit(slurm, tmp_path):
+    from harness.__main__ import main
+
+    out = tmp_path / "out"
+    a = _client(out)
+    jobs_file = out / "slurm" / "jobs.json"
+    _wait("the job record", jobs_file.is_file)
+    (job,) = {v["job_id"] for v in json.loads(jobs_file.read_text()).values()}
+    subprocess.run(["scontrol", "hold", job], check=True, capture_output=True, timeout=30)
+    os.killpg(a.pid, signal.SIGKILL)
+    a.wait(timeout=30)
+    assert main(["cancel", str(out)]) == 0
+    _wait(f"{job} cancelled", lambda: _job_state(job) in ("CANCELLED", ""))
+    assert main(["cancel", str(out)]) == 0  # nothing left to cancel: says so, exit 0
+    assert main(["cancel", str(tmp_path / "nothing")]) == 2  # no record: one line, exit 2
