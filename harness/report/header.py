@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from ..rundir import pid_alive, run_commits
-from ..status import ALTERED, FAILED, FINISHED, INTERRUPTED, RUNNING, SAYS_FINISHED_NOT_COUNTED
+from ..rundir import run_commits
+from ..status import ALTERED, FAILED, FINISHED, INTERRUPTED, RESUMABLE, RUNNING, SAYS_FINISHED_NOT_COUNTED, STOPPED, host_name, pid_alive
 from . import sittings
 
 BUDGET_NOTE = {
@@ -41,7 +41,8 @@ def budget_note(budget: str, budget_yaml=None) -> str:
 @dataclass(frozen=True)
 class Context:
     """What a report says of where it was made, gathered before rendering: the renderer's commit, versions and CPU, and
-    reproduce.json's record of the commands (a `running` entry whose process is gone resolved to `interrupted`)."""
+    reproduce.json's record of the commands (a `running` entry resolved by `resolve_history`: never `running` unless its
+    process lives)."""
 
     commit: str
     versions: dict[str, str]
@@ -50,15 +51,25 @@ class Context:
     run_info: dict = field(default_factory=dict)
 
 
-def resolve_history(history: list[dict]) -> list[dict]:
-    """Each recorded command as it ended: a `running` entry whose process no longer lives ended without saying so (SIGKILL,
-    a machine's end), so it reads `interrupted`."""
-    out = []
-    for h in history:
-        if h.get("status") == RUNNING and not pid_alive(h.get("pid"), h.get("started")):
-            h = {**h, "status": INTERRUPTED}
-        out.append(h)
-    return out
+def resolved_status(h: dict, here: str) -> str | None:
+    """A recorded command's status as it stands: a `running` entry recorded on this host (`here`) whose process no longer
+    lives ended without saying so (SIGKILL, a machine's end), so it reads `interrupted`; one recorded on another host, or
+    with no host recorded, cannot be checked from here: 'running, not confirmed'."""
+    status = h.get("status")
+    if status != RUNNING:
+        return status
+    host = h.get("host")
+    if host is None:
+        return "running, not confirmed: its host is not recorded"
+    if host != here:
+        return f"running, not confirmed: recorded on host {host}, not this one"
+    return RUNNING if pid_alive(h.get("pid"), h.get("started")) else INTERRUPTED
+
+
+def resolve_history(history: list[dict], here: str | None = None) -> list[dict]:
+    """Each recorded command as it ended (`resolved_status`; `here`: this host's name)."""
+    here = host_name() if here is None else here
+    return [{**h, "status": resolved_status(h, here)} if h.get("status") == RUNNING else h for h in history]
 
 
 def gather(run_info: dict) -> Context:
@@ -83,33 +94,29 @@ def _made_nothing(h: dict) -> bool:
     return h.get("trials_trained") == 0 and h.get("profiles_made") == 0  # both recorded, both zero
 
 
-def _trained_count(h: dict, credited: int | None):
-    """How many trials a recorded command trained: the ids it recorded, else what the runs' own meta.json credit it with
-    (`sittings.credited`), else the count it recorded."""
-    if isinstance(h.get("trials"), list):
-        return len(h["trials"])
-    return credited if credited is not None else h.get("trials_trained")
-
-
-def _command_line(h: dict, credited: int | None = None) -> str:
-    """One recorded command: its wall time, parallel jobs, what it trained, and how it ended."""
+def _command_line(h: dict, credit: sittings.Credit | None = None) -> str:
+    """One recorded command: its wall time, parallel jobs, what it trained (`sittings.trained_text`) and how it ended."""
     status = h.get("status", FINISHED)
     when = f", finished {h['finished'].replace('T', ' ').rstrip('Z')} UTC" if h.get("finished") else ""
     if status != FINISHED:
         when = f", {status} (wall time as last recorded)"
-    n = _trained_count(h, credited)
-    trained = f", {n} trials trained" if n else ""
+    trained = sittings.trained_text(h, credit)
     trained += f", {h['profiles_made']} profiles" if h.get("profiles_made") else ""
     wall = f"{h['wall_time_s'] / 60:.1f} min" if h.get("wall_time_s") is not None else "wall time unknown"
-    return f"  - `{h['command']}`: {wall}, {h.get('jobs') or '?'} parallel{trained}{when}"
+    corrected = "; its entry corrected in reproduce.json (see its `corrected` note)" if h.get("corrected") else ""
+    return f"  - `{h['command']}`: {wall}, {h.get('jobs') or '?'} parallel{trained}{when}{corrected}"
+
+
+PARTIAL = (INTERRUPTED, FAILED, RUNNING, STOPPED, RESUMABLE)  # a run trained in part: its attempts count as parts
 
 
 def trained_runs(trials: pd.DataFrame | None) -> list[dict]:
-    """The finished runs' meta.json, each with its `trial_id` (its run directory), for the sittings' reconstruction."""
+    """The runs' meta.json (finished, or trained in part), each with its `trial_id` (its run directory) and `trial` (its
+    trial id), for `sittings.derive`. An altered run's meta.json (its seal broken) is not believed, so it is left out."""
     if trials is None or "record" not in trials:
         return []
     return [{**(r.record.meta or {}), "trial_id": r.run_dir, "trial": getattr(r, "trial", None)} for r in trials.itertuples()
-            if r.status == FINISHED and r.record is not None]
+            if (r.status == FINISHED or r.status in PARTIAL) and r.record is not None and isinstance(r.record.meta, dict)]
 
 
 def report_commands(run_info: dict, targets: tuple[str, ...]) -> list[dict]:
@@ -119,16 +126,16 @@ def report_commands(run_info: dict, targets: tuple[str, ...]) -> list[dict]:
 
 def history_lines(run_info: dict, targets: tuple[str, ...], trials: pd.DataFrame | None = None) -> list[str]:
     """The training commands (from `<out>/reproduce.json`, statuses resolved by `gather`) that made this report's runs,
-    each with its wall time, what it trained (credited from the runs' own meta.json) and how it ended; then the sittings
-    that file lost, reconstructed from the runs' meta.json (`harness/report/sittings.py`), marked as such."""
+    each with its wall time, what it trained (derived from the runs' attempts and the entries' own records,
+    `harness/report/sittings.py`) and how it ended; then what no entry is credited with, said as not recorded."""
     rows = report_commands(run_info, targets)
     runs = trained_runs(trials)
-    lost = sittings.lines(runs, rows) if runs else []
-    if not rows and not lost:
+    derived = sittings.derive(runs, rows)
+    rest = sittings.lines(runs, rows, derived) if runs else []
+    if not rows and not rest:
         return []
-    credit = sittings.credited(runs, rows) if runs else {}
     return ["- the commands that trained these runs (from `reproduce.json`; wall time of each, on the machine that ran it):",
-            *[_command_line(h, credit.get(i)) for i, h in enumerate(rows)], *lost]
+            *[_command_line(h, derived.credits.get(i)) for i, h in enumerate(rows)], *rest]
 
 
 def jobs_text(run_info: dict, targets: tuple[str, ...]) -> str:

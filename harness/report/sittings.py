@@ -1,39 +1,47 @@
-"""Which commands trained a report's runs: the recorded ones (`<out>/reproduce.json`) and, where that file lost a sitting,
-the sittings reconstructed from the runs' own `meta.json`.
+"""Which recorded commands (`<out>/reproduce.json`'s entries) trained a report's runs, derived from the records alone: each
+run's `meta.json` `attempts` and each entry's own fields. Nothing is placed by time; what no record says is "not recorded".
 
-A run's `meta.json` lists its `attempts` (each process that trained it: commit, start, end, steps); a run recorded before
-attempts were holds its last attempt's start and finish, and its wall time summed over every attempt. Reconstruction:
+An attempt is one process's training of one run (commit, start, end, status; since issue 33 also host, pid, command and
+the `sitting` that launched it). A run recorded before attempts were is one attempt: its last one, with the run's start,
+finish and commit.
 
-1. Attempts: every attempt of every finished, trained run (a run copied from a twin, `copied_from`, was not trained by
-   the command that made its folder). An attempt with no dates is left out (it cannot be placed); a run recorded before
-   attempts were is one dated attempt plus, when its wall time exceeds that attempt's span by more than `RESUME_S`, an
-   undated earlier part (it was resumed).
-2. Credit: a recorded command that lists the trials it trained (`trials`) is credited with exactly those; any other
-   recorded command with a finish date (or a start) is credited with the attempts that lie within its window [start,
-   end] (`SLACK_S` either side), the latest-starting command when several windows hold one. So a command is never
-   credited with a trial another command trained while it waited, nor one command's resumed minutes with another's.
-3. Sittings: the attempts no recorded command holds, sorted by start; an attempt joins the current sitting when it ran
-   under the same commit and started no later than `GAP_S` after the sitting's last end, else it opens a new one. A
-   command restarted under the same commit right after a stop is not told apart: a reconstructed sitting is "at least
-   one invocation". An undated entry of reproduce.json covers the one sitting whose span is within 5% of its wall time.
-4. Resumed runs: an undated earlier part is placed, by time, in the latest sitting (recorded or reconstructed) that
-   began early enough to hold it and ended before the run's next attempt began; the report says it was placed by time,
-   and where no sitting fits, that it ran in an earlier command not in reproduce.json.
-5. A run whose attempts ran under more than one commit (`harness.rundir.run_commits`) is listed with each commit and the
+1. Ids. An attempt that names a `sitting` belongs to the entry with that id, exactly. One recorded with `sitting: null`
+   was launched by no reproduce command (a `train` alone), as its own `command` says. One naming an id that no entry
+   here holds is listed as such (its entry is lost).
+2. Recorded trials. An attempt recorded before ids (no `sitting` key) that finished its run belongs to the entry whose
+   `trials` list names the run: those lists name the trials the command's own processes finished.
+3. Derived, for the other attempts recorded before ids. An entry could have trained such an attempt when it is an old
+   entry itself (an entry with a sitting id names every attempt it launched), its `--only` globs select the trial, its
+   `trials` list (if it has one) does not leave the run out (for the attempt that finished it), and its dates do not
+   exclude the attempt: an attempt that ended before the command began, or began after it finished, by more than
+   SLACK_S, was not its. Dates only exclude, never place; an entry with no date, or an attempt with none, is no
+   candidate (nothing could exclude the one from the other). Then, until nothing changes: an attempt with one candidate
+   is that entry's, and an entry that counted k trials (`trials_trained`) whose candidates are exactly what it lacks of
+   k gets them. Two entries that each claim the same attempt get neither; an entry derived more trials than it counted
+   gets none (which ones: not recorded). This credit rests on the commands' own counts and on one assumption, that some
+   recorded command trained the attempt, so the header prints it as derived, with its basis.
+4. The rest: not recorded. The header lists them with what their own meta.json records (trial ids, the dates of their
+   attempts, commits), not grouped into guessed sittings.
+5. A run recorded before attempts were holds its wall time summed over every attempt: time beyond its one dated span
+   (more than RESUME_S) was trained in an earlier attempt, whose sitting is not recorded.
+6. A run whose attempts ran under more than one commit (`harness.rundir.run_commits`) is listed with each commit and the
    steps trained under it.
 """
 
 from __future__ import annotations
 
+import fnmatch
+import shlex
+from collections import defaultdict
 from dataclasses import dataclass, field
 from datetime import datetime, timedelta
 
 from ..rundir import run_commits
 from ..status import FINISHED
 
-GAP_S = 300.0
 RESUME_S = 30.0
 SLACK_S = 60.0  # a command's recorded start and end against its trials' own clocks (it composes its plan before its first trial)
+NOT_RECORDED = "not recorded"
 
 
 def _time(text: str | None) -> datetime | None:
@@ -45,217 +53,321 @@ def _time(text: str | None) -> datetime | None:
         return None
 
 
-@dataclass
+@dataclass(eq=False)
 class Attempt:
-    """One process's training of one run: its dates, commit, whether it finished the run, and (a run recorded before
-    attempts were) the undated training before it."""
+    """One process's training of one run: `run` (its key, the run directory), `trial` (its trial id, as `--only` and a
+    `trials` list name it), dates, commit, whether it finished the run, the sitting it names (`named`: recorded with a
+    `sitting` key, so None there is a fact: no reproduce command), and (a run recorded before attempts were) the wall
+    time trained in an earlier, unrecorded attempt."""
 
-    trial_id: str
-    start: datetime
-    end: datetime
+    run: str
+    trial: str
+    start: datetime | None
+    end: datetime | None
     commit: str
-    finished: bool = True
+    finishing: bool
+    sitting: str | None = None
+    named: bool = False
+    command: str | None = None
     earlier_s: float = 0.0
-    trial: str | None = None  # the trial's id (`<experiment>/<env>/<variant>/seed<k>`), as a command records what it trained
 
 
 @dataclass
-class Sitting:
-    """A span of training: its dates and commits, the runs it finished (`runs`), those it trained in part (`parts`, with
-    `part_s` their time), and its runs that resumed an undated earlier part (`resumed`, `earlier_s`)."""
+class Credit:
+    """What one entry trained, as derived: the runs it finished, its attempts that did not finish a run (`parts`), and how
+    it is known: `ids` (its sitting id, named by the attempts), `trials` (its own list), `old` (neither: derived, step 3)."""
 
-    start: datetime
-    end: datetime
-    commits: list[str] = field(default_factory=list)
-    runs: list[str] = field(default_factory=list)
-    earlier_s: float = 0.0
-    resumed: list[str] = field(default_factory=list)
-    parts: list[str] = field(default_factory=list)
-    part_s: float = 0.0
-    command: int | None = None  # the recorded command it is (its index in the history), None: reconstructed
-
-    @property
-    def span_s(self) -> float:
-        return (self.end - self.start).total_seconds()
-
-    def add(self, a: Attempt) -> None:
-        self.start, self.end = min(self.start, a.start), max(self.end, a.end)
-        if a.commit not in self.commits:
-            self.commits.append(a.commit)
-        (self.runs if a.finished else self.parts).append(a.trial_id)
-        if not a.finished:
-            self.part_s += (a.end - a.start).total_seconds()
-        if a.earlier_s > RESUME_S:
-            self.earlier_s += a.earlier_s
-            self.resumed.append(a.trial_id)
-
-
-def _trained(r: dict) -> bool:
-    return not r.get("copied_from") and r.get("status", FINISHED) == FINISHED
-
-
-def _dated(r: dict) -> list[Attempt]:
-    """The attempts of a run's `attempts` list that carry both dates (a process killed without a word has no end)."""
-    out = []
-    for a in r.get("attempts") or []:
-        start, end = _time(a.get("started")), _time(a.get("ended"))
-        if isinstance(a, dict) and start is not None and end is not None:
-            out.append(Attempt(r["trial_id"], start, end, str(a.get("commit") or "unknown"), a.get("status") == FINISHED, 0.0, r.get("trial")))
-    return out
-
-
-def attempts(runs: list[dict]) -> list[Attempt]:
-    """Every dated attempt of the finished, trained runs, oldest first (see the module's docstring)."""
-    out = []
-    for r in runs:
-        if not _trained(r):
-            continue
-        dated = _dated(r)
-        if dated and dated[-1].finished:
-            out += dated
-            continue
-        start, end = _time(r.get("started")), _time(r.get("finished"))
-        if start is None or end is None:
-            continue
-        earlier = float(r.get("wall_time_s") or 0.0) - (end - start).total_seconds()
-        out.append(Attempt(r["trial_id"], start, end, str(r.get("commit") or "unknown"), True, earlier if earlier > RESUME_S else 0.0,
-                           r.get("trial")))
-    return sorted(out, key=lambda a: (a.start, a.end))
-
-
-def _window(h: dict) -> tuple[datetime, datetime] | None:
-    """A recorded command's [start, end]: from its finish and wall time, else from its start and the wall time last recorded."""
-    end, started, wall = _time(h.get("finished")), _time(h.get("started")), h.get("wall_time_s")
-    if end is not None and wall is not None:
-        return end - timedelta(seconds=float(wall)), end
-    if started is not None and wall is not None:
-        return started, started + timedelta(seconds=float(wall))
-    return None
-
-
-def _fits(a: Attempt, history: list[dict]) -> list[tuple[datetime, int]]:
-    """(window start, index) of every recorded command whose window holds attempt `a` (SLACK_S either side)."""
-    slack = timedelta(seconds=SLACK_S)
-    windows = [(_window(h), i) for i, h in enumerate(history)]
-    return [(w[0], i) for w, i in windows if w is not None and w[0] - slack <= a.start and a.end <= w[1] + slack]
-
-
-def _holder(a: Attempt, history: list[dict]) -> int | None:
-    """The recorded command that trained attempt `a` (see 2. in the module's docstring), None when none did: one that
-    lists the trial, else the latest-starting one that lists nothing."""
-    fits = _fits(a, history)
-    named = [i for _, i in fits if isinstance(history[i].get("trials"), list) and (a.trial or a.trial_id) in history[i]["trials"]]
-    unnamed = [(start, i) for start, i in fits if not isinstance(history[i].get("trials"), list)]
-    return named[-1] if named else (max(unnamed)[1] if unnamed else None)
-
-
-def cluster(found: list[Attempt]) -> list[Sitting]:
-    """Attempts grouped into sittings: same commit, each starting within GAP_S of the sitting's last end."""
-    out: list[Sitting] = []
-    for a in found:
-        cur = out[-1] if out else None
-        if cur is None or a.commit != cur.commits[-1] or a.start > cur.end + timedelta(seconds=GAP_S):
-            cur = Sitting(a.start, a.end)
-            out.append(cur)
-        cur.add(a)
-    return out
-
-
-def sittings(runs: list[dict]) -> list[Sitting]:
-    """`runs`: dicts with `trial_id` and the run's meta.json keys. Every attempt grouped into sittings (oldest first)."""
-    return cluster(attempts(runs))
-
-
-def _undated_covers(history: list[dict], left: list[Sitting]) -> list[Sitting]:
-    for h in history:  # an undated entry covers the one sitting its wall time matches
-        if _time(h.get("finished")) is None and _time(h.get("started")) is None and h.get("wall_time_s"):
-            fits = [s for s in left if abs(s.span_s - float(h["wall_time_s"])) <= 0.05 * float(h["wall_time_s"])]
-            if len(fits) == 1:
-                left.remove(fits[0])
-    return left
+    how: str
+    finished: list[Attempt] = field(default_factory=list)
+    parts: list[Attempt] = field(default_factory=list)
+    refused: bool = False  # derived more than it counted: none of them credited
 
 
 @dataclass
-class Reconstruction:
-    """The recorded commands' sittings (with the attempts credited to each), the sittings no recorded command holds, and
-    every attempt (an undated earlier part placed in a sitting has its `earlier_s` negated)."""
+class Derivation:
+    """Each entry's credit (by its index in the history), and the attempts no entry is credited with: `unplaced` (recorded
+    before ids, no record says whose), `outside` (recorded `sitting: null`: no reproduce command), `foreign` (naming a
+    sitting id that no entry here holds)."""
 
-    recorded: list[Sitting]
-    lost: list[Sitting]
+    credits: dict[int, Credit]
+    unplaced: list[Attempt]
+    outside: list[Attempt]
+    foreign: list[Attempt]
     found: list[Attempt]
 
 
-def reconstruct(runs: list[dict], history: list[dict]) -> Reconstruction:
+# --- the attempts -------------------------------------------------------------------------------------------------------
+def _trained(r: dict) -> bool:
+    return not r.get("copied_from")  # a copy of a twin was not trained by the command that made its folder
+
+
+def _listed(r: dict, key: str, finished: bool) -> list[Attempt]:
+    """A run's `attempts`, each an Attempt; the last one finished the run when the run is finished."""
+    rows = [a for a in r.get("attempts") or [] if isinstance(a, dict)]
+    return [Attempt(key, str(r.get("trial") or key), _time(a.get("started")), _time(a.get("ended")), str(a.get("commit") or "unknown"),
+                    finished and i == len(rows) - 1 and a.get("status") == FINISHED, a.get("sitting"), "sitting" in a, a.get("command"))
+            for i, a in enumerate(rows)]
+
+
+def _run_attempts(r: dict) -> list[Attempt]:
+    key, finished = str(r["trial_id"]), r.get("status", FINISHED) == FINISHED
+    listed = _listed(r, key, finished)
+    if listed:
+        return listed
+    start, end = _time(r.get("started")), _time(r.get("finished"))
+    span = (end - start).total_seconds() if start is not None and end is not None else None
+    earlier = float(r.get("wall_time_s") or 0.0) - span if span is not None else 0.0
+    return [Attempt(key, str(r.get("trial") or key), start, end, str(r.get("commit") or "unknown"), finished,
+                    earlier_s=earlier if earlier > RESUME_S else 0.0)]
+
+
+def attempts(runs: list[dict]) -> list[Attempt]:
+    """Every attempt of every trained run (`runs`: dicts with `trial_id`, optionally `trial`, and the run's meta.json keys)."""
+    return [a for r in runs if _trained(r) for a in _run_attempts(r)]
+
+
+# --- what an entry could have trained -----------------------------------------------------------------------------------
+def only_patterns(command: str) -> list[str] | None:
+    """The `--only` globs of a recorded command line ([] for none: it selects every trial of its target); None when the
+    line does not parse."""
+    try:
+        words = shlex.split(command)
+    except ValueError:
+        return None
+    return ([w.split("=", 1)[1] for w in words if w.startswith("--only=")]
+            + [words[i + 1] for i, w in enumerate(words[:-1]) if w == "--only"])
+
+
+def _selects(h: dict, trial: str) -> bool:
+    patterns = only_patterns(str(h.get("command") or ""))
+    return patterns is not None and (not patterns or any(fnmatch.fnmatchcase(trial, p) for p in patterns))
+
+
+def _dates(h: dict) -> tuple[datetime | None, datetime | None]:
+    """An entry's start (recorded, else its finish less its wall time) and, for a command that finished, its end."""
+    started, finished, wall = _time(h.get("started")), _time(h.get("finished")), h.get("wall_time_s")
+    if started is None and finished is not None and wall is not None:
+        started = finished - timedelta(seconds=float(wall))
+    return started, finished if h.get("status", FINISHED) == FINISHED else None
+
+
+def _admits(h: dict, a: Attempt) -> bool:
+    """Whether entry `h`, an old one, could have trained attempt `a` (step 3 of the module's docstring)."""
+    if h.get("sitting") or not _selects(h, a.trial):
+        return False
+    if a.finishing and isinstance(h.get("trials"), list):
+        return False  # its list names what it finished, and not this run (else step 2 had credited it)
+    began, ended = _dates(h)
+    slack, last = timedelta(seconds=SLACK_S), a.end or a.start
+    if began is None or last is None:  # nothing could exclude it: no candidate
+        return False
+    return not last < began - slack and not (ended is not None and a.start is not None and a.start > ended + slack)
+
+
+def _count(h: dict) -> int | None:
+    k = h.get("trials_trained")
+    return k if isinstance(k, int) and not isinstance(k, bool) and not isinstance(h.get("trials"), list) else None
+
+
+# --- the derivation -----------------------------------------------------------------------------------------------------
+def _credits(history: list[dict]) -> dict[int, Credit]:
+    return {i: Credit("ids" if h.get("sitting") else "trials" if isinstance(h.get("trials"), list) else "old") for i, h in enumerate(history)}
+
+
+def _add(c: Credit, a: Attempt) -> None:
+    (c.finished if a.finishing else c.parts).append(a)
+
+
+def _listed_by(history: list[dict], a: Attempt) -> list[int]:
+    return [i for i, h in enumerate(history) if isinstance(h.get("trials"), list) and a.trial in h["trials"] and not h.get("sitting")]
+
+
+def _by_record(found: list[Attempt], history: list[dict], credits: dict[int, Credit]) -> tuple[list[Attempt], list[Attempt], list[Attempt]]:
+    """Steps 1 and 2: credit what the ids and the `trials` lists say; return (pending, outside, foreign)."""
+    ids = {h["sitting"]: i for i, h in enumerate(history) if h.get("sitting")}
+    pending, outside, foreign = [], [], []
+    for a in found:
+        listed = _listed_by(history, a) if a.finishing and not a.named else []
+        if a.sitting is not None and a.sitting in ids:
+            _add(credits[ids[a.sitting]], a)
+        elif a.sitting is not None:
+            foreign.append(a)
+        elif a.named:
+            outside.append(a)
+        elif len(listed) == 1:
+            _add(credits[listed[0]], a)
+        else:
+            pending.append(a)
+    return pending, outside, foreign
+
+
+def _proposals(open_: list[Attempt], cands: dict[Attempt, list[int]], history: list[dict], credits: dict[int, Credit]) -> dict[Attempt, set[int]]:
+    """Who claims each open attempt this round: its one candidate, and every counting entry that needs all its candidates."""
+    out: dict[Attempt, set[int]] = defaultdict(set)
+    for a in open_:
+        if len(cands[a]) == 1:
+            out[a].add(cands[a][0])
+    for i, h in enumerate(history):
+        k = _count(h)
+        pool = [a for a in open_ if a.finishing and i in cands[a]]
+        if k is not None and pool and len(credits[i].finished) + len(pool) == k:
+            for a in pool:
+                out[a].add(i)
+    return out
+
+
+def _rounds(open_: list[Attempt], cands: dict[Attempt, list[int]], history: list[dict], credits: dict[int, Credit]) -> dict[int, list[Attempt]]:
+    """Claim rounds until none claims anything: an attempt one entry alone claims is its; one two claim is nobody's.
+    Returns what each entry was credited with so."""
+    derived: dict[int, list[Attempt]] = defaultdict(list)
+    claims = _proposals(open_, cands, history, credits)
+    while claims:
+        for a, who in claims.items():
+            open_.remove(a)
+            if len(who) == 1:
+                (i,) = who
+                _add(credits[i], a)
+                derived[i].append(a)
+        claims = _proposals(open_, cands, history, credits)
+    return derived
+
+
+def _refuse(history: list[dict], credits: dict[int, Credit], derived: dict[int, list[Attempt]]) -> None:
+    """An entry derived more trials than it counted: its count or the derivation is wrong, so none is credited."""
+    for i, got in derived.items():
+        k, c = _count(history[i]), credits[i]
+        if k is not None and len(c.finished) > k:
+            c.refused, c.finished, c.parts = True, [a for a in c.finished if a not in got], [a for a in c.parts if a not in got]
+
+
+def _eliminate(pending: list[Attempt], history: list[dict], credits: dict[int, Credit]) -> list[Attempt]:
+    """Step 3: credit by elimination; returns the attempts left unplaced."""
+    cands = {a: [i for i, h in enumerate(history) if _admits(h, a)] for a in pending}
+    _refuse(history, credits, _rounds([a for a in pending if cands[a]], cands, history, credits))
+    placed = {id(a) for c in credits.values() for a in [*c.finished, *c.parts]}
+    return [a for a in pending if id(a) not in placed]
+
+
+def derive(runs: list[dict], history: list[dict]) -> Derivation:
+    """`runs`: dicts with `trial_id` (the run directory), `trial` (its trial id) and the run's meta.json keys; `history`:
+    the reproduce.json entries of this report's targets. Each entry's credit, derived from the records alone."""
     found = attempts(runs)
-    recorded: dict[int, Sitting] = {}
-    lost = []
-    for a in found:
-        i = _holder(a, history)
-        if i is None:
-            lost.append(a)
-            continue
-        if i not in recorded:
-            recorded[i] = Sitting(a.start, a.end, command=i)
-        recorded[i].add(a)
-    left = _undated_covers(history, cluster(lost))
-    _place_earlier_parts(found, [*recorded.values(), *left])
-    return Reconstruction(sorted(recorded.values(), key=lambda s: s.command), left, found)
-
-
-def _place_earlier_parts(found: list[Attempt], every: list[Sitting]) -> None:
-    """Each undated earlier part in the latest sitting that began early enough for it and ended before its run resumed."""
-    for a in found:
-        if a.earlier_s <= RESUME_S:
-            continue
-        latest = a.start - timedelta(seconds=a.earlier_s)
-        fits = [s for s in every if s.start <= latest and s.end <= a.start and a.trial_id not in s.runs]
-        if fits:
-            home = max(fits, key=lambda s: s.end)
-            home.parts.append(a.trial_id)
-            home.part_s += a.earlier_s
-            a.earlier_s = -a.earlier_s  # placed: its sitting says where it ran
-
-
-def unrecorded(runs: list[dict], history: list[dict]) -> list[Sitting]:
-    """The sittings of `runs` that no command in `history` (reproduce.json's entries for this report) holds."""
-    return reconstruct(runs, history).lost
+    credits = _credits(history)
+    pending, outside, foreign = _by_record(found, history, credits)
+    unplaced = _eliminate(pending, history, credits)
+    return Derivation(credits, unplaced, outside, foreign, found)
 
 
 def credited(runs: list[dict], history: list[dict]) -> dict[int, int]:
-    """history index -> how many runs that recorded command finished, from the runs' own meta.json."""
-    return {s.command: len(s.runs) for s in reconstruct(runs, history).recorded}
+    """history index -> how many runs that entry finished, as derived (entries credited with none left out)."""
+    return {i: len(c.finished) for i, c in derive(runs, history).credits.items() if c.finished}
 
 
-def _when(s: Sitting) -> str:
-    return f"{s.start:%Y-%m-%d %H:%M} to {s.end:%H:%M} UTC"
+# --- the lines ----------------------------------------------------------------------------------------------------------
+DERIVED = "the commands' --only and dates"
 
 
-def _parts(s: Sitting) -> str:
-    if not s.parts:
+def trained_text(h: dict, c: Credit | None) -> str:
+    """', 4 trials trained' for one entry: exact from its ids or its list, marked as derived otherwise, its own count
+    where nothing else says which, and 'not recorded' where nothing says anything."""
+    n, k = (len(c.finished) if c else 0), _count(h)
+    parts = f", {len(c.parts)} more in part" if c and c.parts else ""
+    if c is not None and c.how != "old":
+        return (f", {n} trials trained" if n else "") + parts
+    if n and k is None:
+        return f", {n} trials trained (not recorded by the command; derived from {DERIVED}: no other command here could have)" + parts
+    if n:
+        basis = f"its own count; which trials derived from {DERIVED}" if n == k else \
+            f"derived from {DERIVED}; it counted {k}, which others: {NOT_RECORDED}"
+        return f", {n} trials trained ({basis})" + parts
+    if k:
+        return f", {k} trials trained by its own count (which trials: {NOT_RECORDED})" + parts
+    return parts if k == 0 else f", trials trained: {NOT_RECORDED}" + parts
+
+
+def compact(trials: list[str]) -> str:
+    """'fig2/halfcheetah/td3/seed0-4, fig2/hopper/ddpg/seed1,3': trial ids, their seeds in runs."""
+    groups, other = defaultdict(set), []
+    for t in sorted(set(trials)):
+        head, sep, tail = t.rpartition("/seed")
+        if sep and tail.isdigit():
+            groups[head].add(int(tail))
+        else:
+            other.append(t)
+    return ", ".join([f"{head}/seed{_runs_of(sorted(seeds))}" for head, seeds in sorted(groups.items())] + other)
+
+
+def _runs_of(seeds: list[int]) -> str:
+    out, start = [], seeds[0]
+    for prev, cur in zip(seeds, [*seeds[1:], None]):
+        if cur is None or cur != prev + 1:
+            out.append(str(start) if start == prev else f"{start}-{prev}")
+            start = cur
+    return ",".join(out)
+
+
+def _span(found: list[Attempt], what: str) -> str:
+    """'their last attempts ran 2026-12-17 02:16 to 2026-12-17 08:04 UTC (their meta.json)', from the dates recorded."""
+    times = [t for a in found for t in (a.start, a.end) if t is not None]
+    if not times:
+        return f"their meta.json records no dates of {what}"
+    return f"{what} ran {min(times):%Y-%m-%d %H:%M} to {max(times):%Y-%m-%d %H:%M} UTC (their meta.json)"
+
+
+def _earlier(found: list[Attempt]) -> str:
+    resumed = [a for a in found if a.earlier_s > RESUME_S]
+    if not resumed:
         return ""
-    return f" and {len(s.parts)} more in part ({s.part_s / 60:.1f} min of trials resumed later; placed by time)"
+    return (f"; {len(resumed)} of them resumed, with {sum(a.earlier_s for a in resumed) / 60:.1f} min trained in an earlier attempt"
+            f" whose sitting is {NOT_RECORDED} (their meta.json: wall time beyond the last attempt's span)")
 
 
-def _earlier(found: list[Attempt], s: Sitting) -> tuple[float, float]:
-    """(minutes of `s`'s resumed runs placed in an earlier sitting, minutes placed nowhere)."""
-    mine = [a for a in found if a.trial_id in s.resumed and s.start <= a.start <= s.end]
-    return sum(-a.earlier_s for a in mine if a.earlier_s < 0) / 60, sum(a.earlier_s for a in mine if a.earlier_s > 0) / 60
+def _unplaced_lines(d: Derivation) -> list[str]:
+    done = [a for a in d.unplaced if a.finishing]
+    part = [a for a in d.unplaced if not a.finishing]
+    out = []
+    if done:
+        commits = ", ".join(sorted({a.commit[:7] for a in done}))
+        out.append(f"  - {len({a.run for a in done})} trials whose command is {NOT_RECORDED} (no sitting id in their meta.json; no command "
+                   f"in reproduce.json lists them or alone could have trained them): {compact([a.trial for a in done])}; "
+                   f"{_span(done, 'their last attempts')}, commit {commits}{_earlier(done)}")
+    if part:
+        out.append(f"  - {len(part)} attempts that trained {compact([a.trial for a in part])} in part, their command {NOT_RECORDED}: "
+                   f"{_span(part, 'they')}")
+    return out
 
 
-def _resumed_text(found: list[Attempt], s: Sitting) -> str:
-    """'; 2 of them resumed, with 10.3 min trained in an earlier, undated attempt' (or in a sitting listed here)."""
-    placed, lost = _earlier(found, s)
-    where = ([f"{placed:.1f} min trained in an earlier sitting listed here (placed by time)"] if placed else []) + \
-            ([f"{lost:.1f} min trained in an earlier, undated attempt"] if lost else [])
-    return f"; {len(s.resumed)} of them resumed, with " + " and ".join(where) if where else ""
+def _other_lines(d: Derivation) -> list[str]:
+    out = []
+    by_command = defaultdict(list)
+    for a in d.outside:
+        by_command[a.command or NOT_RECORDED].append(a)
+    for command, found in by_command.items():
+        done = sum(a.finishing for a in found)
+        out.append(f"  - {done} trials trained and {len(found) - done} attempts in part by no reproduce command (their attempts record"
+                   f" no sitting), by `{command}`: {compact([a.trial for a in found])}")
+    if d.foreign:
+        ids = ", ".join(sorted({str(a.sitting) for a in d.foreign}))
+        out.append(f"  - {len({a.run for a in d.foreign})} trials name a sitting that reproduce.json does not list ({ids}): its entry is "
+                   f"lost, so its command is {NOT_RECORDED}: {compact([a.trial for a in d.foreign])}")
+    return out
 
 
-def _recorded_resumed(found: list[Attempt], s: Sitting) -> str:
-    placed, lost = _earlier(found, s)
-    where = ("ran in an earlier sitting listed here (placed by time; " if placed and not lost else
-             "ran in an earlier command not in reproduce.json (")
-    return (f"  - {len(s.resumed)} trials of the command finished {s.end:%Y-%m-%d %H:%M} UTC were resumed: {placed + lost:.1f} min of "
-            f"their training {where}reconstructed from their meta.json: wall time beyond the last attempt's span)")
+def _named(h: dict) -> str:
+    end, start = _time(h.get("finished")), _time(h.get("started"))
+    return (f"the command finished {end:%Y-%m-%d %H:%M} UTC" if end is not None else
+            f"the command started {start:%Y-%m-%d %H:%M} UTC" if start is not None else f"`{h.get('command')}`")
+
+
+def _resumed_lines(d: Derivation, history: list[dict]) -> list[str]:
+    out = []
+    for i, c in sorted(d.credits.items()):
+        resumed = [a for a in c.finished if a.earlier_s > RESUME_S]
+        if resumed:
+            out.append(f"  - {len(resumed)} trials of {_named(history[i])} were resumed: {sum(a.earlier_s for a in resumed) / 60:.1f} min "
+                       f"of their training ran before, in an attempt whose sitting is {NOT_RECORDED} (their meta.json: wall time beyond "
+                       f"the last attempt's span)")
+    return out
 
 
 def _commit_lines(runs: list[dict]) -> list[str]:
@@ -269,11 +381,8 @@ def _commit_lines(runs: list[dict]) -> list[str]:
     return out
 
 
-def lines(runs: list[dict], history: list[dict]) -> list[str]:
-    """Report lines for the sittings reproduce.json does not list (none when it lists them all), and for resumed runs."""
-    rec = reconstruct(runs, history)
-    out = [f"  - reconstructed from the runs' meta.json (not in reproduce.json): at least one invocation, {_when(s)} "
-           f"({s.span_s / 60:.1f} min), {len(s.runs)} trials trained{_parts(s)}, commit {', '.join(c[:7] for c in s.commits)}"
-           f"{_resumed_text(rec.found, s)}" for s in rec.lost]
-    out += [_recorded_resumed(rec.found, s) for s in rec.recorded if s.resumed]
-    return out + _commit_lines(runs)
+def lines(runs: list[dict], history: list[dict], d: Derivation | None = None) -> list[str]:
+    """Report lines after the entries' own: the attempts no entry is credited with (not recorded, outside any reproduce
+    command, or naming a lost entry), the resumed runs' unrecorded earlier training, and runs trained under several commits."""
+    d = derive(runs, history) if d is None else d
+    return [*_unplaced_lines(d), *_other_lines(d), *_resumed_lines(d, history), *_commit_lines(runs)]
