@@ -61,7 +61,8 @@ Budgets: {budgets}.
 """
 
 
-def cmd_reproduce(argv: list[str]) -> int:
+def reproduce_parser() -> OneLineParser:
+    """`python -m harness reproduce`'s arguments (its --help lists the experiments, backends and budgets)."""
     from . import backends, config, experiment
 
     description = REPRODUCE_HELP.format(experiments="\n".join(experiment.help_lines()), backends=backends.help_text(),
@@ -84,10 +85,15 @@ def cmd_reproduce(argv: list[str]) -> int:
     parser.add_argument("--only", action="append", default=None, metavar="PATTERN",
                         help="run only the trials whose id matches this glob (repeatable), e.g. 'fig2/halfcheetah/*' or 'fig3_n/*' "
                              "(a budget too big for one sitting, in parts); the report still covers every trial, missing ones listed")
-    parser.add_argument("--dry-run", action="store_true", help="list the trials and an estimate of the wall time, run nothing")
+    parser.add_argument("--dry-run", action="store_true", help="list the trials and an estimate of the wall time (with --backend slurm: "
+                        "the cost plan: jobs, time limit, core-h, wall time at K jobs), run nothing")
     parser.add_argument("--report-only", action="store_true", help="rewrite the reports from the runs on disk, train nothing")
     parser.add_argument("overrides", nargs="*", help="extra key=value overrides for every trial (e.g. device=cuda)")
-    args = parser.parse_intermixed_args(argv)
+    return parser
+
+
+def cmd_reproduce(argv: list[str]) -> int:
+    args = reproduce_parser().parse_intermixed_args(argv)
     from .reproduce import reproduce
 
     return reproduce(args)

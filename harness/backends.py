@@ -51,19 +51,29 @@ class Backend(ABC):
     takes_scheduler: bool = False  # --scheduler means something here
     takes_cluster: bool = False  # --cluster means something here
     owns_processes: bool = True  # the trials are this command's child processes: its SIGTERM is passed on to them
+    runs_elsewhere: bool = False  # the trials train on other machines: their device and memory are not checked on this one
     install_hint: str | None = None
 
     @abstractmethod
     def describe(self) -> str:
         """One line for --help."""
 
-    def check(self, args) -> None:
-        """Refusals before any work: options this backend does not take, a missing library, an unreachable service."""
+    def check(self, args) -> str | None:
+        """Refusals before any work: options this backend does not take, a missing library, an unreachable service. Returns
+        a note for the plan (what could not be checked), or None."""
         scheduler, cluster = getattr(args, "scheduler", None), getattr(args, "cluster", None)
         if scheduler is not None and not self.takes_scheduler:
             raise ConfigError(f"--scheduler={scheduler!r}: only with --backend dask (the {self.name} backend {self._where()})")
         if cluster is not None and not self.takes_cluster:
             raise ConfigError(f"--cluster={cluster!r}: only with --backend slurm (the {self.name} backend {self._where()})")
+
+    def trial_overrides(self, args) -> list[str]:
+        """Overrides this backend gives every trial (the slurm backend's device=cuda, where its cluster asks for GPUs)."""
+        return []
+
+    def plan_lines(self, rows: list, cluster: str | None = None) -> list[str]:
+        """Lines `--dry-run` adds to the plan: `rows` are (trial spec, estimated seconds to train it). None by default."""
+        return []
 
     def _where(self) -> str:
         return "runs on this machine" if self.name == "loky" else "takes no cluster file"
@@ -297,18 +307,22 @@ def load_cluster(name: str | None = None, partitions: Callable[[], list[str]] | 
 SLURM_TIMEOUT_S = 10.0
 
 
+class SlurmUnreachable(ConfigError):
+    """Slurm's commands are missing, time out or fail: a refusal, except under --dry-run (the plan says it was not checked)."""
+
+
 def _slurm_query(argv: list[str], what: str) -> str:
     """The output of a read-only Slurm command (sinfo, squeue); one line when Slurm cannot be reached."""
     try:
         proc = subprocess.run(argv, capture_output=True, text=True, timeout=SLURM_TIMEOUT_S)
     except FileNotFoundError:
-        raise ConfigError(f"--backend=slurm: {argv[0]} is not on PATH; run this on a Slurm login node (scripts/local_slurm.sh starts "
+        raise SlurmUnreachable(f"--backend=slurm: {argv[0]} is not on PATH; run this on a Slurm login node (scripts/local_slurm.sh starts "
                           "a one-node Slurm on this machine)") from None
     except subprocess.TimeoutExpired:
-        raise ConfigError(f"--backend=slurm: {argv[0]} did not answer within {SLURM_TIMEOUT_S:g} s ({what})") from None
+        raise SlurmUnreachable(f"--backend=slurm: {argv[0]} did not answer within {SLURM_TIMEOUT_S:g} s ({what})") from None
     if proc.returncode != 0:
         said = (proc.stderr or proc.stdout).strip().splitlines()
-        raise ConfigError(f"--backend=slurm: {' '.join(argv)} failed ({said[-1] if said else f'exit status {proc.returncode}'}; {what})")
+        raise SlurmUnreachable(f"--backend=slurm: {' '.join(argv)} failed ({said[-1] if said else f'exit status {proc.returncode}'}; {what})")
     return proc.stdout
 
 
@@ -411,8 +425,12 @@ def _say(text: str) -> None:
     print(f"slurm: {text}", file=sys.stderr, flush=True)
 
 
+LOAD_MARGIN = 2.0  # a trial's wall time against the probe's estimate: the long tier's varied about 2x under load (60-131 min)
+START_S = 120.0  # a job's start-up before its trial trains (Python, torch, the env, a checkpoint to load), set aside in its time
+
+
 class Slurm(Backend):
-    name, reuses_workers, takes_cluster, owns_processes = "slurm", False, True, False  # SIGTERM to the client detaches
+    name, reuses_workers, takes_cluster, owns_processes, runs_elsewhere = "slurm", False, True, False, True  # SIGTERM detaches
     install_hint = "pip install -e '.[slurm]'"
     poll_s = 2.0
     lost_after_s = 10.0  # a job that Slurm says ended, with no result file for this long, ended without one
@@ -421,29 +439,88 @@ class Slurm(Backend):
         return ("slurm: one trial per Slurm array task (its own process), through submitit; settings from --cluster NAME|FILE.yaml "
                 f"(harness/conf/cluster); a preempted or timed-out job is requeued and its trial resumes ({self.install_hint})")
 
-    def check(self, args) -> None:
+    def check(self, args) -> str | None:
+        """submitit installed, the cluster file's every key, its partition against sinfo. With --dry-run, a Slurm that cannot
+        be reached (or no submitit) is no refusal: the plan is printed, saying that the cluster was not checked."""
         super().check(args)
         if getattr(args, "jobs", None) is not None:
             raise ConfigError(f"--jobs={args.jobs}: not with --backend slurm; the cluster file's array_parallelism sets how many "
                               "trials run at once")
+        dry = bool(getattr(args, "dry_run", False))
         try:
             import submitit  # noqa: F401
         except ImportError:
-            raise ConfigError(f"--backend=slurm: needs submitit; {self.install_hint}") from None
-        self.cluster(getattr(args, "cluster", None))
+            if not dry:
+                raise ConfigError(f"--backend=slurm: needs submitit; {self.install_hint}") from None
+            load_cluster(getattr(args, "cluster", None))
+            return f"the cluster was not checked: submitit is not installed ({self.install_hint})"
+        try:
+            self.cluster(getattr(args, "cluster", None))
+        except SlurmUnreachable as e:
+            if not dry:
+                raise
+            load_cluster(getattr(args, "cluster", None))  # its keys and values are checked all the same
+            return f"the cluster was not checked (its partition, that Slurm answers): {e}"
+        return None
+
+    def trial_overrides(self, args) -> list[str]:
+        """device=cuda for every trial where the cluster file asks for GPUs; a device override of the user's then clashes."""
+        extra = load_cluster(getattr(args, "cluster", None)).trial_overrides()
+        mine = [o for o in getattr(args, "overrides", []) if o.split("=", 1)[0].lstrip("+~") == "device"]
+        if extra and mine:
+            raise ConfigError(f"{mine[0]}: set by --cluster (its gpus_per_node gives every trial device=cuda); leave it out, or use "
+                              "a cluster file with gpus_per_node: 0 for CPU jobs")
+        return extra
+
+    def plan_lines(self, rows: list, cluster: str | None = None) -> list[str]:
+        """The cost plan: jobs and array size, the time limit per job, core-h (and GPU-h), the wall time at K jobs at once."""
+        settings = load_cluster(cluster)
+        todo = [(s, sec) for s, sec in rows if sec > 0]
+        if not todo:
+            return ["slurm: nothing to submit (every trial is finished or a copy)"]
+        spans = [_jobs_for(settings, s, sec / max(seconds_steps(s), 1), sec) for s, sec in todo]
+        busy_h = sum(sec for _, sec in todo) / 3600
+        cores_h = busy_h * settings.cpus_per_task
+        lines = [f"slurm plan ({settings.source}): {len(todo)} jobs, one job array of {len(todo)} tasks, at most "
+                 f"{settings.array_parallelism} running at once; time limit {settings.time_limit_min} min per job, "
+                 f"{settings.cpus_per_task} CPU(s) and {settings.mem_gb:g} GB each"
+                 + (f", {settings.gpus_per_node} GPU(s) each" if settings.gpus_per_node else "")
+                 + (f"; partition {settings.partition}" if settings.partition else "; Slurm's default partition"),
+                 f"  compute: ~{cores_h:,.2f} core-h estimated ({cores_h * LOAD_MARGIN:,.2f} core-h at {LOAD_MARGIN:g}x, the load margin)"
+                 + (f", ~{busy_h * settings.gpus_per_node:,.2f} GPU-h" if settings.gpus_per_node else "")]
+        longer = [n for n in spans if n > 1]
+        lines.append(f"  {len(longer)} trial(s) longer than one job at {LOAD_MARGIN:g}x: each spans up to {max(longer)} jobs by checkpoint "
+                     "and requeue" if longer else f"  every trial fits in one job at {LOAD_MARGIN:g}x its estimated time")
+        longest = max(sec for _, sec in todo)
+        for k in sorted({1, min(10, len(todo)), min(settings.array_parallelism, len(todo))}):
+            wall = max(longest, sum(sec for _, sec in todo) / k)
+            lines.append(f"  wall time at {k} concurrent job(s): ~{_hours(wall)} (~{_hours(wall * LOAD_MARGIN)} at {LOAD_MARGIN:g}x), plus "
+                         "time in the queue")
+        return lines
 
     def cluster(self, name: str | None) -> Cluster:
         """The checked settings of `--cluster`, its partition against what sinfo lists."""
         return load_cluster(name, sinfo_partitions)
 
     def check_trials(self, specs: list, jobs: int, cluster: str | None = None) -> None:
-        """Each trial must fit in one job's memory (mem_gb of `--cluster`)."""
+        """Each trial must fit in one job's memory (mem_gb of `--cluster`), and make progress in one job: its estimated time
+        between checkpoints (the `--dry-run` estimator's probe, at LOAD_MARGIN times its pace) must fit in the job's time
+        limit less the signal delay and START_S. A trial longer than one job spans several, by checkpoint and requeue
+        (at most MAX_REQUEUES)."""
         if not specs:
             return
+        settings = load_cluster(cluster)
+        self._check_memory(specs, settings)
+        from .estimate import estimate_seconds, seconds_left
+
+        costs = estimate_seconds(specs)
+        for s in specs:
+            per_step = costs[(s.variant, s.env)]
+            _jobs_for(settings, s, per_step, seconds_left(s, per_step))
+
+    def _check_memory(self, specs: list, settings: Cluster) -> None:
         from . import config as harness_config
         from .envs import check_env_spaces
-
-        settings = load_cluster(cluster)
 
         def need(s) -> float:
             return sum(harness_config.memory_need(s.config["algo"], *check_env_spaces(s.config["env"]["id"])).values())
@@ -646,6 +723,33 @@ def _counts(states: dict, waiting: dict, done: int, followed: int = 0) -> str:
     return f"{pending} pending, {running} running, {done} done, {requeued} requeued{elsewhere}"
 
 
+def _hours(seconds: float) -> str:
+    return f"{seconds / 60:.0f} min" if seconds < 3600 else f"{seconds / 3600:,.1f} h"
+
+
+def seconds_steps(spec) -> int:
+    """The steps a trial trains after its warm-up (what the estimator's per-step cost multiplies)."""
+    return max(0, int(spec.config["total_steps"]) - int(spec.config["start_steps"]))
+
+
+def _jobs_for(settings: Cluster, spec, per_step_s: float, seconds: float) -> int:
+    """How many jobs the trial takes at LOAD_MARGIN times its estimated pace; refused in one line where one job cannot
+    hold its checkpoint interval (it would be requeued for ever without progress) or it needs more than MAX_REQUEUES."""
+    usable = settings.time_limit_min * 60 - settings.signal_delay_s - START_S
+    interval = per_step_s * int(spec.config["checkpoint_every"]) * LOAD_MARGIN
+    if interval >= usable:
+        need = math.ceil((interval + settings.signal_delay_s + START_S) / 60 * 1.25)
+        raise ConfigError(f"{settings.source}: time_limit_min={settings.time_limit_min}: trial {spec.trial_id} checkpoints every "
+                          f"{int(spec.config['checkpoint_every']):,} steps, ~{interval / 60:.0f} min at {LOAD_MARGIN:g}x the probe's pace, "
+                          f"more than one job holds after the signal delay and start-up ({max(usable, 0) / 60:.0f} min); allowed is "
+                          f"time_limit_min >= {need} for these trials")
+    jobs = max(1, math.ceil(seconds * LOAD_MARGIN / (usable - interval)))
+    if jobs > MAX_REQUEUES:
+        raise ConfigError(f"{settings.source}: time_limit_min={settings.time_limit_min}: trial {spec.trial_id} would take {jobs} jobs; "
+                          f"allowed is at most {MAX_REQUEUES} (a longer time_limit_min)")
+    return jobs
+
+
 def lost_row(spec, why: str) -> dict:
     """A trial's result row when its job ended without a result: the status its meta.json says (interrupted, failed ...)."""
     from .rundir import read_meta
@@ -683,5 +787,5 @@ def help_text() -> str:
 
 
 __all__ = ["BACKENDS", "DEFAULT", "Backend", "Cluster", "Dask", "Detached", "Loky", "Requeued", "Slurm", "cancel", "check_scheduler",
-           "cluster_names", "cluster_path", "get", "help_text", "load_cluster", "lost_row", "names", "queue_states", "read_jobs",
+           "SlurmUnreachable", "cluster_names", "cluster_path", "get", "help_text", "load_cluster", "lost_row", "names", "queue_states", "read_jobs",
            "sinfo_partitions"]

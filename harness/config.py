@@ -5,6 +5,8 @@ Every check raises `ConfigError` with one line naming the key, the value and wha
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import dataclasses
 import difflib
 import math
@@ -292,9 +294,25 @@ def validate(cfg: DictConfig) -> None:
     check_memory(container["algo"], obs_dim, act_dim, run.device)
 
 
+_ELSEWHERE = contextvars.ContextVar("trials_run_elsewhere", default=False)
+
+
+@contextlib.contextmanager
+def trials_run_elsewhere():
+    """While inside, configs are checked for a machine other than this one (a Slurm job's node): the device's existence and
+    this machine's free memory are not checked here (the job's `mem_gb` is, `harness.backends.Slurm.check_trials`, and the
+    trial checks its device on its node before any work)."""
+    token = _ELSEWHERE.set(True)
+    try:
+        yield
+    finally:
+        _ELSEWHERE.reset(token)
+
+
 def check_device(device: str) -> None:
-    """A CUDA device must exist here, index included (cuda:7 on a one-GPU machine), before any work."""
-    if not device.startswith("cuda"):
+    """A CUDA device must exist here, index included (cuda:7 on a one-GPU machine), before any work (unless the trials run
+    elsewhere: `trials_run_elsewhere`)."""
+    if not device.startswith("cuda") or _ELSEWHERE.get():
         return
     import torch
 
@@ -352,6 +370,8 @@ def check_memory(algo: dict, obs_dim: int, act_dim: int, device: str = "cpu", co
     checks = [(need["replay buffer"] + (0.0 if device.startswith("cuda") else compute), available_memory, "free memory")]
     if device.startswith("cuda"):
         checks.append((compute, lambda: _gpu_free(device), "free GPU memory"))
+    if _ELSEWHERE.get():  # not this machine's memory: the job's (`trials_run_elsewhere`)
+        checks = []
     for needed, free, where in checks:
         if needed * copies <= (room := free()):
             continue

@@ -8,6 +8,7 @@ before it; nothing is written here.
 
 from __future__ import annotations
 
+import contextlib
 import fnmatch
 import os
 import shlex
@@ -53,6 +54,8 @@ class Plan:
     profiles: dict[str, list[TrialSpec]] = field(default_factory=dict)
     reports: list[Spec] = field(default_factory=list)
     previous: dict = field(default_factory=dict)
+    backend_overrides: list[str] = field(default_factory=list)  # what the backend gives every trial (slurm with GPUs: device=cuda)
+    backend_note: str | None = None  # what the backend could not check (an unreachable Slurm under --dry-run)
 
     @property
     def training(self) -> bool:
@@ -236,11 +239,12 @@ def _compose(plan: Plan, args) -> None:
     shown = [n for spec in plan.reports for n in spec.experiments]
     runtime = _runtime(shown)
     _warn_if_many([n for n in shown if n not in runtime], plan.budget, args.seeds)
-    plan.trials = [s for n in shown if n not in runtime for s in trials_of(n, plan.budget, plan.out, args.seeds, plan.overrides)]
+    overrides = [*plan.overrides, *plan.backend_overrides]  # the profiles run in this process: without the backend's
+    plan.trials = [s for n in shown if n not in runtime for s in trials_of(n, plan.budget, plan.out, args.seeds, overrides)]
     plan.to_run = _select([s for s in plan.trials if s.experiment in trained], args.only)
     plan.profiles = {n: timing.profile_specs(n, plan.budget, plan.out, plan.overrides) for n in trained if n in runtime}
     if not plan.report_only:
-        plan.sources = _sources(trained, set(shown), plan.budget, plan.out, args.seeds, plan.overrides)
+        plan.sources = _sources(trained, set(shown), plan.budget, plan.out, args.seeds, overrides)
 
 
 def build(args) -> Plan:
@@ -250,17 +254,21 @@ def build(args) -> Plan:
     harness_config.check_budget(args.budget)
     experiment.check_target(args.target)
     harness_config.refuse_owned(args.overrides, owned_keys(args.target, args.budget))
-    backends.get(args.backend).check(args)  # its options, its library, its scheduler or cluster (harness.backends)
+    backend = backends.get(args.backend)
+    note = backend.check(args)  # its options, its library, its scheduler or cluster (harness.backends)
+    extra = backend.trial_overrides(args)
     out = Path(args.out) if args.out else layout.default_out(args.budget)
     layout.check_out(out, args.budget)
     check_out_path(out)
     command = "python -m harness " + shlex.join(sys.argv[1:]) if sys.argv[1:] else "reproduce"
     plan = Plan(args.target, args.budget, out, args.jobs or _cores(), args.backend, args.scheduler, command, getattr(args, "cluster", None),
-                args.report_only, args.dry_run, list(args.overrides), previous=read_run_info(out / FILE))
+                args.report_only, args.dry_run, list(args.overrides), previous=read_run_info(out / FILE), backend_overrides=extra,
+                backend_note=note)
     plan.reports = build_reports(args.target, args.budget, out)
-    _compose(plan, args)
-    if not plan.report_only:
-        backends.get(plan.backend).check_trials(plan.to_run, plan.jobs, plan.cluster)  # memory: this machine's (loky), a job's (slurm)
+    with harness_config.trials_run_elsewhere() if backend.runs_elsewhere else contextlib.nullcontext():
+        _compose(plan, args)  # on slurm a trial's device and memory are its node's, not this machine's
+    if not plan.report_only:  # memory: this machine's (loky), a job's (slurm); a job's time limit (slurm)
+        backend.check_trials(plan.to_run, plan.jobs, plan.cluster)
     if plan.training:  # never mix in, or overwrite, runs or profiles of another config
         refuse_stale([s for s in plan.trials if s.experiment in experiment.experiments_of(plan.target)])
         for specs in plan.profiles.values():

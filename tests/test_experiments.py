@@ -200,7 +200,8 @@ def test_the_report_written_last_knows_how_every_earlier_command_ended(tmp_path,
     monkeypatch.setattr(reproduce, "rerender", other_ends_meanwhile)
     assert main(["reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--report-only"]) == 0
     text = (out / "fig2.md").read_text()
-    assert "`python -m harness reproduce fig2 other`: 0.1 min, 1 parallel, finished 2026-01-01 10:00:06 UTC" in text
+    assert ("`python -m harness reproduce fig2 other`: 0.1 min, 1 parallel, trials trained: not recorded, finished 2026-01-01 10:00:06 UTC"
+            in text)  # its entry records no count: said so, not left out
 
 
 def test_an_unknown_report_kind_is_refused_naming_the_known_ones(conf, tmp_path, capsys):

@@ -363,3 +363,78 @@ def test_cancel_cancels_the_recorded_jobs_of_an_output_folder_through_submitit(s
     _wait(f"{job} cancelled", lambda: _job_state(job) in ("CANCELLED", ""))
     assert main(["cancel", str(out)]) == 0  # nothing left to cancel: says so, exit 0
     assert main(["cancel", str(tmp_path / "nothing")]) == 2  # no record: one line, exit 2
+
+
+# --- the cost plan and the time limit, no Slurm needed ----------------------------------------------------------------
+def _trial(trial_id: str, total: int = 100_000, start: int = 10_000, every: int = 5_000) -> SimpleNamespace:
+    return SimpleNamespace(trial_id=trial_id, variant="v", env="e",
+                           config={"total_steps": total, "start_steps": start, "checkpoint_every": every})
+
+
+def test_the_cost_plan_counts_jobs_core_hours_gpu_hours_and_wall_time_at_k_jobs(tmp_path):
+    """Three trials to train (2 h, 2 h, 8 h estimated) and a finished one; 4 CPUs and 1 GPU a job, 100 at once, 6 h limit:
+    3 jobs; 12 h x 4 = 48 core-h, 12 GPU-h; at 1 job 12 h, at 3 (and 100) the longest trial's 8 h; the 8 h trial takes
+    ceil(8 x 2 / (6 h - 2 min - 2 min - its 0.67 h checkpoint interval at 2x)) = 4 jobs."""
+    mine = _write(tmp_path / "gpu.yaml", "time_limit_min: 360\ncpus_per_task: 4\ngpus_per_node: 1\narray_parallelism: 100\n")
+    rows = [(_trial("a"), 7200.0), (_trial("b"), 7200.0), (_trial("c"), 28800.0), (_trial("done"), 0.0)]
+    lines = backends.get("slurm").plan_lines(rows, str(mine))
+    assert lines[0].startswith(f"slurm plan ({mine}): 3 jobs, one job array of 3 tasks, at most 100 running at once; time limit 360 "
+                               "min per job, 4 CPU(s) and 4 GB each, 1 GPU(s) each; Slurm's default partition")
+    assert lines[1] == "  compute: ~48.00 core-h estimated (96.00 core-h at 2x, the load margin), ~12.00 GPU-h"
+    assert lines[2] == "  1 trial(s) longer than one job at 2x: each spans up to 4 jobs by checkpoint and requeue"
+    assert lines[3].startswith("  wall time at 1 concurrent job(s): ~12.0 h (~24.0 h at 2x)")
+    assert lines[4].startswith("  wall time at 3 concurrent job(s): ~8.0 h (~16.0 h at 2x)")
+    assert len(lines) == 5  # k = 1, min(10, 3) and min(100, 3): two distinct
+
+
+def test_a_trial_whose_checkpoint_interval_does_not_fit_in_a_job_is_refused_in_one_line(tmp_path):
+    """At 1 s a step, 5,000 steps between checkpoints are 2.8 h at 2x: a 2 h job would be requeued for ever, never past
+    its last checkpoint. The line names the file, the key, the trial and the time limit that would do."""
+    mine = _write(tmp_path / "short.yaml", "time_limit_min: 120\n")
+    settings = backends.load_cluster(str(mine))
+    with pytest.raises(ConfigError) as e:
+        backends._jobs_for(settings, _trial("fig2/hopper/td3/seed0"), 1.0, 90_000.0)
+    message = _one_line(e)
+    assert message.startswith(f"{mine}: time_limit_min=120: trial fig2/hopper/td3/seed0 checkpoints every 5,000 steps, ~167 min")
+    assert message.endswith("allowed is time_limit_min >= 214 for these trials")  # ceil((10000 + 120 + 120) s / 60 x 1.25)
+    assert backends._jobs_for(settings, _trial("t"), 0.1, 9_000.0) == 4  # 0.1 s a step: ceil(18000 / (7200 - 240 - 1000)) = 4
+
+
+def test_dry_run_without_slurm_prints_the_plan_and_says_the_cluster_was_not_checked(tmp_path, monkeypatch, capsys):
+    """No sinfo on PATH: a real run is refused in one line, a --dry-run prints the cost plan and says what it could not check;
+    neither writes a file."""
+    from harness.__main__ import main
+
+    monkeypatch.setattr(backends, "_slurm_query", lambda argv, what: (_ for _ in ()).throw(
+        backends.SlurmUnreachable(f"--backend=slurm: {argv[0]} is not on PATH")))
+    mine = _write(tmp_path / "mine.yaml", "partition: gpu\n")
+    base = ["reproduce", "fig2", "--budget", "smoke", "--out", str(tmp_path / "out"), "--backend", "slurm", "--cluster", str(mine),
+            "--only", "fig2/hopper/td3/seed0", "algo.hidden=[16,16]", "algo.buffer_size=5000"]
+    assert main(base) == 2
+    assert "sinfo is not on PATH" in capsys.readouterr().err
+    assert main([*base, "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "1 trials at budget smoke on slurm:" in out and f"slurm plan ({mine}): 1 jobs, one job array of 1 tasks" in out
+    assert "core-h estimated" in out and "note: the cluster was not checked (its partition, that Slurm answers)" in out
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_gpu_cluster_gives_every_trial_device_cuda_and_refuses_a_device_override(tmp_path, monkeypatch):
+    """gpus_per_node > 0: the composed trials get device=cuda (planned on this CPU machine: the node checks its device);
+    a device=... of the user's clashes with it, in one line."""
+    from harness import plan as harness_plan
+    from harness.__main__ import reproduce_parser
+
+    mine = _write(tmp_path / "gpu.yaml", "gpus_per_node: 1\n")
+    base = ["fig2", "--budget", "smoke", "--out", str(tmp_path / "out"), "--backend", "slurm", "--cluster", str(mine), "--dry-run",
+            "--only", "fig2/hopper/td3/seed0"]
+    monkeypatch.setattr(backends.Slurm, "check", lambda self, args: None)  # no Slurm needed to compose
+    monkeypatch.setattr(backends.Slurm, "check_trials", lambda self, specs, jobs, cluster=None: None)  # nor a probe
+    built = harness_plan.build(reproduce_parser().parse_intermixed_args(base))
+    assert {s.config["device"] for s in built.to_run} == {"cuda"} and built.backend_overrides == ["device=cuda"]
+    with pytest.raises(ConfigError) as e:
+        harness_plan.build(reproduce_parser().parse_intermixed_args([*base, "device=cpu"]))
+    assert _one_line(e).startswith("device=cpu: set by --cluster (its gpus_per_node gives every trial device=cuda)")
+    with pytest.raises(ConfigError):  # planned for this machine (loky), device=cuda is checked here, and this one has none
+        harness_plan.build(reproduce_parser().parse_intermixed_args(["fig2", "--budget", "smoke", "--out", str(tmp_path / "o2"), "--dry-run",
+                                                          "--only", "fig2/hopper/td3/seed0", "device=cuda"]))
