@@ -182,8 +182,9 @@ def op_lines(label: str, tables: dict) -> list[str]:
     return lines
 
 
-def bench_sb3(case: dict, env_id: str, iterations: int, actions: int, threads: int, seed: int = 0) -> dict:
-    """One block of one SB3 case (`case`: a value of `sb3_cases()`): mean ms per `learn` iteration and per `predict`."""
+def bench_sb3(case: dict, env_id: str, iterations: int, actions: int, threads: int, seed: int = 0, device: str = "cpu") -> dict:
+    """One block of one SB3 case (`case`: a value of `sb3_cases()`) on `device` (the bench's --device, as our cases'): mean ms
+    per `learn` iteration and per `predict`."""
     os.environ.setdefault("OMP_NUM_THREADS", str(threads))
     import stable_baselines3 as sb3
     import torch
@@ -197,7 +198,7 @@ def bench_sb3(case: dict, env_id: str, iterations: int, actions: int, threads: i
     net_arch = opts.pop("net_arch")
     cls = getattr(sb3, opts.pop("class"))
     model = cls("MlpPolicy", env, policy_kwargs={"net_arch": net_arch}, learning_starts=1000, train_freq=1, gradient_steps=1,
-                buffer_size=100_000, seed=seed, device="cpu", verbose=0, **opts)
+                buffer_size=100_000, seed=seed, device=device, verbose=0, **opts)
     model.learn(1000 + 20)  # warm-up: 1000 random steps, then 20 untimed updates
     t = time.perf_counter()
     model.learn(iterations, reset_num_timesteps=False)
@@ -312,7 +313,7 @@ def _measure(kind: str, what: dict, round_: int, env_id: str, args) -> dict:
     from .isolate import in_fresh_process
 
     if kind == "sb3":
-        return in_fresh_process(bench_sb3, what, env_id, args.iterations, args.actions, args.threads, threads=args.threads)
+        return in_fresh_process(bench_sb3, what, env_id, args.iterations, args.actions, args.threads, 0, args.device, threads=args.threads)
     return in_fresh_process(bench_case, what, args.iterations, args.actions, args.ops if round_ == 0 else 0,
                             round_ == 0, threads=args.threads)
 
