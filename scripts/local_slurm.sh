@@ -106,7 +106,7 @@ start_munged() {
         mungekey --create --keyfile=/etc/munge/munge.key >/dev/null 2>&1 || fail "mungekey --create"
         chown munge:munge /etc/munge/munge.key && chmod 0400 /etc/munge/munge.key
     fi
-    runuser -u munge -- /usr/sbin/munged || fail "munged did not start (see /var/log/munge/munged.log)"
+    runuser -u munge -- /usr/sbin/munged 9>&- || fail "munged did not start (see /var/log/munge/munged.log)"
     for _ in $(seq 50); do
         munge -n 2>/dev/null | unmunge >/dev/null 2>&1 && { touch "$STATE/munged"; return 0; }
         sleep 0.1
@@ -116,7 +116,7 @@ start_munged() {
 
 start_daemon() {  # name pidfile
     alive "$2" && return 0
-    "/usr/sbin/$1" || fail "$1 did not start (see $LOGS/$1.log)"
+    "/usr/sbin/$1" 9>&- || fail "$1 did not start (see $LOGS/$1.log)"  # 9>&-: the daemon does not hold the script's lock
     for _ in $(seq 50); do alive "$2" && { touch "$STATE/$1"; return 0; }; sleep 0.1; done
     fail "$1 did not stay up (see $LOGS/$1.log)"
 }
@@ -184,9 +184,14 @@ status() {
     if up; then say "up (node $(node_name) $(node_state))"; else say "down"; return 1; fi
 }
 
+serialized() {  # one start or stop at a time on this machine (two test workers may ask together): the second waits, then finds it up
+    mkdir -p "$STATE" && exec 9>"$STATE/.lock" && flock 9 || fail "cannot lock $STATE/.lock"
+    "$@"
+}
+
 case "${1:-start}" in
-    start) start ;;
-    stop) stop ;;
+    start) serialized start ;;
+    stop) serialized stop ;;
     status) status ;;
     *) echo "usage: scripts/local_slurm.sh [start|stop|status]" >&2; exit 2 ;;
 esac
