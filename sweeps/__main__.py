@@ -23,16 +23,30 @@ over the budget's seeds; every trial uses the same seeds). A sweep is a yaml fil
 its values are drawn, the base config. The sweeps there:
 """
 TAIL = """
-Storage: SQLite at <studies>/<study>.db by default; --storage takes any RDB URL (postgresql://user@host/db)
-for many workers on many machines. Rerunning the same command continues the study; trials of a killed
-sweep are retried from their checkpoints. --workers K runs K processes on the same storage.
+Where the trials run (--backend):
+{backends}
+  A sweep on loky or Dask runs --workers worker processes, each running trial after trial. On slurm each Optuna
+  trial (its seeds inside) is one job, and --workers jobs are in the queue at once (settings: --cluster); the job tells
+  the study its result itself, so Ctrl-C here detaches and the jobs run on.
+
+Storage: SQLite at <studies>/<study>.db by default, where every trial runs on this machine. With --backend slurm the
+default is an Optuna journal file, <studies>/<study>.journal (journal:///PATH): SQLite's file locks are broken on many
+shared (NFS) filesystems, so SQLite is refused there, while the journal appends under a link() lock that NFS keeps
+atomic and needs no server. --storage takes any RDB URL (postgresql://user@host/db) on every backend: for many
+workers on many machines, or a site that runs a database. Rerunning the same command continues the study.
+
+Killed and preempted trials: a killed worker's trial (loky, Dask) is retried from its seeds' checkpoints once its
+heartbeat stops (--heartbeat). A preempted or requeued Slurm job continues the same Optuna trial, its seeds resuming
+byte-identically from their checkpoints; a job cancelled or killed outside Python leaves its trial failed and not
+counted, and the next run of the same command queues its value again and resumes its runs.
 
 Examples:
   python -m sweeps beta --budget smoke
   python -m sweeps n --budget reduced --workers 2
   python -m sweeps beta --storage postgresql://me@db/sweeps --workers 4   # on each of several machines
+  python -m sweeps beta --budget reduced --backend slurm --cluster mycluster.yaml --workers 8
   python -m sweeps my_space.yaml --budget smoke                          # a space file of your own
-  optuna-dashboard sqlite:///results/reduced/studies/beta-ant-reduced.db   # watch it
+  optuna-dashboard sqlite:///results/reduced/studies/beta-ant-reduced.db   # watch it (a journal: optuna-dashboard FILE)
 """
 
 
@@ -44,7 +58,9 @@ def _help() -> str:
         except ConfigError as e:
             text = f"(unreadable: {e})"
         lines += textwrap.wrap(text, 110, initial_indent=f"  {name:<5} ", subsequent_indent=" " * 8) or [f"  {name}"]
-    return HEAD + "\n".join(lines) + "\n" + TAIL
+    from harness import backends
+
+    return HEAD + "\n".join(lines) + "\n" + TAIL.format(backends=backends.help_text())
 
 
 def _dest(option: str) -> str:
@@ -52,14 +68,24 @@ def _dest(option: str) -> str:
 
 
 def parse(argv: list[str]) -> argparse.Namespace:
+    from harness import backends
+
     p = OneLineParser(prog="python -m sweeps", description=_help(), formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("sweep", help=f"{' | '.join(space_names())}, or the path of a space .yaml file")
     p.add_argument("--budget", default="reduced", help="smoke | ci | reduced | evidence | paper (default: reduced)")
     p.add_argument("--env", default=None, help="env alias or id (default: the budget's sweep env)")
     p.add_argument("--trials", type=int, default=None, help="finished Optuna trials to reach (default: the budget's; a grid: all its points)")
     p.add_argument("--seeds", type=int, default=None, help="seeds per trial (default: the budget's)")
-    p.add_argument("--workers", type=int, default=1, help="worker processes on this machine (default: 1)")
-    p.add_argument("--storage", default=None, help="RDB URL (default: sqlite:///<studies>/<study>.db)")
+    p.add_argument("--workers", type=int, default=1, help="trials at once (default: 1): worker processes (loky, Dask), or jobs in "
+                   "the queue (slurm)")
+    p.add_argument("--backend", default=backends.DEFAULT, choices=backends.names(),
+                   help=f"where the trials run, listed above (default: {backends.DEFAULT})")
+    p.add_argument("--cluster", default=None, metavar="NAME|FILE.yaml",
+                   help=f"Slurm settings (with --backend slurm): harness/conf/cluster/NAME.yaml ({', '.join(backends.cluster_names())}) "
+                   "or a file of yours (default: default)")
+    p.add_argument("--scheduler", default=None, help="Dask scheduler address (with --backend dask; default: a local cluster)")
+    p.add_argument("--storage", default=None, help="an RDB URL, sqlite:///FILE or journal:///FILE (default: sqlite:///<studies>/<study>.db; "
+                   "with --backend slurm journal:///<studies>/<study>.journal)")
     p.add_argument("--studies", default=None, help="folder of SQLite studies and their trial runs (default: <out>/studies)")
     p.add_argument("--study-name", default=None, help="default: <sweep>-<env>-<budget>")
     p.add_argument("--pruner", default=None, help="median | none (default: the space's; a grid is never pruned)")
@@ -68,8 +94,8 @@ def parse(argv: list[str]) -> argparse.Namespace:
                        help=f"the {name} sweep only: its range (default: its space file's)")
     p.add_argument("--sampler-seed", type=int, default=None, help="seed of the TPE sampler (default 0; each worker launch draws from "
                    "(seed, worker, trials so far))")
-    p.add_argument("--heartbeat", type=int, default=10, help="seconds between trial heartbeats; a trial silent for twice this, whose "
-                   "worker is not alive on this host, is retried")
+    p.add_argument("--heartbeat", type=int, default=10, help="seconds between trial heartbeats (loky, Dask workers); a trial silent "
+                   "for twice this, whose worker is not alive on this host, is retried")
     p.add_argument("--out", default=None, help="folder of the report sweep_<name>.md, figures/ and sweeps/<study>.csv (default: "
                    "results/<budget>, git-ignored; the committed results are reports/<budget>, written only when named here)")
     p.add_argument("--report-only", action="store_true", help="rewrite the report from the stored study, run nothing")
@@ -221,16 +247,64 @@ def check_outputs(out: Path, sweep: str, study_name: str) -> None:
     check_paths(out, [f"sweeps/{study_name}.csv", f"figures/sweep_{sweep}.png"])
 
 
-def check_trial_config(args: argparse.Namespace, space: Space, env: str) -> None:
-    """Compose a trial's config (checks env and overrides), the swept key and its values against it, and that K workers'
-    runs fit in memory at once."""
+def check_trial_config(args: argparse.Namespace, space: Space, env: str, trials: int, name: str) -> None:
+    """Compose a trial's config (checks env and overrides), the swept key and its values against it, and that its runs fit:
+    K workers' runs at once in this machine's memory, or each trial in one job (the backend's `check_trials`: a job's
+    memory, and its time limit against the estimator's probe)."""
+    from harness import backends
     from harness import config as harness_config
     from harness.envs import check_env_spaces
 
     cfg = harness_config.load([*space.base, f"env={env}", f"budget={args.budget}", *args.overrides])
     check_swept_values(space, cfg)
-    harness_config.check_memory(harness_config.to_container(cfg)["algo"], *check_env_spaces(cfg.env.id), cfg.device,
-                                copies=args.workers, option="--workers")
+    backend = backends.get(args.backend)
+    if backend.reuses_workers:
+        harness_config.check_memory(harness_config.to_container(cfg)["algo"], *check_env_spaces(cfg.env.id), cfg.device,
+                                    copies=args.workers, option="--workers")
+    elif not args.report_only:  # nothing is submitted to render a report
+        backend.check_trials(job_specs(args, space, env, trials, name), args.workers, args.cluster)
+
+
+def job_specs(args: argparse.Namespace, space: Space, env: str, trials: int, name: str) -> list:
+    """The sweep's trials as the backend checks them (`harness.runner.TrialSpec`, seed 0): one per value it will train
+    that can cost differently (a grid's first `trials` points; a range's ends), each with the run dir it would use."""
+    from harness.runner import TrialSpec
+
+    from .study import SweepSettings, run_dir_of, seed_config, value_key
+
+    values = list(space.grid[:trials]) if space.grid is not None else [space.dist["low"], space.dist["high"]]
+    settings = SweepSettings(sweep=space.name, budget=args.budget, env=env, trials=trials, seeds=1, storage="", study_name=name,
+                             studies_dir=args.studies, overrides=tuple(args.overrides), space=space)
+    specs = []
+    for value in dict.fromkeys(values):
+        key = value_key(space, value)
+        config = seed_config(settings, [f"{space.key}={value!r}"], key, 0)
+        specs.append(TrialSpec(str(run_dir_of(settings, key, 0)), f"sweep {space.name}", key, env, 0, config))
+    return specs
+
+
+def across_hosts(args: argparse.Namespace) -> bool:
+    """Whether the trials may run on other hosts than this one: a cluster's jobs, or a Dask scheduler's workers."""
+    from harness import backends
+
+    backend = backends.get(args.backend)
+    return backend.takes_cluster or (backend.takes_scheduler and args.scheduler is not None)
+
+
+def check_backend(args: argparse.Namespace) -> None:
+    """The storage fits the backend (`sweeps.storage.check_choice`: no SQLite across hosts, no journal for workers), then the
+    backend's own refusals (its options, its library, a cluster file's keys and partition), all before any file."""
+    from harness import backends
+
+    from .storage import check_choice
+
+    backend = backends.get(args.backend)
+    hosts = across_hosts(args)
+    if args.storage is None and hosts and backend.reuses_workers and not args.report_only:
+        raise ConfigError(f"--backend={args.backend} --scheduler={args.scheduler!r}: its workers run on other machines, which need a "
+                          "shared RDB storage; give --storage postgresql://user@host/db")
+    check_choice(args.storage, args.backend, hosts, backend.reuses_workers, args.report_only)
+    backend.check(args)
 
 
 def given_keys(args: argparse.Namespace) -> set[str]:
@@ -245,48 +319,70 @@ def settings_from(args: argparse.Namespace):
     """Every input checked, nothing touched: the sweep's settings."""
     from harness.config import refuse_owned
 
+    from .storage import default_url
     from .study import SweepSettings
 
     space = chosen_space(args)
     check_space(space)
     plan = budget_plan(args.budget)
     check_options(args)
+    check_backend(args)
     refuse_owned(args.overrides, owned_keys(space))
     trials = trial_count(args, plan, space)
     check_folders(args)
     env = args.env or str(plan.env)
-    check_trial_config(args, space, env)
     name = args.study_name or f"{space.name}-{env}-{args.budget}"
+    check_trial_config(args, space, env, trials, name)
     check_outputs(Path(args.out), space.name, name)
     return SweepSettings(sweep=space.name, budget=args.budget, env=env, trials=trials, seeds=args.seeds or int(plan.seeds),
-                         storage=args.storage or f"sqlite:///{Path(args.studies) / (name + '.db')}", study_name=name,
+                         storage=args.storage or default_url(Path(args.studies), name, across_hosts(args)), study_name=name,
                          studies_dir=args.studies, workers=args.workers, pruner=args.pruner or space.pruner,
-                         sampler_seed=args.sampler_seed or 0, heartbeat=args.heartbeat, overrides=tuple(args.overrides), space=space)
+                         sampler_seed=args.sampler_seed or 0, heartbeat=args.heartbeat, overrides=tuple(args.overrides), space=space,
+                         backend=args.backend, cluster=args.cluster, scheduler=args.scheduler)
 
 
 # --- run, record, report -----------------------------------------------------------------------------------------
 def launch(settings):
-    """Create or continue the study, and run its workers to the trial count; the study."""
+    """Create or continue the study, and run it to the trial count on its backend (`harness.backends`): worker processes
+    that run trial after trial (loky, Dask), or one job per trial (slurm, `study.run_as_jobs`); the study."""
     from joblib import Parallel, delayed
 
     from harness import backends
 
-    from .study import prepare_study, wait_for_stale, worker
+    from .study import prepare_study, run_as_jobs, wait_for_stale, worker
 
     study = prepare_study(settings)
-    wait_for_stale(study, settings)
+    backend = backends.get(settings.backend)
+    how = f"{settings.workers} job(s) at once on {backend.name}" if settings.jobs_per_trial else f"{settings.workers} worker(s)"
+    if not settings.jobs_per_trial:
+        wait_for_stale(study, settings)
     print(f"sweep {settings.sweep}: study {settings.study_name!r} at {settings.storage}; {settings.trials} trials x "
-          f"{settings.seeds} seed(s) on {settings.env} ({settings.budget} budget), {settings.workers} worker(s)", flush=True)
-    with backends.get(backends.DEFAULT).context(settings.workers):  # the registry's loky (harness.backends); --workers at once
-        Parallel()(delayed(worker)(settings, k, os.getpid()) for k in range(settings.workers))
+          f"{settings.seeds} seed(s) on {settings.env} ({settings.budget} budget), {how}", flush=True)
+    if not settings.jobs_per_trial:
+        with backend.context(settings.workers, settings.scheduler):  # the registry's loky or Dask; --workers at once
+            Parallel()(delayed(worker)(settings, k, os.getpid()) for k in range(settings.workers))
+        return study
+    from harness.trials import sigterm_interrupts
+
+    try:
+        with sigterm_interrupts():  # SIGTERM, as Ctrl-C: the client stops following, the jobs run on
+            lost = run_as_jobs(study, settings)
+    except KeyboardInterrupt:
+        raise _detached(settings) from None
+    if lost:
+        print(f"trial(s) {lost}: their jobs ended without a result (cancelled, or killed outside Python); they are not counted, "
+              "and rerunning the same command queues their values again, resuming their runs", file=sys.stderr, flush=True)
     return study
 
 
-RECORD = "{study}.json"  # beside the study (<studies>/<study>.db): every launch of it, as reproduce.json records reproduce's
+def _detached(settings) -> KeyboardInterrupt:
+    """Ctrl-C on a client of jobs: they run on and tell the study themselves; what to do next, in one line."""
+    from harness import backends
 
-
-def record_path(settings) -> Path:
-    return Path(settings.studies_dir) / RECORD.format(study=settings.study_name)
+    folder = Path(settings.studies_dir) / settings.study_name
+    print(f"\ndetached: the sweep's jobs run on and tell the study their results; rerun the same command to re-attach and go on; "
+          f"python -m harness cancel {folder} cancels them (job logs: {folder / 'slurm'})", file=sys.stderr, flush=True)
+    return getattr(backends, "Detached", KeyboardInterrupt)("detached from the sweep's jobs")
 
 
 def recorded_launch(settings, command: str, argv: list[str]):
@@ -295,7 +391,7 @@ def recorded_launch(settings, command: str, argv: list[str]):
     from harness import history, provenance
     from harness.status import FAILED, FINISHED, INTERRUPTED, host_name
 
-    from .study import finished_count
+    from .study import finished_count, record_path
 
     extra = {"argv": argv, "cwd": os.getcwd(), "commit": provenance.git_commit(), "host": host_name(), "storage": settings.storage,
              "sweep": settings.sweep, "budget": settings.budget, "trials_requested": settings.trials}
@@ -305,8 +401,8 @@ def recorded_launch(settings, command: str, argv: list[str]):
     try:
         study = launch(dataclasses.replace(settings, launched=(("command", command), ("sitting", sitting.id))))
         status = FINISHED
-    except KeyboardInterrupt:
-        status = INTERRUPTED
+    except KeyboardInterrupt as e:  # a client of Slurm jobs detaches: they run on
+        status = getattr(history, "DETACHED", INTERRUPTED) if type(e).__name__ == "Detached" else INTERRUPTED
         raise
     finally:
         done = finished_count(study, include_running=False) if study is not None else None
@@ -319,7 +415,7 @@ def run(args: argparse.Namespace) -> int:
 
     from .report import write_report
     from .storage import check_storage_reachable
-    from .study import check_continuation, open_study, stored_settings
+    from .study import check_continuation, finished_count, open_study, stored_settings
 
     settings = settings_from(args)
     check_storage_reachable(settings.storage, must_exist=args.report_only)
@@ -341,7 +437,8 @@ def run(args: argparse.Namespace) -> int:
     path = write_report(study, settings, Path(args.out), run_info)
     failed = [t.number for t in study.get_trials(deepcopy=False) if t.state.name == "FAIL" and "error" in t.user_attrs]
     print(f"report written: {path}" + (f"; failed trials: {failed}" if failed else ""))
-    return 1 if failed else 0
+    short = settings.jobs_per_trial and not args.report_only and finished_count(study, include_running=False) < settings.trials
+    return 1 if failed or short else 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -353,9 +450,10 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:  # the interrupted trials checkpointed their seeds; the study keeps every finished trial
-        print("\ninterrupted: finished trials are kept in the study and interrupted seeds checkpointed; rerun the same "
-              "command to continue", file=sys.stderr)
+    except KeyboardInterrupt as e:  # the interrupted trials checkpointed their seeds; the study keeps every finished trial
+        if type(e).__name__ != "Detached":  # a client of jobs has said what runs on (`_detached`)
+            print("\ninterrupted: finished trials are kept in the study and interrupted seeds checkpointed; rerun the same "
+                  "command to continue", file=sys.stderr)
         return 130
 
 

@@ -10,12 +10,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from harness.history import read_run_info
 from harness.report import provenance_block, writer
 from harness.report.spec import Rendered
 from harness.report.text import fmt as _fmt
 from harness.status import FINISHED, NOT_COUNTED
 
-from .study import LAST_K, SweepSettings, resolve_run_dir
+from .study import LAST_K, SweepSettings, record_path, resolve_run_dir
 
 COLUMNS = ["number", "state", "value", "last_intermediate", "seed_values", "duration_s", "run_dirs", "note"]
 TRIAL_NOT_COUNTED = "NOT_COUNTED"  # the Optuna state column's word for a trial whose runs fail a check of harness.records, or were trained with another swept value
@@ -26,6 +27,8 @@ def _note(t) -> str:
     note = t.user_attrs.get("error", "")
     if t.user_attrs.get("surplus"):
         note = "surplus: beyond the requested trial count, not run"
+    elif t.state.name == "FAIL" and not note and "lost" in t.user_attrs:
+        note = f"its job was lost ({t.user_attrs['lost']}); the next launch queues its value again"
     elif t.state.name == "FAIL" and not note:
         note = "stale (its worker died); queued again"
     if t.state.name == "PRUNED":  # Optuna stores the last intermediate value as a pruned trial's value
@@ -208,6 +211,13 @@ def _table(trials: pd.DataFrame, param: str) -> list[str]:
     return lines
 
 
+def dashboard_arg(url: str) -> str:
+    """What optuna-dashboard takes for the study's storage: an RDB URL as it is, a journal file by its path."""
+    from .storage import is_journal, journal_path
+
+    return str(journal_path(url)) if is_journal(url) else url
+
+
 def render(study, settings: SweepSettings, run_info: dict) -> tuple[str, Rendered]:
     """(output name, the report): markdown, the figure and every trial as CSV, drawn from the study and its runs; no file
     is written here (`write_report` writes it with the reports' one writer)."""
@@ -215,13 +225,15 @@ def render(study, settings: SweepSettings, run_info: dict) -> tuple[str, Rendere
     trials = trials_frame(study, settings)
     runs, not_counted = check_runs(trials, settings)
     csv_rel, fig_rel = f"sweeps/{settings.study_name}.csv", f"figures/sweep_{settings.sweep}.png"
-    lines = [provenance_block(f"Sweep: {settings.space.title}", settings.budget, runs, run_info, _facts(trials, settings, runs), unit="seed runs"),
+    run_info = {"history": read_run_info(record_path(settings)).get("history", []), **run_info}  # its launches: the sittings
+    lines = [provenance_block(f"Sweep: {settings.space.title}", settings.budget, runs, run_info, _facts(trials, settings, runs), unit="seed runs",
+                              targets=(settings.study_name,)),
              *_best(trials[trials.state == "COMPLETE"], settings)]
     if not_counted:
         lines += ["## Runs not counted", "", "Their trials' objectives are left out of the best and the figure:", "", *not_counted, ""]
     lines += [f"![objective against {param}]({fig_rel})", "", "## All trials", "", *_table(trials, param),
               "", f"Every trial as CSV: `{csv_rel}`. Open the study in optuna-dashboard: "
-              f"`pip install optuna-dashboard && optuna-dashboard {settings.storage}`.", ""]
+              f"`pip install optuna-dashboard && optuna-dashboard {dashboard_arg(settings.storage)}`.", ""]
     return f"sweep_{settings.sweep}", Rendered("\n".join(lines), {csv_rel: trials.to_csv(index=False), fig_rel: figure(trials, settings)})
 
 

@@ -1,5 +1,20 @@
-"""The study's storage: an Optuna RDB storage that many workers share safely, on one machine or many.
+"""The study's storage, which every worker or job of a sweep shares: SQLite on this machine, an Optuna journal file on a
+shared filesystem (Slurm), or any RDB server.
 
+- Which one (`default_url`, `check_choice`). Where every trial runs on this machine (loky, a local Dask cluster), SQLite
+  at `<studies>/<study>.db`. Where trials run on other hosts (`--backend slurm`, Dask at `--scheduler`), SQLite is
+  refused: its locks are `fcntl()` locks, broken on many NFS mounts, so two hosts can both write and corrupt the file
+  (SQLite's FAQ). With --backend slurm the default is Optuna's `JournalStorage` on `<studies>/<study>.journal`
+  (`journal:///PATH`): an append-only log of operations, written under a lock file made with `link()`, which NFS
+  makes atomic (`JournalFileSymlinkLock`), and replayed by every reader; it needs no server, and the jobs' only shared
+  resource is the filesystem their runs already use. An RDB URL (`postgresql://...`, `mysql://...`) is the other way,
+  for a site that runs one; it is what a study of many hundreds of concurrent jobs should use.
+- Heartbeats belong to worker processes (loky, Dask), which run trial after trial: a worker that dies leaves a trial whose
+  heartbeat stops, and the next worker fails and retries it. A Slurm job is one trial under a number fixed before it
+  starts; a requeued job continues that same trial, so its trial must not be failed while it waits in the queue. Its
+  storage has no heartbeat (a journal has none; an RDB URL is opened without one), and Slurm's queue, not a heartbeat,
+  says when a job is gone. A journal storage with worker processes is refused for the same reason: a killed worker's
+  trial would stay running for ever.
 - Claiming a trial is atomic on SQLite too. Optuna moves a queued trial to RUNNING with a `SELECT ... FOR UPDATE` and an
   `UPDATE`; SQLite ignores `FOR UPDATE`, and Python's sqlite3 opens its transaction only at the `UPDATE`, so two workers
   could both read WAITING and both run the same trial (the second one's result then cannot be told: "Cannot tell a
@@ -14,6 +29,7 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import threading
 import warnings
@@ -25,8 +41,9 @@ from optuna.storages import RDBStorage, RetryHeartbeatStaleTrialCallback
 from algorithms.config import ConfigError
 from harness.status import host_name, pid_alive
 
-WORKER_ATTR = "worker"  # a trial's user attribute: {"host", "pid", "started"} of the process that runs it
+WORKER_ATTR = "worker"  # a trial's user attribute: {"host", "pid", "started"} of the process that runs it (and its Slurm job)
 SQLITE = "sqlite:///"
+JOURNAL = "journal:///"  # journal:///PATH, as sqlite:///PATH: a relative PATH, or an absolute one (journal:////abs/x.journal)
 SQLITE_MAGIC = b"SQLite format 3\x00"  # the first 16 bytes of every SQLite database file
 
 
@@ -84,8 +101,9 @@ def _one_line(e: Exception) -> str:
     return f"{type(e).__name__}: {reason[:160]}"
 
 
-def make_storage(url: str, heartbeat: int) -> LivenessCheckedStorage:
-    """The storage at `url`, heartbeats every `heartbeat` s, a trial stale after twice that (and retried up to 3 times)."""
+def make_storage(url: str, heartbeat: int | None) -> LivenessCheckedStorage:
+    """The RDB storage at `url`, heartbeats every `heartbeat` s, a trial stale after twice that (and retried up to 3 times);
+    `heartbeat` None: no heartbeat (one job per trial, `open_storage`)."""
     import optuna
     import sqlalchemy
 
@@ -96,14 +114,84 @@ def make_storage(url: str, heartbeat: int) -> LivenessCheckedStorage:
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     warnings.filterwarnings("ignore", category=FutureWarning, module="optuna")
     warnings.filterwarnings("ignore", message="Heartbeat of storage is supposed to be used with Study.optimize")  # we beat ourselves
+    beats = {} if heartbeat is None else {"heartbeat_interval": heartbeat, "grace_period": 2 * heartbeat,
+                                          "heartbeat_stale_trial_callback": RetryHeartbeatStaleTrialCallback(max_retry=3)}
     try:
-        storage = LivenessCheckedStorage(url, engine_kwargs=engine, heartbeat_interval=heartbeat, grace_period=2 * heartbeat,
-                                         heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=3))
+        storage = LivenessCheckedStorage(url, engine_kwargs=engine, **beats)
     except Exception as e:  # unreachable server, missing driver, bad path: one line, nothing created
         raise ConfigError(f"--storage={url!r}: cannot open it ({_one_line(e)})") from None
     if sqlite:
         sqlalchemy.event.listen(storage.engine, "begin", lambda conn: conn.exec_driver_sql("BEGIN IMMEDIATE"))
     return storage
+
+
+def journal_storage(url: str):
+    """Optuna's JournalStorage on the file of a `journal:///PATH` URL (made, with its folders, where missing). Its lock is
+    Optuna's default, `JournalFileSymlinkLock`: a `link()` that NFS makes atomic from v2 on; a lock left by a killed writer
+    is broken after 30 s."""
+    import optuna
+    from optuna.storages import JournalStorage
+
+    try:
+        from optuna.storages.journal import JournalFileBackend
+    except ImportError:  # optuna < 4.0
+        from optuna.storages import JournalFileStorage as JournalFileBackend
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+    path = journal_path(url)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return JournalStorage(JournalFileBackend(str(path)))
+    except Exception as e:  # unreadable, not a journal: one line
+        raise ConfigError(f"--storage={url!r}: cannot open it ({_one_line(e)})") from None
+
+
+def open_storage(url: str, heartbeat: int | None):
+    """The storage of `url`: a journal file (`journal:///PATH`, no heartbeat) or an RDB (`make_storage`)."""
+    return journal_storage(url) if is_journal(url) else make_storage(url, heartbeat)
+
+
+# --- which storage, for which backend --------------------------------------------------------------------------------
+def is_journal(url: str) -> bool:
+    return url.startswith(JOURNAL)
+
+
+def journal_path(url: str) -> Path:
+    return Path(url[len(JOURNAL):])
+
+
+def storage_file(url: str) -> Path | None:
+    """The file of a SQLite or journal URL; None for a server's."""
+    if url.startswith(SQLITE):
+        return Path(url[len(SQLITE):])
+    return journal_path(url) if is_journal(url) else None
+
+
+def default_url(studies: Path, study_name: str, across_hosts: bool) -> str:
+    """SQLite beside the studies where every trial runs on this machine; a journal file there where they run on other hosts
+    (the studies folder is on the filesystem the jobs share: their runs are written there too)."""
+    if across_hosts:
+        return f"{JOURNAL}{Path(studies) / (study_name + '.journal')}"
+    return f"{SQLITE}{Path(studies) / (study_name + '.db')}"
+
+
+def check_choice(url: str | None, backend: str, across_hosts: bool, workers_reused: bool, report_only: bool) -> None:
+    """Before any file: SQLite is refused where trials run on other hosts, a journal where worker processes run trial after
+    trial (they need heartbeats), any other scheme that is neither an RDB URL nor one of these."""
+    if url is None:
+        return
+    if url.startswith("journal:") and not is_journal(url):
+        raise ConfigError(f"--storage={url!r}: a journal storage is written journal:///PATH (journal:///studies/x.journal, or "
+                          "journal:////abs/path/x.journal)")
+    if report_only:  # nothing runs: any storage can be read
+        return
+    if url.startswith("sqlite") and across_hosts:
+        raise ConfigError(f"--storage={url!r}: SQLite is unsafe with --backend {backend}: its jobs run on other hosts, and SQLite's "
+                          "file locks are broken on many shared (NFS) filesystems; leave --storage out for a journal file beside the "
+                          "study (journal:///<studies>/<study>.journal), or give an RDB URL (postgresql://user@host/db)")
+    if is_journal(url) and workers_reused:
+        raise ConfigError(f"--storage={url!r}: a journal storage has no heartbeats, and --backend {backend}'s workers need them "
+                          "(a killed worker's trial is retried when its heartbeat stops); use SQLite (the default) or an RDB URL, or "
+                          "--backend slurm, whose jobs the queue follows")
 
 
 def _check_sqlite_file(url: str, path: Path) -> None:
@@ -145,18 +233,35 @@ def _check_connects(url: str) -> None:
         raise ConfigError(f"--storage={url!r}: cannot connect ({_one_line(e)})") from None
 
 
+def _check_journal_file(url: str, path: Path) -> None:
+    """An existing journal file must read as one: empty, or JSON lines of Optuna's operations."""
+    try:
+        with open(path, "rb") as f:
+            head = f.readline(1 << 16)
+    except OSError as e:
+        raise ConfigError(f"--storage={url!r}: cannot read {str(path)!r} ({e.strerror})") from None
+    try:
+        ok = not head.strip() or "op_code" in json.loads(head)
+    except (ValueError, TypeError):
+        ok = False
+    if not ok:
+        raise ConfigError(f"--storage={url!r}: {str(path)!r} is not an Optuna journal; choose another --storage, or move the file "
+                          "aside if it is yours")
+
+
 def check_storage_reachable(url: str, must_exist: bool = False) -> None:
-    """Before anything is created (folders, BUDGET stamps): a SQLite path must be a folder we can write in and, where the
-    file exists, an SQLite database; any other URL must connect. `must_exist` (--report-only): the SQLite file must be
-    there (opening a missing one would create an empty study database)."""
-    if not url.startswith(SQLITE):
+    """Before anything is created (folders, BUDGET stamps): a SQLite or journal path must be a folder we can write in and,
+    where the file exists, a database or journal; any other URL must connect. `must_exist` (--report-only): the file must
+    be there (opening a missing one would create an empty study)."""
+    path = storage_file(url)
+    if path is None:
         return _check_connects(url)
-    path = Path(url[len(SQLITE):])
     if path.is_dir():
-        raise ConfigError(f"--storage={url!r}: {str(path)!r} is a folder, not a database file; name a .db file")
+        raise ConfigError(f"--storage={url!r}: {str(path)!r} is a folder, not a {'journal' if is_journal(url) else 'database'} file; "
+                          f"name a {'.journal' if is_journal(url) else '.db'} file")
     if path.exists():
-        return _check_sqlite_file(url, path)
+        return (_check_journal_file if is_journal(url) else _check_sqlite_file)(url, path)
     if must_exist:
-        raise ConfigError(f"--storage={url!r}: no study database at {str(path)!r}; run the sweep first (without --report-only), "
-                          "or name its --storage or --studies")
+        raise ConfigError(f"--storage={url!r}: no study {'journal' if is_journal(url) else 'database'} at {str(path)!r}; run the sweep "
+                          "first (without --report-only), or name its --storage or --studies (and --backend)")
     _check_creatable(url, path)

@@ -1,7 +1,19 @@
-"""Optuna studies that survive restarts: RDB storage, heartbeats, retries of killed trials, exact trial counts.
+"""Optuna studies that survive restarts: shared storage, heartbeats, retries of killed trials, exact trial counts.
 
-- Storage (`sweeps.storage`): SQLite by default (`<studies>/<study>.db`), or any RDB URL (`postgresql://...`) shared by
-  many workers on many machines. Rerunning the same command loads the study and continues it.
+- Storage (`sweeps.storage`): SQLite by default (`<studies>/<study>.db`), a journal file with --backend slurm
+  (`<studies>/<study>.journal`), or any RDB URL (`postgresql://...`) shared by many workers on many machines. Rerunning
+  the same command loads the study and continues it.
+- Two ways to run trials, by what the backend's processes are (`harness.backends`). Workers (loky, Dask: a process runs
+  trial after trial): each worker asks the study for a trial, runs it and tells it, until the study has its count
+  (`worker`). One job per trial (slurm): this process asks, fixes the trial's value, and submits one job for that trial
+  number through the backend (`run_as_jobs`); the job runs its seeds and tells the study itself (`run_job`), so a result
+  is kept even when this process is gone.
+- Preemption on Slurm: the requeued job continues the same Optuna trial (its number travels with the job, its value is
+  fixed before the job starts) and its seeds resume byte-identically from their checkpoints (run dirs keyed by the
+  value), so the trial's objective is the one an uninterrupted job reports, and the study gains no extra trial. Trials
+  are not retried by heartbeat there: a job pending in the queue after a requeue sends none, and a retry would run the
+  same runs a second time. A job that ends without a result (cancelled, killed outside Python) is failed without an
+  error, not counted, and queued again with its value by the next launch, which resumes its runs (`retry_of`).
 - The study keeps what it was made with (budget, env, seeds, overrides, space, pruner, sampler seed) in its user
   attributes. A later command that says otherwise is refused, one line naming the key, the stored value and the
   command's; `--report-only` renders from the stored values what the command left to its defaults.
@@ -22,11 +34,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
 import os
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,7 +48,7 @@ from pathlib import Path
 from algorithms.config import ConfigError
 
 from .spaces import Space, get_space
-from .storage import WORKER_ATTR, Heartbeat, make_storage, this_worker, worker_alive
+from .storage import WORKER_ATTR, Heartbeat, open_storage, storage_file, this_worker, worker_alive
 
 LAST_K = 5  # the paper's Fig. 3 metric: mean of the last five evaluations
 SETTINGS_ATTR, TRIALS_ATTR = "settings", "trials_requested"  # the study's user attributes: what it was made with, how many asked
@@ -57,10 +71,24 @@ class SweepSettings:
     overrides: tuple[str, ...] = field(default_factory=tuple)
     space: Space | None = None  # default: the space file of `sweep`
     launched: tuple[tuple[str, str], ...] = ()  # (("command", ...), ("sitting", ...)): recorded in each run's attempt
+    backend: str = "loky"  # harness.backends' name: where the trials run
+    cluster: str | None = None  # --cluster (slurm)
+    scheduler: str | None = None  # --scheduler (dask)
 
     def __post_init__(self):
         if self.space is None:
             object.__setattr__(self, "space", get_space(self.sweep))
+
+    @property
+    def jobs_per_trial(self) -> bool:
+        """Whether each trial is its own job (slurm) rather than one of a worker's trials (loky, Dask)."""
+        from harness import backends
+
+        return not backends.get(self.backend).reuses_workers
+
+    def open_storage(self):
+        """The study's storage; heartbeats only for workers (a job per trial is followed by its queue, `sweeps.storage`)."""
+        return open_storage(self.storage, None if self.jobs_per_trial else self.heartbeat)
 
     def identity(self) -> dict:
         """What must not change when a study is continued (the trial count may grow), as stored (JSON) values."""
@@ -121,7 +149,7 @@ def open_study(settings: SweepSettings, create: bool, storage=None):
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    storage = storage or make_storage(settings.storage, settings.heartbeat)
+    storage = storage or settings.open_storage()
     sampler = optuna.samplers.TPESampler(seed=settings.sampler_seed, n_startup_trials=3)
     if create:
         return optuna.create_study(study_name=settings.study_name, storage=storage, sampler=sampler, pruner=make_pruner(settings),
@@ -148,10 +176,10 @@ def stored_settings(study, settings: SweepSettings, given: set[str] | None) -> S
 
 def check_continuation(settings: SweepSettings) -> None:
     """Before anything is written: a study of this name already in the storage must have been made with these settings
-    (`reconcile`, which `prepare_study` applies again when it opens the study). A SQLite file not made yet holds none."""
-    from .storage import SQLITE
-
-    if settings.storage.startswith(SQLITE) and not Path(settings.storage[len(SQLITE):]).is_file():
+    (`reconcile`, which `prepare_study` applies again when it opens the study). A SQLite or journal file not made yet holds
+    none (and opening it would make it)."""
+    path = storage_file(settings.storage)
+    if path is not None and not path.is_file():
         return
     try:
         study = open_study(settings, create=False)
@@ -224,6 +252,13 @@ def wait_for_stale(study, settings: SweepSettings, log=print) -> None:
         "dead ones are failed and queued again with the same parameters")
     time.sleep(grace + 1)
     fail_stale_trials(study)
+
+
+RECORD = "{study}.json"  # beside the study (<studies>/<study>.db): every launch of it, as reproduce.json records reproduce's
+
+
+def record_path(settings: SweepSettings) -> Path:
+    return Path(settings.studies_dir) / RECORD.format(study=settings.study_name)
 
 
 # --- run dirs ------------------------------------------------------------------------------------------------------
@@ -349,23 +384,21 @@ def objective(trial, settings: SweepSettings) -> float:
 
 
 # --- the worker loop -------------------------------------------------------------------------------------------------
-def run_next_trial(study, storage, objective_fn, heartbeat: float, log=None) -> str:
-    """Ask for one trial, run `objective_fn` on it with a heartbeat, tell its outcome once. Returns the state it ends in.
+def _stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
 
-    Optuna's `study.optimize` does the same, but tells unconditionally: a trial that another worker failed as stale
-    meanwhile then ends in a traceback ("Cannot tell a FAIL trial"). Here such a late result is closed with one line and not
-    counted; the trial's retry counts instead."""
+
+def run_and_tell(study, trial, objective_fn, log, fail_on_interrupt: bool = True, around=contextlib.nullcontext) -> str:
+    """Run `objective_fn(trial)` inside `around()` (a heartbeat), tell its outcome once; the state the trial ends in. A late
+    result (another process closed the trial meanwhile) is closed with one line and not counted. Ctrl-C or SIGTERM
+    (KeyboardInterrupt): the trial is failed without an error (`fail_on_interrupt`, a worker's: its point is queued again
+    by the next launch), or left running (a Slurm job's: the requeued job continues it), and the interrupt goes on."""
     import optuna
-    from optuna.storages import fail_stale_trials
     from optuna.trial import TrialState
 
-    log = log or (lambda line: print(line, file=sys.stderr, flush=True))
-    fail_stale_trials(study)  # what study.optimize does before each trial (live workers on this host are spared)
-    trial = study.ask()
-    trial.set_user_attr(WORKER_ATTR, this_worker())
     state, value = TrialState.FAIL, None
     try:
-        with Heartbeat(storage, study.study_name, trial.number, heartbeat):
+        with around():
             value, state = objective_fn(trial), TrialState.COMPLETE
     except optuna.TrialPruned:
         state = TrialState.PRUNED
@@ -374,7 +407,8 @@ def run_next_trial(study, storage, objective_fn, heartbeat: float, log=None) -> 
     except Exception as e:
         log(f"trial #{trial.number} failed: {type(e).__name__}: {str(e).strip().splitlines()[0][:300] if str(e).strip() else ''}")
     except KeyboardInterrupt:
-        study.tell(trial, state=TrialState.FAIL, skip_if_finished=True)
+        if fail_on_interrupt:
+            study.tell(trial, state=TrialState.FAIL, skip_if_finished=True)
         raise
     if state == TrialState.COMPLETE and not (isinstance(value, (int, float)) and math.isfinite(value)):
         state, value = TrialState.FAIL, None
@@ -385,21 +419,193 @@ def run_next_trial(study, storage, objective_fn, heartbeat: float, log=None) -> 
     return told.state.name
 
 
+def run_next_trial(study, storage, objective_fn, heartbeat: float, log=None) -> str:
+    """Ask for one trial, run `objective_fn` on it with a heartbeat, tell its outcome once. Returns the state it ends in.
+
+    Optuna's `study.optimize` does the same, but tells unconditionally: a trial that another worker failed as stale
+    meanwhile then ends in a traceback ("Cannot tell a FAIL trial"). Here such a late result is closed with one line and not
+    counted; the trial's retry counts instead."""
+    from optuna.storages import fail_stale_trials
+
+    fail_stale_trials(study)  # what study.optimize does before each trial (live workers on this host are spared)
+    trial = study.ask()
+    trial.set_user_attr(WORKER_ATTR, this_worker())
+    return run_and_tell(study, trial, objective_fn, log or _stderr,
+                        around=lambda: Heartbeat(storage, study.study_name, trial.number, heartbeat))
+
+
 def worker(settings: SweepSettings, worker_id: int, launcher_pid: int | None = None) -> int:
     """One process: run trials until the study has `settings.trials` finished ones. Returns trials run here."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     from harness.isolate import exit_with_parent
 
     exit_with_parent(launcher_pid)  # a killed sweep leaves no worker behind (its trial is retried on the next launch)
-    import numpy as np
-
-    storage = make_storage(settings.storage, settings.heartbeat)
-    existing = len(open_study(settings, create=False, storage=storage).get_trials(deepcopy=False))
-    # a relaunched sweep must not replay its sampler's first draws: seed from (seed, worker, trials so far)
-    seed = int(np.random.SeedSequence([settings.sampler_seed, worker_id, existing]).generate_state(1)[0])
-    study = open_study(dataclasses.replace(settings, sampler_seed=seed), create=False, storage=storage)
+    storage = settings.open_storage()
+    study = open_study(dataclasses.replace(settings, sampler_seed=_sampler_seed(settings, worker_id, storage)), create=False,
+                       storage=storage)
     ran = 0
     while finished_count(study, include_running=True) < settings.trials:
         run_next_trial(study, storage, lambda t: objective(t, settings), settings.heartbeat)
         ran += 1
     return ran
+
+
+def _sampler_seed(settings: SweepSettings, worker_id: int, storage) -> int:
+    """A relaunched sweep must not replay its sampler's first draws: seed from (seed, worker, trials so far)."""
+    import numpy as np
+
+    existing = len(open_study(settings, create=False, storage=storage).get_trials(deepcopy=False))
+    return int(np.random.SeedSequence([settings.sampler_seed, worker_id, existing]).generate_state(1)[0])
+
+
+# --- one job per trial (slurm) ---------------------------------------------------------------------------------------
+SUBMITTED_ATTR = "submitted"  # a trial's user attribute: the launch that fixed its value and submitted its job
+
+
+@dataclass(frozen=True)
+class TrialJob:
+    """What one Slurm job runs: trial `number` of the study, whose value was fixed before the job was submitted. A requeued
+    job gets the same item again, and continues the same trial."""
+
+    settings: SweepSettings
+    number: int
+
+    @property
+    def key(self) -> str:
+        """Its stable name in the job folder (`harness.backends`' re-attaching): the same trial, the same job."""
+        return f"trial{self.number}"
+
+
+def trial_run_dirs(settings: SweepSettings, frozen) -> list[Path]:
+    """The run dirs of a trial's seeds, from its value (fixed when it was asked)."""
+    param = settings.space.param
+    value = frozen.user_attrs.get(param, frozen.params.get(param))
+    if value is None:
+        return []
+    key = value_key(settings.space, value)
+    return [Path(settings.studies_dir) / run_dir_of(settings, key, k) for k in range(settings.seeds)]
+
+
+def _frozen(study, number: int):
+    storage = study._storage  # optuna's Study keeps no public handle on a trial by number
+    return storage.get_trial(storage.get_trial_id_from_study_id_trial_number(study._study_id, number))
+
+
+def _outcome(frozen, note: str | None = None) -> dict:
+    return {"number": frozen.number, "state": frozen.state.name, "value": frozen.value if frozen.state.name == "COMPLETE" else None,
+            "note": note}
+
+
+def run_job(job: TrialJob) -> dict:
+    """In the Slurm job: run trial `job.number` (its seeds, resumed from their checkpoints where a previous attempt of this
+    job got that far) and tell the study its outcome; returns it. A trial told already (a job run again after its result
+    was in) is returned as it is. Slurm's signal or SIGTERM leaves the trial running, for the requeued job."""
+    import warnings
+
+    import optuna
+
+    from harness.run_meta import slurm_job_id
+
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    warnings.filterwarnings("ignore", message="The reported value is ignored because this `step`")  # a resumed seed's early steps
+    settings = job.settings
+    study = open_study(settings, create=False)
+    frozen = _frozen(study, job.number)
+    if frozen.state.is_finished():
+        return _outcome(frozen, "told before this job ran")
+    trial = optuna.trial.Trial(study, frozen._trial_id)
+    trial.set_user_attr(WORKER_ATTR, {**this_worker(), "slurm_job_id": slurm_job_id()})
+    run_and_tell(study, trial, lambda t: objective(t, settings), _stderr, fail_on_interrupt=False)
+    return _outcome(_frozen(study, job.number))
+
+
+class JobClient:
+    """The launching side of `run_as_jobs`: `settings.workers` slots, each submitting one trial's job at a time through the
+    backend and waiting for it (so the sampler sees every finished trial before it draws the next, as a worker's does).
+    Trials left running by an earlier launch are submitted first under their own numbers (the backend re-attaches to a
+    job still queued or running, and follows a run still trained elsewhere)."""
+
+    def __init__(self, study, settings: SweepSettings, resume: list[int], log=print):
+        from harness import backends
+
+        self.study, self.settings, self.resume, self.log = study, settings, list(resume), log
+        self.backend = backends.get(settings.backend)
+        self.folder = Path(settings.studies_dir) / settings.study_name / "slurm"
+        self.lock = threading.Lock()
+        self.lost: list[int] = []
+        self.errors: list[BaseException] = []
+
+    def next_job(self) -> TrialJob | None:
+        """The next trial to submit: one left running by an earlier launch, else a new one while the study needs one, its
+        value drawn and fixed here (so a requeued job continues it); None when the study has its count."""
+        with self.lock:
+            while self.resume:
+                number = self.resume.pop(0)
+                if not _frozen(self.study, number).state.is_finished():  # its job may have told it since the launch looked
+                    return TrialJob(self.settings, number)
+            if finished_count(self.study, include_running=True) >= self.settings.trials:
+                return None
+            trial = self.study.ask()
+            trial.set_user_attr(SUBMITTED_ATTR, {**this_worker(), "backend": self.settings.backend})
+            self.settings.space.suggest(trial)
+            return TrialJob(self.settings, trial.number)
+
+    def busy(self, job: TrialJob) -> bool:
+        """Whether one of the trial's runs is trained now by a live process (its pid here, its lease elsewhere)."""
+        from harness.rundir import read_meta
+        from harness.status import RUNNING, effective_status
+
+        dirs = trial_run_dirs(self.settings, _frozen(self.study, job.number))
+        return any(effective_status(read_meta(d), d) == RUNNING for d in dirs if (d / "meta.json").is_file())
+
+    def on_lost(self, job: TrialJob, why: str) -> dict:
+        """A job that ended without a result: its trial, unless its job told it already, is failed without an error (not
+        counted; the next launch queues its value again and resumes its runs). This slot submits no more (a cancel is
+        honoured)."""
+        import optuna
+
+        with self.lock:
+            frozen = _frozen(self.study, job.number)
+            if frozen.state.is_finished():
+                return _outcome(frozen, "told by its job")
+            optuna.trial.Trial(self.study, frozen._trial_id).set_user_attr("lost", why[:300])
+            self.study.tell(job.number, state=optuna.trial.TrialState.FAIL, skip_if_finished=True)
+            self.lost.append(job.number)
+            return {**_outcome(_frozen(self.study, job.number), f"its job was lost: {why}"), "lost": True}
+
+    def slot(self) -> None:
+        """Submit, wait, repeat: until the study has its count, a job of this slot is lost, or another slot failed."""
+        try:
+            lost = False
+            while not lost and not self.errors:
+                job = self.next_job()
+                if job is None:
+                    return
+                for row in self.backend.run(run_job, [job], 1, self.settings.scheduler, cluster=self.settings.cluster, folder=self.folder,
+                                            lost=self.on_lost, key=lambda j: j.key, busy=self.busy):
+                    lost = lost or bool(row.get("lost"))
+                    shown = f", objective {row['value']:.4g}" if row.get("value") is not None else ""
+                    self.log(f"trial #{row['number']}: {row['state'].lower()}{shown}" + (f" ({row['note']})" if row.get("note") else ""))
+        except BaseException as e:  # noqa: BLE001 (raised again by run_as_jobs, in the launching thread)
+            self.errors.append(e)
+
+
+def run_as_jobs(study, settings: SweepSettings, log=print) -> list[int]:
+    """Run the study to its count, one job per trial, `settings.workers` jobs at once; the trials whose jobs were lost."""
+    from optuna.trial import TrialState
+
+    resume = [t.number for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))  # all but a live worker's here
+              if SUBMITTED_ATTR in t.user_attrs or not worker_alive(t.user_attrs.get(WORKER_ATTR))]
+    if resume:
+        log(f"{len(resume)} trial(s) left running by an earlier launch ({resume}): submitted again under their own numbers "
+            "(a job still queued or running is re-attached to; their runs resume from their checkpoints)")
+    client = JobClient(study, settings, resume, log)
+    threads = [threading.Thread(target=client.slot, name=f"slot-{k}", daemon=True) for k in range(settings.workers)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        while t.is_alive():  # a timeout, so that Ctrl-C reaches this thread
+            t.join(timeout=0.5)
+    if client.errors:
+        raise client.errors[0]
+    return client.lost
