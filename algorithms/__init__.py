@@ -28,11 +28,15 @@ from .notes import RECONSTRUCTION_NOTE
 if TYPE_CHECKING:
     from .base import Agent
 
-__all__ = ["PLUGINS", "REGISTRY", "RECONSTRUCTION_NOTE", "Agent", "ConfigError", "make", "make_config", "get", "register"]
+__all__ = ["PLUGINS", "REGISTRY", "RECONSTRUCTION_NOTE", "Agent", "ConfigError", "adds_exploration_noise", "make", "make_config", "get",
+           "register"]
 
 # The names that need torch, and the submodule each lives in; imported when first asked for.
 _LAZY = {"Agent": ".base", "DDPG": ".ddpg", "TD3": ".td3", "DBDDPG": ".dbddpg", "MultiTD3": ".multi_td3"}
 _ALGORITHMS = ("DDPG", "TD3", "DBDDPG", "MultiTD3")
+# Their `name`s, and that each is a deterministic policy with Gaussian exploration noise: known here without torch (a
+# report reads it), and checked against the classes when the registry is built.
+_SHIPPED_NOISY = ("ddpg", "td3", "dbddpg", "multi_td3")
 PLUGINS = "ALGORITHMS_PLUGINS"  # modules of your own to import when the registry is built (each calls `register`)
 
 
@@ -45,6 +49,8 @@ def _registry() -> dict[str, type[Agent]]:
         registry = {cls.name: cls for cls in (__getattr__(n) for n in _ALGORITHMS)}
         for cls in registry.values():  # the shipped four meet the interface they declare, as a plugin must
             check_class(cls)
+        if sorted(registry) != sorted(_SHIPPED_NOISY) or not all(c.adds_exploration_noise() for c in registry.values()):
+            raise RuntimeError(f"algorithms._SHIPPED_NOISY={_SHIPPED_NOISY} does not describe the shipped classes")
         globals()["REGISTRY"] = registry
         for module in filter(None, (m.strip() for m in os.environ.get(PLUGINS, "").split(","))):
             try:
@@ -101,6 +107,12 @@ def __getattr__(name: str):
 
 def __dir__() -> list[str]:
     return sorted(set(globals()) | set(_LAZY) | {"REGISTRY"})
+
+
+def adds_exploration_noise(name: str) -> bool:
+    """Whether algorithm `name` adds Gaussian noise to its training action (`Agent.adds_exploration_noise`); for a shipped
+    one without importing torch."""
+    return True if name in _SHIPPED_NOISY else get(name).adds_exploration_noise()
 
 
 def get(name: str) -> type[Agent]:

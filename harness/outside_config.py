@@ -13,7 +13,7 @@ from typing import Any
 from algorithms.config import ConfigError, from_mapping, positive, spec
 from algorithms.td3 import TD3Config
 
-OUTSIDE_ALGOS = ("sb3_td3",)
+from .outside_names import OUTSIDE_ALGOS  # noqa: F401 (re-exported: harness.outside and config read it here)
 
 MODEL_FILE = "sb3_model.zip"
 

@@ -193,10 +193,12 @@ def _added_noise(algo: dict) -> float | None:
     library's algorithm (SB3's TD3) is asked by its config alone."""
     import algorithms
 
+    from ..outside_names import OUTSIDE_ALGOS
+
     sigma = algo.get("expl_noise")
-    if sigma is None or algo["name"] not in algorithms.REGISTRY:
+    if sigma is None or algo["name"] in OUTSIDE_ALGOS:
         return sigma
-    return sigma if algorithms.get(algo["name"]).adds_exploration_noise() else None
+    return sigma if algorithms.adds_exploration_noise(algo["name"]) else None  # torch only for a plugin
 
 
 def outside_reference(scores: pd.DataFrame, variants: list[str], specs: list[TrialSpec], env_id: str, threshold: float | None,
