@@ -76,7 +76,7 @@ class Backend(ABC):
         return []
 
     def _where(self) -> str:
-        return "runs on this machine" if self.name == "loky" else "takes no cluster file"
+        return "runs on this machine" if self.local_memory else "takes no such option"
 
     def check_trials(self, specs: list, jobs: int, cluster: str | None = None) -> None:  # noqa: B027 (optional hook)
         """Refusals that need the composed trials (`runner.TrialSpec`s): memory, above all. Nothing by default."""
@@ -98,8 +98,8 @@ class Loky(Backend):
     name, reuses_workers, local_memory = "loky", True, True
 
     def describe(self) -> str:
-        return ("loky: local processes, --jobs at once (default: one per core); a worker process runs several trials in turn, "
-                "one at a time (--jobs 1: each trial in a new process)")
+        return ("loky: local processes, --jobs at once (--workers for a sweep; default: one per core); a worker process runs several "
+                "trials in turn, one at a time (reproduce --jobs 1: each trial in a new process)")
 
     @contextlib.contextmanager
     def context(self, jobs: int, scheduler: str | None = None) -> Iterator[None]:

@@ -4,6 +4,7 @@ harness/conf/sweep (beta: Multi-TD3's beta; n: its N), or the path of one; addin
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import os
 import shlex
@@ -253,11 +254,18 @@ def check_trial_config(args: argparse.Namespace, space: Space, env: str, trials:
     memory, and its time limit against the estimator's probe)."""
     from harness import backends
     from harness import config as harness_config
+
+    backend = backends.get(args.backend)
+    with harness_config.trials_run_elsewhere() if backend.runs_elsewhere else contextlib.nullcontext():  # a job's node checks its device
+        _check_trial_config(args, space, env, trials, name, backend)
+
+
+def _check_trial_config(args: argparse.Namespace, space: Space, env: str, trials: int, name: str, backend) -> None:
+    from harness import config as harness_config
     from harness.envs import check_env_spaces
 
     cfg = harness_config.load([*space.base, f"env={env}", f"budget={args.budget}", *args.overrides])
     check_swept_values(space, cfg)
-    backend = backends.get(args.backend)
     if backend.reuses_workers:
         harness_config.check_memory(harness_config.to_container(cfg)["algo"], *check_env_spaces(cfg.env.id), cfg.device,
                                     copies=args.workers, option="--workers")
@@ -305,6 +313,7 @@ def check_backend(args: argparse.Namespace) -> None:
                           "shared RDB storage; give --storage postgresql://user@host/db")
     check_choice(args.storage, args.backend, hosts, backend.reuses_workers, args.report_only)
     backend.check(args)
+    args.overrides = [*args.overrides, *backend.trial_overrides(args)]  # slurm with GPUs: device=cuda (a device= of yours clashes)
 
 
 def given_keys(args: argparse.Namespace) -> set[str]:

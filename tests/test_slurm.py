@@ -251,7 +251,7 @@ def test_a_trial_requeued_mid_training_finishes_byte_identical_with_two_attempts
         assert (spec.run_dir / "evaluations.csv").read_bytes() == reference.evaluations, spec.trial_id
         attempts = json.loads((spec.run_dir / "meta.json").read_text())["attempts"]
         assert len(attempts) == 2, attempts
-        # USR2 minutes before a 180-min limit is a preemption by submitit's rule; scontrol requeue's SIGTERM says nothing more
+        # USR2 minutes before a 480-min limit is a preemption by submitit's rule; scontrol requeue's SIGTERM says nothing more
         assert attempts[0]["status"] == first and attempts[1]["status"] == "finished", attempts
         assert 200 <= attempts[1]["from_step"] <= attempts[0]["to_step"] < TOTAL, attempts  # resumed from a checkpoint, not step 0
         for a in attempts:  # each job's process recorded itself: its host, pid, Slurm job id and command

@@ -89,6 +89,23 @@ def test_slurm_defaults_to_a_journal_beside_the_study_and_loky_to_sqlite(tmp_pat
     assert not list(tmp_path.iterdir())
 
 
+def test_a_gpu_cluster_gives_every_sweep_run_device_cuda_planned_on_a_cpu_host(tmp_path, monkeypatch, capsys):
+    """gpus_per_node > 0: the sweep's runs get device=cuda, composed and checked here though this host has no GPU (the job's
+    node checks its device); a device= of the user's clashes, in one line."""
+    pytest.importorskip("submitit", reason="the slurm backend's own check needs submitit (pip install -e '.[slurm]')")
+    from harness import backends
+    from sweeps.__main__ import main, parse, settings_from
+
+    gpu = tmp_path / "gpu.yaml"
+    gpu.write_text("gpus_per_node: 1\n")
+    monkeypatch.setattr(backends.Slurm, "check_trials", lambda self, specs, jobs, cluster=None: None)  # no probe on a GPU here
+    small = ("--env", "pendulum", *SMALL, "--backend", "slurm", "--cluster", str(gpu))
+    settings = settings_from(parse(_args(tmp_path, "beta", *small)))
+    assert "device=cuda" in settings.overrides
+    assert main(_args(tmp_path, "beta", *small, "device=cpu")) == 2
+    assert "device=cpu: set by --cluster (its gpus_per_node gives every trial device=cuda)" in _one_error_line(capsys)
+
+
 def test_help_lists_the_backends_and_says_which_storage_and_what_a_preempted_job_does(capsys):
     from sweeps.__main__ import parse
 

@@ -4,7 +4,7 @@
 partition: null        # null: Slurm's default partition; else one that `sinfo` lists
 account: null          # --account (null: your default)
 qos: null              # --qos (null: the partition's default)
-time_limit_min: 180    # the time limit of each job; a trial that runs longer checkpoints and is requeued (signal_delay_s)
+time_limit_min: 480    # each job's limit (8 h); a longer trial spans jobs by checkpoint and requeue; the paper budget checkpoints every 50k steps
 cpus_per_task: 1       # one torch thread per trial
 mem_gb: 4              # memory per job; each trial's need (its replay buffer above all) is checked against it
 gpus_per_node: 0       # > 0: the trials train with device=cuda
