@@ -32,6 +32,7 @@ import subprocess
 import sys
 import time
 from abc import ABC, abstractmethod
+from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -336,14 +337,15 @@ ACTIVE = {"PENDING", "RUNNING", "REQUEUED", "REQUEUE_HOLD", "REQUEUE_FED", "COMP
           "SIGNALING", "STAGE_OUT", "RESV_DEL_HOLD", "SPECIAL_EXIT"}
 
 
-def queue_states(array_job_ids: Iterable[str]) -> dict[str, tuple[str, int]]:
-    """{task job id (`123_4`): (state, restarts)} of the arrays' tasks that Slurm still knows (MinJobAge keeps finished
-    ones for a while); {} when it knows none. Read-only: squeue."""
+def queue_states(array_job_ids: Iterable[str]) -> dict[str, tuple]:
+    """{task job id (`123_4`): (state, restarts, reason)} of the arrays' tasks that Slurm still knows (MinJobAge keeps
+    finished ones for a while; reason: why a pending one waits, e.g. Resources, Priority, JobHeldUser); {} when it knows
+    none. Read-only: squeue."""
     arrays = [array_job_ids] if isinstance(array_job_ids, str) else list(array_job_ids)
     if not arrays:
         return {}
     try:
-        proc = subprocess.run(["squeue", "-h", "-r", "--states=all", "-j", ",".join(arrays), "-O", "JobArrayID:|,State:|,RestartCnt:|"],
+        proc = subprocess.run(["squeue", "-h", "-r", "--states=all", "-j", ",".join(arrays), "-O", "JobArrayID:|,State:|,RestartCnt:|,Reason:|"],
                               capture_output=True, text=True, timeout=SLURM_TIMEOUT_S)
     except (OSError, subprocess.TimeoutExpired):
         return {}
@@ -351,7 +353,8 @@ def queue_states(array_job_ids: Iterable[str]) -> dict[str, tuple[str, int]]:
     for line in proc.stdout.splitlines():
         parts = line.split("|")
         if len(parts) >= 3 and parts[0].strip():
-            states[parts[0].strip()] = (parts[1].strip(), int(parts[2]) if parts[2].strip().isdigit() else 0)
+            reason = parts[3].strip() if len(parts) > 3 else ""
+            states[parts[0].strip()] = (parts[1].strip(), int(parts[2]) if parts[2].strip().isdigit() else 0, reason)
     return states
 
 
@@ -434,6 +437,7 @@ class Slurm(Backend):
     install_hint = "pip install -e '.[slurm]'"
     poll_s = 2.0
     lost_after_s = 10.0  # a job that Slurm says ended, with no result file for this long, ended without one
+    quiet_s = 600.0  # progress unchanged for this long (a slow queue): said again, with Slurm's reasons
 
     def describe(self) -> str:
         return ("slurm: one trial per Slurm array task (its own process), through submitit; settings from --cluster NAME|FILE.yaml "
@@ -481,11 +485,7 @@ class Slurm(Backend):
         spans = [_jobs_for(settings, s, sec / max(seconds_steps(s), 1), sec) for s, sec in todo]
         busy_h = sum(sec for _, sec in todo) / 3600
         cores_h = busy_h * settings.cpus_per_task
-        lines = [f"slurm plan ({settings.source}): {len(todo)} jobs, one job array of {len(todo)} tasks, at most "
-                 f"{settings.array_parallelism} running at once; time limit {settings.time_limit_min} min per job, "
-                 f"{settings.cpus_per_task} CPU(s) and {settings.mem_gb:g} GB each"
-                 + (f", {settings.gpus_per_node} GPU(s) each" if settings.gpus_per_node else "")
-                 + (f"; partition {settings.partition}" if settings.partition else "; Slurm's default partition"),
+        lines = [_plan_header(settings, len(todo)),
                  f"  compute: ~{cores_h:,.2f} core-h estimated ({cores_h * LOAD_MARGIN:,.2f} core-h at {LOAD_MARGIN:g}x, the load margin)"
                  + (f", ~{busy_h * settings.gpus_per_node:,.2f} GPU-h" if settings.gpus_per_node else "")]
         longer = [n for n in spans if n > 1]
@@ -566,7 +566,7 @@ class Slurm(Backend):
     def _follow(self, jobs: list, arrays: list[str], lost: Callable | None, followed: list, busy: Callable | None) -> Iterator:
         waiting = {job.job_id: (job, item) for job, item in jobs}
         ended_since: dict[str, float] = {}
-        last, done = None, 0
+        last, done, changed = None, 0, time.monotonic()
         while waiting or followed:
             states = queue_states(arrays)
             for row in self._ended(waiting, states, ended_since, lost):
@@ -577,9 +577,10 @@ class Slurm(Backend):
                 done += 1
                 yield lost(item, "trained by another process, which has ended")
             counts = _counts(states, waiting, done, len(followed))
-            if counts != last:
-                _say(counts)
-                last = counts
+            said, changed = _progress(counts, last, changed, time.monotonic(), self.quiet_s, arrays)
+            if said:
+                _say(said)
+            last = counts
             if waiting or followed:
                 time.sleep(self.poll_s)
 
@@ -714,13 +715,32 @@ def cancel(folder: Path) -> list[str]:
     return active
 
 
+def _progress(counts: str, last: str | None, changed: float, now: float, quiet_s: float, arrays: list[str]) -> tuple[str | None, float]:
+    """(what to print, when progress last changed): the counts whenever they change; and, when they have not changed for
+    `quiet_s` (a slow queue), once again every `quiet_s`, saying for how long and where to look."""
+    if counts != last:
+        return counts, now
+    if now - changed >= quiet_s:
+        return f"no change for {(now - changed) / 60:.0f} min: {counts}; squeue -j {','.join(arrays)} shows why", now
+    return None, changed
+
+
 def _counts(states: dict, waiting: dict, done: int, followed: int = 0) -> str:
-    mine = [states.get(j, ("GONE", 0)) for j in waiting]
-    pending = sum(s == "PENDING" for s, _ in mine)
-    running = sum(s in ("RUNNING", "COMPLETING", "CONFIGURING") for s, _ in mine)
-    requeued = sum(1 for s, r in states.values() if r > 0)
+    mine = [states.get(j, ("GONE", 0, "")) for j in waiting]
+    waits = [s[2] for s in mine if s[0] == "PENDING"]
+    running = sum(s[0] in ("RUNNING", "COMPLETING", "CONFIGURING") for s in mine)
+    requeued = sum(1 for s in states.values() if s[1] > 0)
+    why = ", ".join(f"{n} {r}" for r, n in Counter(w for w in waits if w and w != "None").most_common(3))
     elsewhere = f", {followed} followed" if followed else ""
-    return f"{pending} pending, {running} running, {done} done, {requeued} requeued{elsewhere}"
+    return f"{len(waits)} pending{f' ({why})' if why else ''}, {running} running, {done} done, {requeued} requeued{elsewhere}"
+
+
+def _plan_header(settings: Cluster, jobs: int) -> str:
+    gpus = f", {settings.gpus_per_node} GPU(s) each" if settings.gpus_per_node else ""
+    where = f"partition {settings.partition}" if settings.partition else "Slurm's default partition"
+    return (f"slurm plan ({settings.source}): {jobs} jobs, one job array of {jobs} tasks, at most {settings.array_parallelism} "
+            f"running at once; time limit {settings.time_limit_min} min per job, {settings.cpus_per_task} CPU(s) and "
+            f"{settings.mem_gb:g} GB each{gpus}; {where}")
 
 
 def _hours(seconds: float) -> str:

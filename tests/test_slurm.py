@@ -438,3 +438,18 @@ def test_a_gpu_cluster_gives_every_trial_device_cuda_and_refuses_a_device_overri
     with pytest.raises(ConfigError):  # planned for this machine (loky), device=cuda is checked here, and this one has none
         harness_plan.build(reproduce_parser().parse_intermixed_args(["fig2", "--budget", "smoke", "--out", str(tmp_path / "o2"), "--dry-run",
                                                           "--only", "fig2/hopper/td3/seed0", "device=cuda"]))
+
+
+def test_progress_says_why_trials_wait_and_speaks_up_when_the_queue_is_slow():
+    """The progress line counts pending (with squeue's reasons), running, done and requeued; a queue that does not move for
+    quiet_s is said again, naming the arrays to look at, then again only after another quiet_s."""
+    states = {"7_0": ("PENDING", 0, "Resources"), "7_1": ("PENDING", 1, "Priority"), "7_2": ("PENDING", 0, "Resources"),
+              "7_3": ("RUNNING", 0, "None")}
+    line = backends._counts(states, dict.fromkeys(states), 2)
+    assert line == "3 pending (2 Resources, 1 Priority), 1 running, 2 done, 1 requeued"
+    assert backends._counts({}, {"7_0": None}, 0, followed=1) == "0 pending, 0 running, 0 done, 0 requeued, 1 followed"
+    assert backends._progress(line, None, 0.0, 5.0, 600.0, ["7"]) == (line, 5.0)  # new: said
+    assert backends._progress(line, line, 5.0, 300.0, 600.0, ["7"]) == (None, 5.0)  # unchanged, not yet slow: quiet
+    said, changed = backends._progress(line, line, 5.0, 905.0, 600.0, ["7", "9"])
+    assert said == f"no change for 15 min: {line}; squeue -j 7,9 shows why" and changed == 905.0
+    assert backends._progress(line, line, 905.0, 1200.0, 600.0, ["7"]) == (None, 905.0)
