@@ -225,7 +225,8 @@ def render(study, settings: SweepSettings, run_info: dict) -> tuple[str, Rendere
     trials = trials_frame(study, settings)
     runs, not_counted = check_runs(trials, settings)
     csv_rel, fig_rel = f"sweeps/{settings.study_name}.csv", f"figures/sweep_{settings.sweep}.png"
-    run_info = {"history": read_run_info(record_path(settings)).get("history", []), **run_info}  # its launches: the sittings
+    run_info = {"history": read_run_info(record_path(settings)).get("history", []), "record": record_path(settings).name,
+                **run_info}  # its launches: the sittings, from the study's own record
     lines = [provenance_block(f"Sweep: {settings.space.title}", settings.budget, runs, run_info, _facts(trials, settings, runs), unit="seed runs",
                               targets=(settings.study_name,)),
              *_best(trials[trials.state == "COMPLETE"], settings)]

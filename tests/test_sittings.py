@@ -109,6 +109,11 @@ def test_a_running_entry_whose_process_is_dead_is_not_shown_running():
     assert "`C no host`: 1.0 min, 2 parallel, trials trained: not recorded, running, not confirmed: its host is not recorded" in out
     assert "`D alive here`: 1.0 min, 2 parallel, trials trained: not recorded, running (wall time" in out
     assert resolve_history(history[:1], here)[0]["pid"] == dead.pid  # the entry's other facts are kept
+    assert out.startswith("- the commands that trained these runs (from `reproduce.json`;")
+    sweep = "\n".join(history_lines({"history": resolve_history(history), "record": "beta-hopper-smoke.json"}, ("fig2",)))
+    assert sweep.startswith("- the commands that trained these runs (from `beta-hopper-smoke.json`;")  # a sweep's own record
+    detached = "\n".join(history_lines({"history": [{**history[3], "status": "detached"}]}, ("fig2",)))
+    assert "`D alive here`: 1.0 min, 2 parallel, trials trained: not recorded, detached" in detached  # a Slurm client that let go
 
 
 # --- older records ----------------------------------------------------------------------------------------------------

@@ -134,7 +134,8 @@ def history_lines(run_info: dict, targets: tuple[str, ...], trials: pd.DataFrame
     rest = sittings.lines(runs, rows, derived) if runs else []
     if not rows and not rest:
         return []
-    return ["- the commands that trained these runs (from `reproduce.json`; wall time of each, on the machine that ran it):",
+    record = run_info.get("record", "reproduce.json")  # a sweep's report: its study's own record, `<study>.json`
+    return [f"- the commands that trained these runs (from `{record}`; wall time of each, on the machine that ran it):",
             *[_command_line(h, derived.credits.get(i)) for i, h in enumerate(rows)], *rest]
 
 
