@@ -3,8 +3,8 @@ the same form, `<studies>/<study>.json`: every launch of a sweep's study, `sweep
 
 Each entry: the target and command line, its parallel jobs, `started` and `finished` (UTC), its wall time, `status`
 (running, finished, interrupted, or detached: a Slurm client that stopped following its jobs), its pid and host, its
-`sitting` id (host:pid:started, recorded in the `attempts` of every run it launches, so a report credits a command with
-exactly the attempts that name it), and what it made: `trials_trained` with their ids (`trials`: the trials whose
+`sitting` id (host:pid:started:k, k numbering this process's sittings; recorded in the `attempts` of every run it
+launches, so a report credits a command with exactly the attempts that name it), and what it made: `trials_trained` with their ids (`trials`: the trials whose
 run this command's own processes trained, by the pid each run's meta.json records, so a command that found a trial
 trained by another counts nothing for it) and `profiles_made`. One writer at a time (a lock on the folder), so two commands
 in one folder each keep their own entry.
@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import itertools
 import json
 import math
 import os
@@ -28,6 +29,7 @@ from .status import RUNNING, host_name
 
 FILE = "reproduce.json"
 DETACHED = "detached"  # an entry's status: a Slurm client stopped following its jobs, which ran on (`harness.backends.Detached`)
+_SITTINGS = itertools.count()  # this process's sittings, numbered: the last part of each one's id
 HEARTBEAT_S = 30.0  # how often a running command's entry updates its wall time (a SIGKILL loses at most this)
 
 
@@ -102,9 +104,10 @@ class Sitting:
     def __init__(self, out: Path, target: str, command: str, jobs: int, file: str = FILE, extra: dict | None = None):
         self.path, self.out, self.t0 = out / file, out, time.perf_counter()
         started = _now()
+        sitting = f"{host_name()}:{os.getpid()}:{started}:{next(_SITTINGS)}"  # two in one second of one process differ
         self.entry = {"target": target, "command": command, "wall_time_s": 0.0, "jobs": jobs, "finished": None, "trials_trained": None,
-                      "status": RUNNING, "pid": os.getpid(), "host": host_name(), "started": started,
-                      "sitting": f"{host_name()}:{os.getpid()}:{started}", **(extra or {})}
+                      "status": RUNNING, "pid": os.getpid(), "host": host_name(), "started": started, "sitting": sitting,
+                      **(extra or {})}
         self._stop = threading.Event()
         self._update()
         self._beat = threading.Thread(target=self._heartbeat, name="reproduce-json-heartbeat", daemon=True)
@@ -112,11 +115,11 @@ class Sitting:
 
     @property
     def id(self) -> str:
-        """This entry's `sitting` id (host:pid:started), which every attempt this command launches records."""
+        """This entry's `sitting` id (host:pid:started:k), which every attempt this command launches records."""
         return self.entry["sitting"]
 
     def _mine(self, history: list[dict]) -> int | None:
-        return next((i for i, h in enumerate(history) if h.get("pid") == self.entry["pid"] and h.get("started") == self.entry["started"]), None)
+        return next((i for i, h in enumerate(history) if h.get("sitting") == self.entry["sitting"]), None)
 
     def _update(self, top: dict | None = None) -> list[dict]:
         with locked(self.out):

@@ -219,3 +219,17 @@ def test_an_unfinished_trial_is_printed_in_its_records_words(tmp_path, capsys):
     assert err == ["INTERRUPTED fig2/hopper/td3/seed0: OSError: [Errno 28] No space left on device",
                    "INTERRUPTED fig2/hopper/td3/seed1: OSError: [Errno 28] No space left on device",  # its end never written
                    "FAILED fig2/hopper/td3/seed2: OSError: [Errno 28] No space left on device"]
+
+
+def test_two_launches_in_one_second_of_one_process_are_two_entries(tmp_path, monkeypatch):
+    """A sitting is known by its id, not by (pid, started): two commands started in the same second by one process (a test,
+    a notebook) each keep their entry, and each id is unique."""
+    from harness import history
+
+    monkeypatch.setattr(history, "_now", lambda: "2026-12-23T21:00:00Z")
+    a = history.Sitting(tmp_path, "fig2", "first", 1)
+    b = history.Sitting(tmp_path, "fig2", "second", 1)
+    a.end("finished", [], 0)
+    entries = b.end("interrupted", [], 0)
+    assert [(h["command"], h["status"]) for h in entries] == [("first", "finished"), ("second", "interrupted")]
+    assert a.id != b.id and a.id.rsplit(":", 1)[0] == b.id.rsplit(":", 1)[0]

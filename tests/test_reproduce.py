@@ -345,7 +345,7 @@ def test_reports_list_every_training_command_with_its_wall_time(tmp_path, monkey
     for h in history[1:]:  # each trained run's attempt names the sitting that launched it, and that sitting's command
         (trial,) = h["trials"]
         (attempt,) = json.loads((out / "runs" / trial / "meta.json").read_text())["attempts"]
-        assert h["sitting"] == f"{h['host']}:{h['pid']}:{h['started']}" and attempt["sitting"] == h["sitting"], (h, attempt)
+        assert h["sitting"].startswith(f"{h['host']}:{h['pid']}:{h['started']}:") and attempt["sitting"] == h["sitting"], (h, attempt)
         assert attempt["command"] == h["command"] and attempt["pid"] != h["pid"] and attempt["slurm_job_id"] is None
     text = (out / "fig2.md").read_text()
     assert "  - `python -m harness reproduce fig2 --budget smoke`: 10.0 min, 2 parallel" in text
