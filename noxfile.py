@@ -75,6 +75,14 @@ def bench(session: nox.Session) -> None:
 
 
 @nox.session
+def bench_slurm(session: nox.Session) -> None:
+    """The Slurm backend's overhead per trial against loky at the smoke budget (scripts/bench_slurm.py; needs a Slurm:
+    scripts/local_slurm.sh start)."""
+    install(session, "slurm")
+    session.run("python", "scripts/bench_slurm.py", *session.posargs)
+
+
+@nox.session
 def crosscheck(session: nox.Session) -> None:
     """stats.py against rliable 1.2.0 itself, in a venv of its own: `nox -s crosscheck -- [runs.csv ...] [--perturb iqm]`.
 
