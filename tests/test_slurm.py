@@ -287,12 +287,13 @@ def test_smoke_fig2_through_slurm_equals_loky(slurm, tmp_path):
 
 def _client(out: Path, *extra: str) -> subprocess.Popen:
     """`reproduce fig2 --backend slurm` on one smoke trial, as a user types it, in its own process group."""
-    from tests.conftest import clean_env
+    from tests.conftest import clean_env, default_sigint
 
     cmd = [sys.executable, "-m", "harness", "reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--backend", "slurm",
            "--only", "fig2/hopper/td3/seed0", "algo.hidden=[32,32]", "algo.buffer_size=5000", "eval_episodes=1", *extra]
     return subprocess.Popen(cmd, cwd=REPO, env=clean_env(PYTHONUNBUFFERED="1"), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, start_new_session=True)
+                            text=True, start_new_session=True, preexec_fn=default_sigint)  # Ctrl-C as a terminal sends it, also
+                                                                                            # when the suite runs in the background
 
 
 def _read_until(proc: subprocess.Popen, words: str, seen: list[str], timeout_s: float = 180.0) -> None:
