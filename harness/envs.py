@@ -29,8 +29,9 @@ def quiet_stdout(fds: tuple[int, ...] = (1,)):
                 os.dup2(devnull.fileno(), fd)
             yield
     finally:
-        sys.stdout.flush()
-        sys.stderr.flush()
+        for stream in (sys.stdout, sys.stderr):  # what Python buffered inside goes to /dev/null too; a stream closed or
+            with contextlib.suppress(ValueError, OSError):  # replaced meanwhile must not keep the fds pointing there
+                stream.flush()
         for fd, copy in zip(fds, saved):
             os.dup2(copy, fd)
             os.close(copy)

@@ -401,23 +401,41 @@ def test_a_trial_whose_checkpoint_interval_does_not_fit_in_a_job_is_refused_in_o
     assert backends._jobs_for(settings, _trial("t"), 0.1, 9_000.0) == 4  # 0.1 s a step: ceil(18000 / (7200 - 240 - 1000)) = 4
 
 
-def test_dry_run_without_slurm_prints_the_plan_and_says_the_cluster_was_not_checked(tmp_path, monkeypatch, capsys):
-    """No sinfo on PATH: a real run is refused in one line, a --dry-run prints the cost plan and says what it could not check;
-    neither writes a file."""
-    from harness.__main__ import main
+def test_dry_run_without_slurm_prints_the_plan_and_says_the_cluster_was_not_checked(tmp_path):
+    """No Slurm commands on PATH (a laptop): a real run is refused in one line, a --dry-run prints the cost plan and says
+    what it could not check; neither writes a file. Run as a user runs it, in its own process."""
+    from tests.conftest import clean_env
 
-    monkeypatch.setattr(backends, "_slurm_query", lambda argv, what: (_ for _ in ()).throw(
-        backends.SlurmUnreachable(f"--backend=slurm: {argv[0]} is not on PATH")))
     mine = _write(tmp_path / "mine.yaml", "partition: gpu\n")
-    base = ["reproduce", "fig2", "--budget", "smoke", "--out", str(tmp_path / "out"), "--backend", "slurm", "--cluster", str(mine),
-            "--only", "fig2/hopper/td3/seed0", "algo.hidden=[16,16]", "algo.buffer_size=5000"]
-    assert main(base) == 2
-    assert "sinfo is not on PATH" in capsys.readouterr().err
-    assert main([*base, "--dry-run"]) == 0
-    out = capsys.readouterr().out
+    base = [sys.executable, "-m", "harness", "reproduce", "fig2", "--budget", "smoke", "--out", str(tmp_path / "out"), "--backend",
+            "slurm", "--cluster", str(mine), "--only", "fig2/hopper/td3/seed0", "algo.hidden=[16,16]", "algo.buffer_size=5000"]
+    env = clean_env(PATH=str(tmp_path / "no_slurm_here"))  # sinfo and squeue cannot be found
+    refused = subprocess.run(base, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    assert refused.returncode == 2 and "sinfo is not on PATH" in refused.stderr, refused.stderr
+    planned = subprocess.run([*base, "--dry-run"], cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    assert planned.returncode == 0, planned.stderr
+    out = planned.stdout
     assert "1 trials at budget smoke on slurm:" in out and f"slurm plan ({mine}): 1 jobs, one job array of 1 tasks" in out
     assert "core-h estimated" in out and "note: the cluster was not checked (its partition, that Slurm answers)" in out
     assert not (tmp_path / "out").exists()
+
+
+def test_quiet_stdout_gives_the_fds_back_even_when_a_stream_is_closed_inside(tmp_path):
+    """A stream closed inside `quiet_stdout` (as one test's capture can be) must not leave fd 1 pointing at /dev/null: the
+    fds are given back whatever the flush says (a run of the suite lost its worker's output so, and every later test)."""
+    import io
+
+    from harness.envs import quiet_stdout
+
+    before = os.readlink("/proc/self/fd/1")
+    real = sys.stdout
+    try:
+        sys.stdout = io.StringIO()
+        with quiet_stdout():
+            sys.stdout.close()
+        assert os.readlink("/proc/self/fd/1") == before
+    finally:
+        sys.stdout = real
 
 
 def test_a_gpu_cluster_gives_every_trial_device_cuda_and_refuses_a_device_override(tmp_path, monkeypatch):
