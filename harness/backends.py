@@ -552,10 +552,11 @@ class Slurm(Backend):
             return
         folder = Path(folder or "slurm").resolve()
         key = key or (lambda item: None)
-        attached, followed, fresh = _sort(items, folder, key, busy)
-        jobs = [*attached, *_submit(submitit, settings, fn, fresh, folder, key)]
-        arrays = sorted({job.job_id.split("_")[0] for job, _ in jobs})
-        try:
+        arrays = sorted({(v.get("job_id") or "").split("_")[0] for v in read_jobs(folder).values()} - {""})
+        try:  # from here on, Ctrl-C detaches: what is submitted (recorded in jobs.json as it is) runs on
+            attached, followed, fresh = _sort(items, folder, key, busy)
+            jobs = [*attached, *_submit(submitit, settings, fn, fresh, folder, key)]
+            arrays = sorted({job.job_id.split("_")[0] for job, _ in jobs})
             yield from self._follow(jobs, arrays, lost, followed, busy)
         except KeyboardInterrupt:  # Ctrl-C on the client detaches: the jobs run on
             listed = ",".join(arrays) or "none"

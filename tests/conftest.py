@@ -211,14 +211,3 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
     if seed is not None:
         terminalreporter.write_line(f"shuffled by pytest-randomly, seed {seed} (replay: python -m pytest --randomly-seed={seed})")
 
-
-@pytest.hookimpl(wrapper=True, tryfirst=True)
-def pytest_collection_modifyitems(config, items):
-    """The files that hold slow tests (`-m slow`: they train, kill, sweep or learn) are handed out first, each file's place
-    among them and every test's place within its file still pytest-randomly's shuffle (this wrapper is outside its: it
-    sorts after the shuffle, stably). pytest-xdist's --dist loadfile gives each worker a file at a time in this order, so
-    the longest files no longer start last and leave one worker idle while the other finishes them."""
-    result = yield
-    slow = {item.path for item in items if item.get_closest_marker("slow")}
-    items.sort(key=lambda item: item.path not in slow)
-    return result
