@@ -102,10 +102,19 @@ class Loky(Backend):
         return ("loky: local processes, --jobs at once (--workers for a sweep; default: one per core); a worker process runs several "
                 "trials in turn, one at a time (reproduce --jobs 1: each trial in a new process)")
 
+    _environ: dict | None = None  # os.environ as the reusable workers were started with
+
     @contextlib.contextmanager
     def context(self, jobs: int, scheduler: str | None = None) -> Iterator[None]:
+        """loky's reusable workers keep the environment they were started with: where os.environ has changed since (a
+        PYTHONPATH naming a user's env module, set by a second command in one process), they are shut down first, so
+        the trials see what this command sees."""
         import joblib
+        from joblib.externals.loky import get_reusable_executor
 
+        if Loky._environ is not None and Loky._environ != dict(os.environ):
+            get_reusable_executor().shutdown(wait=True)
+        Loky._environ = dict(os.environ)
         with joblib.parallel_config(backend="loky", n_jobs=jobs, inner_max_num_threads=1):
             yield
 

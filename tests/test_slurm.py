@@ -472,3 +472,17 @@ def test_progress_says_why_trials_wait_and_speaks_up_when_the_queue_is_slow():
     said, changed = backends._progress(line, line, 5.0, 905.0, 600.0, ["7", "9"])
     assert said == f"no change for 15 min: {line}; squeue -j 7,9 shows why" and changed == 905.0
     assert backends._progress(line, line, 905.0, 1200.0, 600.0, ["7"]) == (None, 905.0)
+
+
+def _environ_value(name: str) -> str | None:
+    return os.environ.get(name)
+
+
+def test_loky_workers_see_the_environment_of_the_command_that_uses_them(monkeypatch):
+    """loky reuses its workers across commands in one process; a variable set between two commands (a PYTHONPATH naming a
+    user's env module) reaches the second command's trials, not the first one's environment."""
+    loky = backends.get("loky")
+    monkeypatch.setenv("HARNESS_TEST_MARK", "first")
+    assert list(loky.run(_environ_value, ["HARNESS_TEST_MARK"] * 2, jobs=2)) == ["first", "first"]
+    monkeypatch.setenv("HARNESS_TEST_MARK", "second")
+    assert list(loky.run(_environ_value, ["HARNESS_TEST_MARK"] * 2, jobs=2)) == ["second", "second"]
