@@ -313,12 +313,8 @@ def _read_until(proc: subprocess.Popen, words: str, seen: list[str], timeout_s: 
     assert result, f"no line with {words!r} within {timeout_s:g} s; the client said:\n{''.join(seen)}"
 
 
-@pytest.mark.slow  # > 10 s: starts Slurm (installing it the first time) or trains
-def test_a_killed_client_rerun_reattaches_to_its_job_and_never_starts_a_second_process(slurm, tmp_path):
-    """Client A submits the trial and is SIGKILLed while its job is held pending; client B, the same command, re-attaches
-    to that job (no second submission) and Ctrl-C detaches it (its entry in reproduce.json: detached); client C re-attaches
-    again and, once the job is released, finishes: one job, one attempt, the report written."""
-    out, seen = tmp_path / "out", []
+def _submitted_held_and_client_killed(out: Path) -> tuple[str, Path]:
+    """A client submits the trial; its job is held pending (`scontrol hold`) and the client SIGKILLed: (job id, jobs.json)."""
     a = _client(out)
     jobs_file = out / "slurm" / "jobs.json"
     _wait("the job record", jobs_file.is_file)
@@ -326,6 +322,16 @@ def test_a_killed_client_rerun_reattaches_to_its_job_and_never_starts_a_second_p
     subprocess.run(["scontrol", "hold", job], check=True, capture_output=True, timeout=30)
     os.killpg(a.pid, signal.SIGKILL)
     a.wait(timeout=30)
+    return job, jobs_file
+
+
+@pytest.mark.slow  # > 10 s: starts Slurm (installing it the first time) or trains
+def test_a_killed_client_rerun_reattaches_to_its_job_and_never_starts_a_second_process(slurm, tmp_path):
+    """Client A submits the trial and is SIGKILLed while its job is held pending; client B, the same command, re-attaches
+    to that job (no second submission) and Ctrl-C detaches it (its entry in reproduce.json: detached); client C re-attaches
+    again and, once the job is released, finishes: one job, one attempt, the report written."""
+    out, seen = tmp_path / "out", []
+    job, jobs_file = _submitted_held_and_client_killed(out)
     b = _client(out)
     _read_until(b, "re-attached to 1 trial(s)", seen)
     os.killpg(b.pid, signal.SIGINT)
@@ -353,13 +359,7 @@ def test_cancel_cancels_the_recorded_jobs_of_an_output_folder_through_submitit(s
     from harness.__main__ import main
 
     out = tmp_path / "out"
-    a = _client(out)
-    jobs_file = out / "slurm" / "jobs.json"
-    _wait("the job record", jobs_file.is_file)
-    (job,) = {v["job_id"] for v in json.loads(jobs_file.read_text()).values()}
-    subprocess.run(["scontrol", "hold", job], check=True, capture_output=True, timeout=30)
-    os.killpg(a.pid, signal.SIGKILL)
-    a.wait(timeout=30)
+    job, jobs_file = _submitted_held_and_client_killed(out)
     assert main(["cancel", str(out)]) == 0
     _wait(f"{job} cancelled", lambda: _job_state(job) in ("CANCELLED", ""))
     assert main(["cancel", str(out)]) == 0  # nothing left to cancel: says so, exit 0
