@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import logging
 import math
 import os
 import re
@@ -378,12 +379,62 @@ class Requeued(KeyboardInterrupt):
         self.preempted = preempted
 
 
+def import_submitit():
+    """submitit, imported without the `logging.config.dictConfig` that its import runs (submitit/core/logger.py).
+
+    That call first closes every logging handler the process already has: a user's FileHandler stops writing, and
+    absl's handler (bsuite and tensorboard bring absl) closes its own stream when that stream is not sys.stderr at the
+    moment. Under pytest the stream absl bound was the capture file of its worker, so the first test that imported
+    submitit inside `capsys` closed it, and every later test on that worker errored with "I/O operation on closed file"
+    (seeds 2937572324 and 2608731989 of the shuffled suite). Instead, submitit's logger gets what that config would
+    give it (SUBMITIT_LOG_LEVEL, default INFO; DEBUG and up to stdout, WARNING and up to stderr), through handlers that
+    write to whatever sys.stdout and sys.stderr are when a record comes. Jobs are untouched: the variable is set only
+    for the import, so a job's own submitit configures its fresh process as usual."""
+    if "submitit" in sys.modules:
+        return sys.modules["submitit"]
+    variable = "SUBMITIT_LOG_LEVEL"
+    wanted = os.environ.get(variable)
+    os.environ[variable] = "NOCONFIG"
+    try:
+        import submitit
+    finally:
+        if wanted is None:
+            os.environ.pop(variable, None)
+        else:
+            os.environ[variable] = wanted
+    level = (wanted or "INFO").upper()
+    if level != "NOCONFIG":
+        logger = logging.getLogger("submitit")
+        logger.setLevel(int(level) if level.isdigit() else level)
+        for name, floor in (("stderr", logging.WARNING), ("stdout", logging.DEBUG)):
+            logger.addHandler(_StreamOfTheMoment(name, floor))
+    return submitit
+
+
+class _StreamOfTheMoment(logging.StreamHandler):
+    """A logging handler that writes to `sys.<name>` as it is when each record comes, never to a stream bound earlier."""
+
+    def __init__(self, name: str, level: int):
+        self._stream_name = name
+        super().__init__()
+        self.setLevel(level)
+        self.setFormatter(logging.Formatter("%(name)s %(levelname)s (%(asctime)s) - %(message)s"))
+
+    @property
+    def stream(self):
+        return getattr(sys, self._stream_name)
+
+    @stream.setter
+    def stream(self, value) -> None:  # StreamHandler.__init__ and setStream set it; the stream is always the moment's
+        pass
+
+
 def _requeue_on_signal() -> None:
     """In a Slurm job: wrap submitit's handler of its signal (USR2) so that, after submitit has requeued the job, the trial
     in this process ends as on SIGTERM (`Requeued`, a KeyboardInterrupt: meta.json `interrupted`) instead of with
     submitit's `SystemExit` (which the trial would record as failed). SIGTERM is ignored from then on: the requeue sends
     one, and the trial is ending already."""
-    import submitit
+    submitit = import_submitit()
 
     sig = submitit.JobEnvironment._usr_sig()
     theirs = signal.getsignal(sig)
@@ -428,9 +479,7 @@ class SlurmTrialJob:
 
     def checkpoint(self, item):
         """Call this again, with the same item, in the requeued job (`helpers.Checkpointable.checkpoint`)."""
-        import submitit
-
-        return submitit.helpers.DelayedSubmission(self, item)
+        return import_submitit().helpers.DelayedSubmission(self, item)
 
 
 def _say(text: str) -> None:
@@ -461,7 +510,7 @@ class Slurm(Backend):
                               "trials run at once")
         dry = bool(getattr(args, "dry_run", False))
         try:
-            import submitit  # noqa: F401
+            import_submitit()
         except ImportError:
             if not dry:
                 raise ConfigError(f"--backend=slurm: needs submitit; {self.install_hint}") from None
@@ -553,7 +602,7 @@ class Slurm(Backend):
         submitted again; `busy(item)` true (its run is trained by a live process elsewhere, by its lease) is followed by its
         record until that process ends, then yields `lost(item, ...)` (its record's status). Ctrl-C detaches (`Detached`):
         the jobs run on, and the same command re-attaches."""
-        import submitit
+        submitit = import_submitit()
 
         settings = self.cluster(cluster)
         items = list(items)
@@ -654,7 +703,7 @@ def _record_jobs(folder: Path, new: dict[str, dict]) -> None:
 
 def _sort(items: list, folder: Path, key: Callable, busy: Callable | None) -> tuple[list, list, list]:
     """(jobs to re-attach to as (job, item), items to follow by their record, items to submit)."""
-    import submitit
+    submitit = import_submitit()
 
     recorded = read_jobs(folder)
     ids = {key(item): (recorded.get(key(item)) or {}).get("job_id") for item in items if key(item) is not None}
@@ -714,7 +763,7 @@ def _link_logs(folder: Path, key: str, job) -> None:
 def cancel(folder: Path) -> list[str]:
     """Cancel, through submitit, every job recorded in folder/jobs.json that Slurm still lists as pending or running; the
     job ids cancelled. Their trials end as on SIGTERM: interrupted, resumable by the same command."""
-    import submitit
+    submitit = import_submitit()
 
     recorded = read_jobs(folder)
     ids = sorted({v["job_id"] for v in recorded.values()})

@@ -7,6 +7,8 @@
   a test that needs a variable sets it itself (`monkeypatch.setenv`, or `env={**clean_env(), NAME: value}`).
 - no PyBullet physics client outlives its test: a test that leaves one connected, or leaves an env for the garbage
   collector to disconnect, fails at its teardown (`_no_physics_client_left`).
+
+And the one real Slurm of tests/test_slurm.py and tests/test_sweeps_slurm.py (`slurm`, `submitit_or_skip`).
 """
 
 from __future__ import annotations
@@ -16,6 +18,8 @@ import functools
 import gc
 import os
 import signal
+import subprocess
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -26,6 +30,7 @@ import algorithms
 from harness import config as harness_config
 from harness.envs import quiet_stdout
 
+ROOT = Path(__file__).resolve().parent.parent
 USER_VARIABLES = ("ALGORITHMS_PLUGINS", "HARNESS_EXTRA_CONF", "HARNESS_COMMIT", "HARNESS_SEAL_KEY")
 
 
@@ -211,3 +216,49 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
     if seed is not None:
         terminalreporter.write_line(f"shuffled by pytest-randomly, seed {seed} (replay: python -m pytest --randomly-seed={seed})")
 
+
+
+# --- a real Slurm -----------------------------------------------------------------------------------------------------
+SLURM_SCRIPT = ROOT / "scripts" / "local_slurm.sh"
+SLURM_MUST = os.environ.get("HARNESS_TEST_SLURM") == "1"  # the project's own variable: then the Slurm tests must run
+
+
+def skip_or_fail(why: str):
+    """Skip, saying why; with HARNESS_TEST_SLURM=1, fail instead (a Slurm test that was asked for must not skip)."""
+    if SLURM_MUST:
+        pytest.fail(f"HARNESS_TEST_SLURM=1 but {why}")
+    pytest.skip(why)
+
+
+def submitit_or_skip(why: str = "submitit is not installed (pip install -e '.[slurm]')"):
+    """submitit, imported as the harness imports it (`harness.backends.import_submitit`: a plain `import submitit` runs
+    a logging.config.dictConfig that closes every handler the process has, absl's closing the capture file of this
+    pytest worker with it); a skip where it is not installed."""
+    from harness.backends import import_submitit
+
+    try:
+        return import_submitit()
+    except ImportError:
+        pytest.skip(why)
+
+
+@pytest.fixture(scope="module")
+def slurm():
+    """A running local Slurm, started here unless it was up already. It is left running (`scripts/local_slurm.sh stop`
+    stops it; .ci/run does so at its end): two modules on two xdist workers share it, and one module's end must not stop
+    it under the other."""
+    if not SLURM_MUST:
+        pytest.skip("a real Slurm is started only with HARNESS_TEST_SLURM=1 (it installs slurm-wlm and munge as root and "
+                    "writes /etc/slurm/slurm.conf; .ci/run sets it)")
+    from harness.backends import import_submitit
+
+    try:
+        import_submitit()
+    except ImportError:
+        skip_or_fail("submitit is not installed (pip install -e '.[slurm]')")
+    if not SLURM_SCRIPT.is_file():
+        pytest.fail(f"{SLURM_SCRIPT} is missing")
+    proc = subprocess.run(["bash", str(SLURM_SCRIPT), "start"], capture_output=True, text=True, timeout=900)
+    if proc.returncode == 2:
+        skip_or_fail(f"Slurm cannot start here: {proc.stderr.strip()}")
+    assert proc.returncode == 0, proc.stdout + proc.stderr

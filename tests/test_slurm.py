@@ -4,7 +4,7 @@ The cluster file's checks need no Slurm and always run. The rest start a real Sl
 munge, /etc/slurm/slurm.conf written, three daemons), so they run only with HARNESS_TEST_SLURM=1 (the project's own
 variable, not the generic CI, which many users' machines set) and then must run: they fail instead of skipping where
 the script cannot start Slurm (not root, no apt-get, a slurm.conf of another cluster) or submitit is not installed.
-Without it they skip, saying so. A cluster this module started is stopped at its end.
+Without it they skip, saying so. A Slurm that the suite started is left running (`scripts/local_slurm.sh stop`): the two Slurm modules share it.
 Measured on 2 shared cores under load: the whole module in about 2 minutes (the apt install, the first time, adds one).
 """
 
@@ -28,8 +28,6 @@ from harness.config import ConfigError
 from harness.runner import TrialSpec, _run_one
 
 REPO = Path(__file__).resolve().parent.parent
-SCRIPT = REPO / "scripts" / "local_slurm.sh"
-MUST = os.environ.get("HARNESS_TEST_SLURM") == "1"
 SMALL = ["algo.hidden=[32,32]", "algo.buffer_size=5000", "progress=false", "eval_episodes=1"]
 
 
@@ -104,32 +102,7 @@ def test_a_broken_job_record_is_one_line_naming_it_and_the_way_out(tmp_path):
 
 
 # --- a real Slurm ----------------------------------------------------------------------------------------------------
-def _skip_or_fail(why: str):
-    if MUST:
-        pytest.fail(f"HARNESS_TEST_SLURM=1 but {why}")
-    pytest.skip(why)
-
-
-@pytest.fixture(scope="module")
-def slurm():
-    """A running local Slurm (started here, and stopped at the end, unless it was up already)."""
-    if not MUST:
-        pytest.skip("a real Slurm is started only with HARNESS_TEST_SLURM=1 (it installs slurm-wlm and munge as root and "
-                    "writes /etc/slurm/slurm.conf; .ci/run sets it)")
-    try:
-        import submitit  # noqa: F401
-    except ImportError:
-        _skip_or_fail("submitit is not installed (pip install -e '.[slurm]')")
-    if not SCRIPT.is_file():
-        pytest.fail(f"{SCRIPT} is missing")
-    proc = subprocess.run(["bash", str(SCRIPT), "start"], capture_output=True, text=True, timeout=900)
-    if proc.returncode == 2:
-        _skip_or_fail(f"Slurm cannot start here: {proc.stderr.strip()}")
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    started = "already running" not in proc.stdout
-    yield
-    if started:
-        subprocess.run(["bash", str(SCRIPT), "stop"], capture_output=True, text=True, timeout=120)
+# `slurm`, the fixture, is tests/conftest.py's: one local Slurm for this module and the other Slurm module.
 
 
 TOTAL = 1000  # steps of the test trial: Pendulum's episodes are 200 steps, a checkpoint at each episode's end
@@ -418,6 +391,48 @@ def test_dry_run_without_slurm_prints_the_plan_and_says_the_cluster_was_not_chec
     assert "1 trials at budget smoke on slurm:" in out and f"slurm plan ({mine}): 1 jobs, one job array of 1 tasks" in out
     assert "core-h estimated" in out and "note: the cluster was not checked (its partition, that Slurm answers)" in out
     assert not (tmp_path / "out").exists()
+
+
+_IMPORT_BESIDE_ABSL = """
+import io, logging, sys
+bound = sys.stderr = io.StringIO()
+import absl.logging  # noqa: F401  (its handler binds the sys.stderr of this moment, as under pytest: the capture file)
+sys.stderr = io.StringIO()  # replaced, as capsys replaces it
+mine = logging.FileHandler(sys.argv[1], mode="w")  # as logging.basicConfig(filename=..., filemode="w")
+logging.getLogger().addHandler(mine)
+if sys.argv[2] == "plain":
+    import submitit  # noqa: F401
+else:
+    from harness.backends import import_submitit
+    import_submitit()
+now = sys.stderr = io.StringIO()
+logging.getLogger("submitit").warning("from submitit")
+logging.getLogger().warning("from the user")
+sys.stderr = sys.__stderr__
+print("RESULT", bound.closed, "from the user" in open(sys.argv[1]).read(), "from submitit" in now.getvalue())
+"""
+
+
+def test_importing_submitit_leaves_every_logging_handler_and_its_stream_open(tmp_path):
+    """A plain `import submitit` runs logging.config.dictConfig, which closes every handler the process has: a user's
+    FileHandler stops writing, and absl's handler closes the stream it bound when that is no longer sys.stderr. Under
+    pytest that stream was an xdist worker's capture file, and every later test on the worker errored with "I/O operation
+    on closed file" (shuffled runs at seeds 2937572324 and 2608731989). `backends.import_submitit` closes nothing, and
+    submitit's logger still writes to the sys.stderr of the moment. Both run in a fresh process, as a user's would."""
+    pytest.importorskip("absl.logging", reason="needs absl (bsuite brings it: the test extra)")
+    from tests.conftest import clean_env
+
+    def run(how: str) -> list[str]:
+        log = tmp_path / f"{how}.log"
+        done = subprocess.run([sys.executable, "-c", _IMPORT_BESIDE_ABSL, str(log), how], cwd=REPO, env=clean_env(),
+                              capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0, done.stderr
+        (line,) = [x for x in done.stdout.splitlines() if x.startswith("RESULT ")]
+        return line.split()[1:]
+
+    # absl's stream closed; the user's log file silent from then on; submitit's records to a stream bound at its import
+    assert run("plain") == ["True", "False", "False"]
+    assert run("harness") == ["False", "True", "True"]
 
 
 def test_quiet_stdout_gives_the_fds_back_even_when_a_stream_is_closed_inside(tmp_path):

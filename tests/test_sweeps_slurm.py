@@ -22,9 +22,9 @@ import pytest
 from algorithms.config import ConfigError
 from harness import backends
 
+from .conftest import submitit_or_skip
+
 ROOT = Path(__file__).resolve().parent.parent
-SCRIPT = ROOT / "scripts" / "local_slurm.sh"
-MUST = os.environ.get("HARNESS_TEST_SLURM") == "1"
 # Tiny nets and buffers (what is checked is the sweep's bookkeeping, not what a net learns); 1,000 Pendulum steps, a
 # checkpoint at every 200-step episode, so that a job can be requeued after its first checkpoint and before its end.
 TOTAL = 1000
@@ -67,7 +67,7 @@ def test_a_storage_or_option_the_backend_cannot_take_is_one_line_before_any_file
 
 
 def test_a_bad_cluster_file_is_refused_by_the_backend_in_one_line_before_any_file(tmp_path, capsys):
-    pytest.importorskip("submitit", reason="the slurm backend's own check needs submitit (pip install -e '.[slurm]')")
+    submitit_or_skip("the slurm backend's own check needs submitit (pip install -e '.[slurm]')")
     mine = tmp_path / "cfg" / "mine.yaml"
     mine.parent.mkdir()
     mine.write_text("time_limit_min: 0\n")
@@ -78,7 +78,7 @@ def test_a_bad_cluster_file_is_refused_by_the_backend_in_one_line_before_any_fil
 
 
 def test_slurm_defaults_to_a_journal_beside_the_study_and_loky_to_sqlite(tmp_path):
-    pytest.importorskip("submitit", reason="the slurm backend's own check needs submitit (pip install -e '.[slurm]')")
+    submitit_or_skip("the slurm backend's own check needs submitit (pip install -e '.[slurm]')")
     from sweeps.__main__ import parse, settings_from
 
     studies, small = tmp_path / "studies", ("--env", "pendulum", *SMALL)  # small: the slurm check times a probe of each trial
@@ -92,7 +92,7 @@ def test_slurm_defaults_to_a_journal_beside_the_study_and_loky_to_sqlite(tmp_pat
 def test_a_gpu_cluster_gives_every_sweep_run_device_cuda_planned_on_a_cpu_host(tmp_path, monkeypatch, capsys):
     """gpus_per_node > 0: the sweep's runs get device=cuda, composed and checked here though this host has no GPU (the job's
     node checks its device); a device= of the user's clashes, in one line."""
-    pytest.importorskip("submitit", reason="the slurm backend's own check needs submitit (pip install -e '.[slurm]')")
+    submitit_or_skip("the slurm backend's own check needs submitit (pip install -e '.[slurm]')")
     from harness import backends
     from sweeps.__main__ import main, parse, settings_from
 
@@ -265,32 +265,7 @@ def test_a_journal_that_is_not_one_is_refused_in_one_line(tmp_path):
 
 
 # --- a real Slurm --------------------------------------------------------------------------------------------------
-def _skip_or_fail(why: str):
-    if MUST:
-        pytest.fail(f"HARNESS_TEST_SLURM=1 but {why}")
-    pytest.skip(why)
-
-
-@pytest.fixture(scope="module")
-def slurm():
-    """A running local Slurm (started here, and stopped at the end, unless it was up already): tests/test_slurm.py's."""
-    if not MUST:
-        pytest.skip("a real Slurm is started only with HARNESS_TEST_SLURM=1 (it installs slurm-wlm and munge as root and "
-                    "writes /etc/slurm/slurm.conf; .ci/run sets it)")
-    try:
-        import submitit  # noqa: F401
-    except ImportError:
-        _skip_or_fail("submitit is not installed (pip install -e '.[slurm]')")
-    if not SCRIPT.is_file():
-        pytest.fail(f"{SCRIPT} is missing")
-    proc = subprocess.run(["bash", str(SCRIPT), "start"], capture_output=True, text=True, timeout=900)
-    if proc.returncode == 2:
-        _skip_or_fail(f"Slurm cannot start here: {proc.stderr.strip()}")
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    started = "already running" not in proc.stdout
-    yield
-    if started:
-        subprocess.run(["bash", str(SCRIPT), "stop"], capture_output=True, text=True, timeout=120)
+# `slurm`, the fixture, is tests/conftest.py's: one local Slurm for this module and the other Slurm module.
 
 
 def _cmd(tmp: Path, *args: str) -> list[str]:
