@@ -145,7 +145,9 @@ def _draw_lines(ax, done: pd.DataFrame, settings: SweepSettings, log: bool) -> N
 
 def figure(trials: pd.DataFrame, settings: SweepSettings):
     """The objective against the swept value (a matplotlib figure; the reports' writer saves it)."""
-    from harness.report.figures import plt
+    from harness.report.figures import pyplot
+
+    plt = pyplot()
 
     space = settings.space
     log = space.axis.get("scale") == "log"

@@ -118,7 +118,9 @@ def floor_lines(result: dict) -> list[str]:
 
 
 def figure(result: dict):
-    from .figures import plt
+    from .figures import pyplot
+
+    plt = pyplot()
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     series, lines = _prefixes(result), _spec(result)["lines"]

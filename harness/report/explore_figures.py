@@ -13,9 +13,9 @@ VARIABLE_NAMES = {"MountainCarContinuous": ("position", "velocity")}
 
 
 def _plt():
-    from .figures import plt  # the reports' pyplot, on the Agg backend
+    from .figures import pyplot
 
-    return plt
+    return pyplot()  # the reports' pyplot, on the Agg backend
 
 
 def heatmaps(visits: dict[str, dict], variants: list[str], env_id: str, goal: float | None = None):

@@ -5,28 +5,42 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+import pandas as pd
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
+from ..io import atomic_write
+from .stats import bootstrap_ci
 
-from ..io import atomic_write  # noqa: E402
-from .stats import bootstrap_ci  # noqa: E402
+
+def pyplot():
+    """matplotlib.pyplot on the Agg backend (files, no display), imported at the first figure drawn: at the top of this
+    module its import was half a second of the start of every command, most of which draw nothing (a dry run, an error)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def __getattr__(name: str):
+    """`figures.plt`, as before pyplot was imported lazily (a report plugin may still import it by that name)."""
+    if name == "plt":
+        return pyplot()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def save(fig, path: Path) -> Path:
     """Write `fig` as a PNG atomically (a reader never sees half a figure) and close it."""
     atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight"))
-    plt.close(fig)
+    pyplot().close(fig)
     return path
 
 
 def curves(df: pd.DataFrame, envs: list[str], title: str, references: dict | None = None):
     """Per env: mean return over trials with a 95% bootstrap CI band; the best trial (by final return) dashed.
     `references`: {label: {env: return}} drawn as dotted horizontal lines (outside results, e.g. RL Zoo at 1M steps)."""
-    fig, axes = plt.subplots(1, len(envs), figsize=(4.6 * len(envs), 3.6), squeeze=False)
+    fig, axes = pyplot().subplots(1, len(envs), figsize=(4.6 * len(envs), 3.6), squeeze=False)
     variants = list(dict.fromkeys(df["variant"])) if len(df) else []
     colors = {v: f"C{i}" for i, v in enumerate(variants)}
     for ax, env in zip(axes[0], envs):
@@ -58,7 +72,7 @@ def curves(df: pd.DataFrame, envs: list[str], title: str, references: dict | Non
 
 def performance_profiles(profiles: dict, title: str, axis: str = "0 = untrained, 1 = RL Zoo TD3 at 1M steps"):
     """Fraction of runs with normalised score > tau, with 95% stratified-bootstrap bands (Agarwal et al. 2021, Fig. 5)."""
-    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    fig, ax = pyplot().subplots(figsize=(5.5, 3.8))
     for i, (variant, prof) in enumerate(profiles.items()):
         ax.plot(prof.taus, prof.values, color=f"C{i}", label=variant)
         ax.fill_between(prof.taus, prof.low, prof.high, color=f"C{i}", alpha=0.15, linewidth=0)
@@ -74,7 +88,7 @@ def performance_profiles(profiles: dict, title: str, axis: str = "0 = untrained,
 def grid_curve(summary: pd.DataFrame, key: str, title: str, mark: dict | None = None):
     """Objective against a grid's value (`summary[key]`) on a symmetric-log axis (so that 0 has a place); `mark`: a value
     to draw dotted, {value, label}."""
-    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    fig, ax = pyplot().subplots(figsize=(5.5, 3.6))
     s = summary.dropna(subset=["mean"])
     positive = s[key][s[key] > 0]
     linthresh = float(positive.min()) / 10 if len(positive) else 1e-9
@@ -94,7 +108,7 @@ def grid_curve(summary: pd.DataFrame, key: str, title: str, mark: dict | None = 
 
 def timing_bars(results: dict, order: list[str], ref: str, paper_train: dict, paper_infer: dict):
     """Normalised training and inference time, ours beside the paper's."""
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    fig, axes = pyplot().subplots(1, 2, figsize=(10, 3.6))
     names = [v for v in order if v in results]
     x = np.arange(len(names))
     for ax, key, paper, label in ((axes[0], "training_ms", paper_train, "training"), (axes[1], "inference_ms", paper_infer, "inference")):

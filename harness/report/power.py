@@ -27,7 +27,6 @@ import math
 from functools import lru_cache
 
 import numpy as np
-import scipy.signal
 import scipy.special
 import scipy.stats
 
@@ -62,10 +61,12 @@ def mwu_null(m: int, n: int) -> np.ndarray:
 def decision_distance(n: int, tasks: int, alpha: float) -> float | None:
     """The smallest |U_sum - E| at which the exact two-sided p of a sum of `tasks` independent (n, n) U's is <= alpha (None
     if no outcome gets there): the test decides exactly when the observed sum is at least this far from E = tasks n^2 / 2."""
+    from scipy.signal import fftconvolve  # here, not at the top: scipy.signal's import is 1.3 s of every command's start
+
     dist = mwu_null(n, n)
     total = dist
     for _ in range(tasks - 1):
-        total = np.clip(scipy.signal.fftconvolve(total, dist), 0.0, None)
+        total = np.clip(fftconvolve(total, dist), 0.0, None)
     dev = np.abs(np.arange(total.size) - tasks * n * n / 2)
     ds, inverse = np.unique(dev, return_inverse=True)  # the distinct distances from E, increasing
     tail = np.bincount(inverse, weights=total)[::-1].cumsum()[::-1]  # tail[k] = P(|T - E| >= ds[k])

@@ -3,25 +3,22 @@ Each takes the frames `scaling_data` computed and returns a matplotlib figure; n
 
 from __future__ import annotations
 
-import matplotlib
+import numpy as np
+import pandas as pd
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-
-from . import survival  # noqa: E402
+from . import survival
+from .figures import pyplot
 
 
 def _colours(variants: list[str]) -> dict[str, tuple]:
-    cmap = plt.get_cmap("tab10")
+    cmap = pyplot().get_cmap("tab10")
     return {v: cmap(i % 10) for i, v in enumerate(variants)}
 
 
 def scaling_plot(runs: pd.DataFrame, table: pd.DataFrame, variants: list[str], scale_name: str, base: float, title: str):
     """Per variant, each run's episodes to solve at each scale (filled: solved; open at the top: not solved within the
     budget, drawn at it), the Kaplan-Meier median as a line; and random actions' expected episodes to the first success."""
-    fig, ax = plt.subplots(figsize=(10.5, 4.8))
+    fig, ax = pyplot().subplots(figsize=(10.5, 4.8))
     colours, k = _colours(variants), len(variants)
     for i, variant in enumerate(variants):
         g = runs[runs.variant == variant]
@@ -51,7 +48,7 @@ def scaling_plot(runs: pd.DataFrame, table: pd.DataFrame, variants: list[str], s
 
 def km_plot(runs: pd.DataFrame, variants: list[str], envs: list[str], labels: dict[str, str]):
     """One panel per env: each variant's Kaplan-Meier curve, the fraction of its runs not yet solved after t episodes."""
-    fig, axes = plt.subplots(1, max(1, len(envs)), figsize=(3.2 * max(1, len(envs)), 3.2), squeeze=False, sharey=True)
+    fig, axes = pyplot().subplots(1, max(1, len(envs)), figsize=(3.2 * max(1, len(envs)), 3.2), squeeze=False, sharey=True)
     colours = _colours(variants)
     for ax, env in zip(axes[0], envs):
         for variant in variants:
@@ -75,7 +72,7 @@ def km_plot(runs: pd.DataFrame, variants: list[str], envs: list[str], labels: di
 
 def head_spread_plot(table: pd.DataFrame, variants: list[str], scale_name: str):
     """Per variant that logs it, the mean head spread over its runs at each scale."""
-    fig, ax = plt.subplots(figsize=(5.5, 3.4))
+    fig, ax = pyplot().subplots(figsize=(5.5, 3.4))
     colours = _colours(variants)
     for variant in variants:
         t = table[(table.variant == variant) & table.head_spread.notna()].sort_values("scale")

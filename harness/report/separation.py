@@ -82,7 +82,9 @@ def _steps_text(hits: list[tuple[int, str, float]], x: str, y: str, total: int) 
 def figure(table: pd.DataFrame, x: str, y: str, env: str, alpha: float = ALPHA):
     """Top: the IQM of each variant's return per step with its 95% CI band. Bottom: P(X > Y) per step with its CI band, the
     0.5 line, and a filled marker at the steps where the exact test gives p <= alpha."""
-    from .figures import plt
+    from .figures import pyplot
+
+    plt = pyplot()
 
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(6.4, 5.6), sharex=True, gridspec_kw={"height_ratios": [3, 2]})
     for name, key, color in ((x, "x", "C0"), (y, "y", "C1")):
