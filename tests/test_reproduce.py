@@ -28,6 +28,9 @@ REPO = Path(__file__).resolve().parent.parent
 SMALL = ["algo.hidden=[32,32]", "algo.buffer_size=5000", "progress=false", "eval_episodes=1"]
 
 
+TWO_TRIALS = ["--only", "fig2/hopper/td3/*", "--only", "fig2/hopper/ddpg/*"]  # of smoke fig2's four: enough to stop one mid-way beside another
+
+
 def _cli(*args: str, **kw) -> subprocess.Popen:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen([sys.executable, "-m", "harness", *args], cwd=REPO, env=env, preexec_fn=default_sigint,
@@ -105,9 +108,9 @@ def test_killed_multi_trial_job_rerun_loses_and_duplicates_nothing(tmp_path):
 def test_ctrl_c_with_one_job_stops_at_once_keeps_runs_and_resumes(tmp_path):
     """Ctrl-C (SIGINT to the process group) with --jobs 1, where each trial runs in a spawned child: the command
     stops within seconds with one line and exit 130, the running trial records itself interrupted, and the same
-    command then finishes every trial."""
+    command then finishes every trial (two of them: one finished and one running when it stops)."""
     out = tmp_path / "out"
-    args = ["reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--jobs", "1", "algo.hidden=[32,32]", "algo.buffer_size=1000"]
+    args = ["reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--jobs", "1", *TWO_TRIALS, "algo.hidden=[32,32]", "algo.buffer_size=1000"]
     first = _cli(*args, start_new_session=True)
     status = lambda: [json.loads(p.read_text()).get("status") for p in out.glob("runs/fig2/*/*/*/meta.json")]  # noqa: E731
     _wait_for(lambda: "finished" in status() and "running" in status(), 300, first)
@@ -118,16 +121,17 @@ def test_ctrl_c_with_one_job_stops_at_once_keeps_runs_and_resumes(tmp_path):
     assert "interrupted" in status() and "running" not in status()
     second = _cli(*args)
     assert second.wait(timeout=600) == 0, second.stderr.read()
-    assert status() == ["finished"] * 4
+    assert status() == ["finished"] * 2
 
 
 @pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
 def test_sigterm_to_the_launcher_alone_leaves_no_run_saying_running(tmp_path):
     """SIGTERM to `reproduce --jobs 2` itself (as a scheduler sends it, not to the process group): the launcher passes it
     on to its trials and waits for them, so every run that was training says `interrupted` on disk, none `running`
-    (joblib's teardown alone would kill the workers without a word). The same command then finishes every trial."""
+    (joblib's teardown alone would kill the workers without a word). The same command then finishes every trial (two,
+    both training when the signal comes)."""
     out = tmp_path / "out"
-    args = ["reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--jobs", "2", "algo.hidden=[32,32]", "algo.buffer_size=1000"]
+    args = ["reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--jobs", "2", *TWO_TRIALS, "algo.hidden=[32,32]", "algo.buffer_size=1000"]
     first = _cli(*args, start_new_session=True)
     status = lambda: [json.loads(p.read_text()).get("status") for p in out.glob("runs/fig2/*/*/*/meta.json")]  # noqa: E731
     _wait_for(lambda: status().count("running") == 2, 300, first)
@@ -137,7 +141,7 @@ def test_sigterm_to_the_launcher_alone_leaves_no_run_saying_running(tmp_path):
     assert "running" not in status() and "interrupted" in status(), status()
     second = _cli(*args)
     assert second.wait(timeout=600) == 0, second.stderr.read()
-    assert status() == ["finished"] * 4
+    assert status() == ["finished"] * 2
 
 
 def test_atomic_write_keeps_old_file_when_writer_fails(tmp_path):

@@ -171,7 +171,8 @@ def _alive(pid: int) -> bool:
 @pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
 def test_sigkill_of_reproduce_leaves_no_worker_behind_and_the_rerun_resumes(tmp_path, jobs):
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "harness", "reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--jobs", jobs,
+    two = ["--only", "fig2/hopper/td3/*", "--only", "fig2/hopper/ddpg/*"]  # two of smoke fig2's four trials: as many as --jobs 2 runs at once
+    cmd = [sys.executable, "-m", "harness", "reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--jobs", jobs, *two,
            "total_steps=1000", "checkpoint_every=200", "algo.hidden=[16,16]", "algo.buffer_size=4000", "eval_episodes=1"]
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
@@ -192,6 +193,7 @@ def test_sigkill_of_reproduce_leaves_no_worker_behind_and_the_rerun_resumes(tmp_
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
     assert main(["reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--jobs", jobs, *cmd[9:]]) == 0
+    assert sorted(json.loads(p.read_text())["status"] for p in out.glob("runs/fig2/*/*/seed0/meta.json")) == ["finished"] * 2
 
 
 def test_a_waiting_command_says_for_which_pid(tmp_path):

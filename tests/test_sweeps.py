@@ -220,12 +220,23 @@ def test_the_median_pruner_stops_a_trial_below_the_median_after_the_warm_up_and_
     (("beta", "--storage", "sqlite:////proc/no/such/dir/x.db"), "--storage="),
     (("beta", "--env", "nosuchenv"), "env"),
 ])
-def test_bad_input_one_line_exit_2_no_study(tmp_path, args, key):
-    res = run_sweep(tmp_path, *args, timeout=120)
-    assert res.returncode == 2, res.stderr
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: ") and key in lines[0], res.stderr
-    assert not (tmp_path / "studies").exists() and not (tmp_path / "out").exists()
+def test_bad_input_one_line_exit_2_no_study(tmp_path, monkeypatch, capsys, args, key):
+    """In this process (`sweeps.__main__.main`'s return is the command's exit code: the next test runs one as a user
+    does), so that seven refusals cost no seven interpreter starts."""
+    from sweeps.__main__ import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(sweep_cmd(tmp_path, *args)[3:]) == 2
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and key in lines[0], err
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_a_refusal_is_exit_2_and_one_line_from_the_command_itself(tmp_path):
+    res = run_sweep(tmp_path, "beta", "--trials", "0", timeout=120)
+    assert res.returncode == 2 and res.stderr.strip().splitlines() == [res.stderr.strip()], res.stderr
+    assert res.stderr.startswith("error: --trials=0") and not list(tmp_path.iterdir())
 
 
 @pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
