@@ -218,6 +218,20 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
 
 
 
+@pytest.hookimpl(wrapper=True, tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    """The files that hold slow tests (`-m slow`: they train, kill, sweep or learn) are handed out first, each file's place
+    among them and every test's place within its file still pytest-randomly's shuffle (this wrapper is outside its: it
+    sorts after the shuffle, stably). pytest-xdist's --dist loadfile gives each worker a file at a time in this order, so
+    a long file (test_learning.py: over 4 min beside other work) no longer starts last and leaves the other worker idle
+    meanwhile. (Taken back once, in 2438a36, on a suspicion that the order caused a worker's closed output; that was
+    submitit's import closing absl's log stream, `harness.backends.import_submitit`.)"""
+    result = yield
+    slow = {item.path for item in items if item.get_closest_marker("slow")}
+    items.sort(key=lambda item: item.path not in slow)
+    return result
+
+
 # --- a real Slurm -----------------------------------------------------------------------------------------------------
 SLURM_SCRIPT = ROOT / "scripts" / "local_slurm.sh"
 SLURM_MUST = os.environ.get("HARNESS_TEST_SLURM") == "1"  # the project's own variable: then the Slurm tests must run

@@ -268,7 +268,7 @@ def test_report_counts_successes_censors_and_judges_the_claims(tmp_path):
 def test_explore_end_to_end_at_smoke(tmp_path):
     """The real command, tiny: every variant trains on MountainCar, writes visits.npz and success columns; the report exists."""
     out = tmp_path / "out"
-    code = main(["reproduce", "explore", "--budget", "smoke", "--out", str(out), "--jobs", "1", "algo.hidden=[16,16]",
+    code = main(["reproduce", "explore", "--budget", "smoke", "--out", str(out), "--jobs", "2", "algo.hidden=[16,16]",
                  "algo.buffer_size=1000", "total_steps=200", "eval_every=200"])
     assert code == 0
     runs = sorted(out.glob("runs/explore/mountaincar/*/seed0"))

@@ -180,9 +180,10 @@ def test_failing_trials_are_recorded_while_others_finish(tmp_path):
     # the report's exit code: reproduce returns non-zero when a trial failed
     out = tmp_path / "rep"
     proc = subprocess.run([sys.executable, "-m", "harness", "reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--jobs", "2",
-                           "algo.critic_lr=1e30", "algo.hidden=[16,16]"], cwd=REPO, capture_output=True, text=True, timeout=600)  # a critic that blows up
+                           "--only", "fig2/hopper/td3/*", "algo.critic_lr=1e30", "algo.hidden=[16,16]"], cwd=REPO, capture_output=True,
+                          text=True, timeout=600)  # a critic that blows up; one trial of the four is enough to fail the command
     assert proc.returncode == 1, proc.stderr
-    assert "FAILED fig2/hopper" in proc.stderr
+    assert "FAILED fig2/hopper/td3/seed0" in proc.stderr
     assert "## Failed or missing trials" in (out / "fig2.md").read_text()
 
 
