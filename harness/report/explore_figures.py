@@ -7,15 +7,10 @@ import numpy as np
 import pandas as pd
 
 from ..status import FINISHED
+from .figures import pyplot as _plt  # the reports' pyplot, on the Agg backend, imported at the first figure
 from .stats import bootstrap_ci, kaplan_meier
 
 VARIABLE_NAMES = {"MountainCarContinuous": ("position", "velocity")}
-
-
-def _plt():
-    from .figures import pyplot
-
-    return pyplot()  # the reports' pyplot, on the Agg backend
 
 
 def heatmaps(visits: dict[str, dict], variants: list[str], env_id: str, goal: float | None = None):
