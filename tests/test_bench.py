@@ -14,9 +14,10 @@ from harness.report.bench import _fit
 
 @pytest.mark.slow  # > 10 s: trains, kills or sweeps (`pytest -m 'not slow'` is the fast tier)
 def test_bench_writes_table_figure_and_scaling(tmp_path, capsys, monkeypatch):
-    """Round 1 (operator profiles and floors) measures each case in a freshly spawned process, as the command does;
-    round 2 measures in this process: a spawn costs more than the tiny block it times (torch imported again), and what
-    is checked here is the report of whatever was measured, not how quiet the measurement was."""
+    """The command asks for every case of round 1 (operator profiles and floors) in a fresh process; the first two get
+    one here (the spawn, the pickled case and its result back), the other six and round 2 are measured in this process:
+    a spawn costs more than the tiny block it times (torch imported again, ~4 s each), and what is checked here is the
+    report of whatever was measured, not how quiet the measurement was."""
     from harness import isolate
 
     spawned, in_process = [], []
@@ -26,14 +27,14 @@ def test_bench_writes_table_figure_and_scaling(tmp_path, capsys, monkeypatch):
             in_process.append(args[0]["algo"]["name"])
             return fn(*args)
         spawned.append(fn.__name__)
-        return real(fn, *args, threads=threads)
+        return real(fn, *args, threads=threads) if len(spawned) <= 2 else fn(*args)
 
     real = isolate.in_fresh_process
     monkeypatch.setattr(isolate, "in_fresh_process", fresh_in_round_1)
     out = tmp_path / "out"
     assert main(["bench", "--env", "pendulum", "--iterations", "5", "--actions", "10", "--repeats", "2", "--n", "1,2,3",
                  "--precision", "fp32", "--no-sb3", "--ops", "4", "--out", str(out), "algo.hidden=[32,32]"]) == 0
-    assert spawned == ["bench_case"] * 8 and len(in_process) == 8  # every case once in each round
+    assert spawned == ["bench_case"] * 8 and len(in_process) == 8  # every case once in each round, round 1's asked fresh
     result = json.loads((out / "bench.json").read_text())
     labels = [r["case"] for r in result["rows"]]
     assert labels == [c[0] for c in cases([1, 2, 3], ["fp32"])]
