@@ -209,6 +209,13 @@ def _optional_text(v) -> bool:
     return v is None or (isinstance(v, str) and bool(v.strip()) and not any(c.isspace() for c in v))
 
 
+def _sbatch_ok(item) -> bool:
+    name, value = item
+    named = isinstance(name, str) and bool(name) and all(c.isalnum() or c in "-_" for c in name)
+    return named and (value is True or (isinstance(value, int | float) and not isinstance(value, bool))
+                      or (isinstance(value, str) and bool(value) and "\n" not in value))
+
+
 def _whole(low: int, high: int | None = None) -> Callable:
     return lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= low and (high is None or v <= high)
 
@@ -226,7 +233,14 @@ RULES: dict[str, tuple[str, Callable]] = {  # key -> (what is allowed, its test)
     "array_parallelism": ("a whole number from 1 to 100000", _whole(1, 100_000)),
     "signal_delay_s": ("a whole number of seconds from 10, below time_limit_min", _whole(10)),
     "setup": ("a list of shell lines (text)", lambda v: isinstance(v, list) and all(isinstance(x, str) for x in v)),
+    "sbatch": ("a mapping of further sbatch options: a long name without -- to a value (text on one line, a number, or true "
+               "for a bare flag), e.g. {exclude: node3, mail-type: END}", lambda v: isinstance(v, dict) and all(map(_sbatch_ok, v.items()))),
 }
+# sbatch options that submitit or these settings write themselves (by their own key above): refused under `sbatch`
+SBATCH_SET = {"job-name": "the harness", "partition": "partition", "account": "account", "qos": "qos", "time": "time_limit_min",
+              "cpus-per-task": "cpus_per_task", "mem": "mem_gb", "gpus-per-node": "gpus_per_node", "constraint": "constraint",
+              "signal": "signal_delay_s", "array": "array_parallelism", "nodes": "the harness (1)", "ntasks-per-node": "the harness (1)",
+              "output": "submitit", "error": "submitit", "open-mode": "submitit", "wckey": "submitit"}
 MAX_REQUEUES = 1000  # submitit's max_num_timeout: a trial longer than one job spans as many jobs as it needs
 
 
@@ -246,6 +260,7 @@ class Cluster:
     array_parallelism: int = 64
     signal_delay_s: int = 120
     setup: tuple[str, ...] = field(default_factory=tuple)
+    sbatch: tuple[tuple[str, object], ...] = field(default_factory=tuple)  # (option, value): `#SBATCH --option=value`
 
     def executor_parameters(self) -> dict:
         """submitit.SlurmExecutor's parameters for these settings (a key left null is left to Slurm)."""
@@ -255,6 +270,8 @@ class Cluster:
         p.update({k: getattr(self, k) for k in ("partition", "account", "qos", "constraint") if getattr(self, k) is not None})
         if self.gpus_per_node:
             p["gpus_per_node"] = self.gpus_per_node
+        if self.sbatch:
+            p["additional_parameters"] = dict(self.sbatch)
         return p
 
     def trial_overrides(self) -> list[str]:
@@ -303,7 +320,12 @@ def load_cluster(name: str | None = None, partitions: Callable[[], list[str]] | 
         allowed, ok = RULES[key]
         if not ok(value):
             raise ConfigError(f"{where}: {key}={value!r}: allowed is {allowed}")
-    cluster = Cluster(source=where, **{k: tuple(v) if k == "setup" else v for k, v in raw.items()})
+    for name in raw.get("sbatch", {}):
+        if name.replace("_", "-") in SBATCH_SET:
+            raise ConfigError(f"{where}: sbatch.{name}: set by {SBATCH_SET[name.replace('_', '-')]}, not here; allowed under sbatch are "
+                              f"the options none of these sets ({', '.join(sorted(SBATCH_SET))})")
+    kinds = {"setup": tuple, "sbatch": lambda v: tuple(v.items())}
+    cluster = Cluster(source=where, **{k: kinds.get(k, lambda x: x)(v) for k, v in raw.items()})
     if cluster.signal_delay_s >= cluster.time_limit_min * 60:
         raise ConfigError(f"{where}: signal_delay_s={cluster.signal_delay_s}: allowed is a whole number of seconds from 10 below "
                           f"time_limit_min ({cluster.time_limit_min} min = {cluster.time_limit_min * 60} s)")
@@ -394,6 +416,10 @@ def import_submitit():
         return sys.modules["submitit"]
     variable = "SUBMITIT_LOG_LEVEL"
     wanted = os.environ.get(variable)
+    level = (wanted or "INFO").upper()
+    if level != "NOCONFIG" and not level.isdigit() and not isinstance(logging.getLevelName(level), int):
+        raise ConfigError(f"{variable}={wanted!r}: not a logging level; allowed are DEBUG, INFO, WARNING, ERROR, CRITICAL, a whole "
+                          "number, or NOCONFIG (submitit leaves logging alone)")
     os.environ[variable] = "NOCONFIG"
     try:
         import submitit
@@ -402,7 +428,6 @@ def import_submitit():
             os.environ.pop(variable, None)
         else:
             os.environ[variable] = wanted
-    level = (wanted or "INFO").upper()
     if level != "NOCONFIG":
         logger = logging.getLogger("submitit")
         logger.setLevel(int(level) if level.isdigit() else level)

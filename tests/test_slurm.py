@@ -26,6 +26,7 @@ from harness import backends
 from harness import config as harness_config
 from harness.config import ConfigError
 from harness.runner import TrialSpec, _run_one
+from tests.conftest import submitit_or_skip
 
 REPO = Path(__file__).resolve().parent.parent
 SMALL = ["algo.hidden=[32,32]", "algo.buffer_size=5000", "progress=false", "eval_episodes=1"]
@@ -59,6 +60,12 @@ def test_the_shipped_default_names_no_partition_and_passes_its_own_checks():
     ("partition: two words\n", ["partition='two words'", "allowed is null"]),
     ("time_limit_min: 1\nsignal_delay_s: 60\n", ["signal_delay_s=60", "below time_limit_min (1 min = 60 s)"]),
     ("- a list\n", ["holds a list, not a mapping"]),
+    ("sbatch: {time: 5}\n", ["sbatch.time: set by time_limit_min", "allowed under sbatch are the options"]),
+    ("sbatch: {cpus_per_task: 2}\n", ["sbatch.cpus_per_task: set by cpus_per_task"]),
+    ("sbatch: {output: x.log}\n", ["sbatch.output: set by submitit"]),
+    ("sbatch: {hold: false}\n", ["sbatch={'hold': False}", "allowed is a mapping of further sbatch options"]),
+    ("sbatch: {exclude: [node3]}\n", ["sbatch={'exclude': ['node3']}", "true for a bare flag"]),
+    ("sbatch: [hold]\n", ["sbatch=['hold']", "allowed is a mapping"]),
 ])
 def test_a_bad_cluster_file_is_one_line_naming_key_value_and_what_is_allowed(tmp_path, text, words):
     path = _write(tmp_path / "mine.yaml", text)
@@ -66,6 +73,16 @@ def test_a_bad_cluster_file_is_one_line_naming_key_value_and_what_is_allowed(tmp
         backends.load_cluster(str(path), partitions=lambda: ["debug"])
     message = _one_line(e)
     assert str(path) in message and all(w in message for w in words), message
+
+
+def test_sbatch_options_reach_the_job_script_as_submitit_writes_it(tmp_path):
+    _make_sbatch_string = submitit_or_skip().slurm.slurm._make_sbatch_string
+    path = _write(tmp_path / "mine.yaml", "sbatch: {exclude: 'node[3-4]', mail-type: END, hold: true, nice: 10}\n")
+    cluster = backends.load_cluster(str(path))
+    script = _make_sbatch_string(command="true", folder=str(tmp_path), **cluster.executor_parameters())
+    for line in ("#SBATCH --exclude='node[3-4]'", "#SBATCH --mail-type=END", "#SBATCH --hold", "#SBATCH --nice=10"):
+        assert line + "\n" in script, script
+    assert "additional_parameters" not in backends.load_cluster(None).executor_parameters()  # none asked: none passed
 
 
 def test_a_cluster_name_that_is_not_shipped_names_the_shipped_ones():
@@ -244,17 +261,19 @@ def test_the_registrys_loky_runs_a_trial_as_runner_does_today(reference, tmp_pat
 @pytest.mark.slow  # > 10 s: trains fig2's smoke trials twice
 def test_smoke_fig2_through_slurm_equals_loky(slurm, tmp_path):
     """`reproduce fig2 --budget smoke --backend slurm`: every trial one array task, each run's evaluations.csv the bytes
-    that loky's gives; the report is written, and the jobs' files lie under <out>/slurm."""
+    that loky's gives; the report is written, and the jobs' files lie under <out>/slurm. Two of fig2's four trials (TD3,
+    and Multi-TD3 with its heads): an array of two tasks is an array; the other two would each add a job's start and a
+    trial, twice."""
     from harness.__main__ import main
 
-    small = ["algo.hidden=[32,32]", "algo.buffer_size=5000", "eval_episodes=1"]
+    small = ["algo.hidden=[32,32]", "algo.buffer_size=5000", "eval_episodes=1", "--only", "fig2/hopper/td3/*", "--only", "fig2/hopper/multi_td3_n_10/*"]
     runs = {}
     for backend, extra in (("loky", ["--jobs", "2"]), ("slurm", [])):
         out = tmp_path / backend
         assert main(["reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--backend", backend, *extra, *small]) == 0
         runs[backend] = {p.relative_to(out).as_posix(): p.read_bytes() for p in sorted((out / "runs").rglob("evaluations.csv"))}
         assert (out / "fig2.md").is_file()
-    assert len(runs["slurm"]) == 4 and runs["slurm"] == runs["loky"]
+    assert len(runs["slurm"]) == 2 and runs["slurm"] == runs["loky"]
     assert sorted((tmp_path / "slurm" / "slurm").glob("*_submission.sh")), "the jobs' files are under <out>/slurm"
 
 
@@ -286,13 +305,20 @@ def _read_until(proc: subprocess.Popen, words: str, seen: list[str], timeout_s: 
     assert result, f"no line with {words!r} within {timeout_s:g} s; the client said:\n{''.join(seen)}"
 
 
-def _submitted_held_and_client_killed(out: Path) -> tuple[str, Path]:
-    """A client submits the trial; its job is held pending (`scontrol hold`) and the client SIGKILLed: (job id, jobs.json)."""
-    a = _client(out)
+def _held(tmp_path: Path) -> list[str]:
+    """`--cluster` of a file whose jobs are submitted held (`sbatch --hold`, through the `sbatch` key) until `scontrol
+    release`. A `scontrol hold` after the submission came too late once: the idle local Slurm had started the trial, and
+    it had finished before the next client looked (a quiet run, seed 1795723865)."""
+    return ["--cluster", str(_write(tmp_path / "held.yaml", "sbatch: {hold: true}\n"))]
+
+
+def _submitted_held_and_client_killed(out: Path, cluster: list[str]) -> tuple[str, Path]:
+    """A client submits the trial, held pending, and is SIGKILLed: (job id, jobs.json)."""
+    a = _client(out, *cluster)
     jobs_file = out / "slurm" / "jobs.json"
     _wait("the job record", jobs_file.is_file)
     (job,) = {v["job_id"] for v in json.loads(jobs_file.read_text()).values()}
-    subprocess.run(["scontrol", "hold", job], check=True, capture_output=True, timeout=30)
+    assert _job_state(job) == "PENDING", _job_state(job)
     os.killpg(a.pid, signal.SIGKILL)
     a.wait(timeout=30)
     return job, jobs_file
@@ -303,9 +329,9 @@ def test_a_killed_client_rerun_reattaches_to_its_job_and_never_starts_a_second_p
     """Client A submits the trial and is SIGKILLed while its job is held pending; client B, the same command, re-attaches
     to that job (no second submission) and Ctrl-C detaches it (its entry in reproduce.json: detached); client C re-attaches
     again and, once the job is released, finishes: one job, one attempt, the report written."""
-    out, seen = tmp_path / "out", []
-    job, jobs_file = _submitted_held_and_client_killed(out)
-    b = _client(out)
+    out, seen, held = tmp_path / "out", [], _held(tmp_path)
+    job, jobs_file = _submitted_held_and_client_killed(out, held)
+    b = _client(out, *held)
     _read_until(b, "re-attached to 1 trial(s)", seen)
     os.killpg(b.pid, signal.SIGINT)
     b_out, _ = b.communicate(timeout=60)
@@ -313,7 +339,7 @@ def test_a_killed_client_rerun_reattaches_to_its_job_and_never_starts_a_second_p
     assert f"python -m harness cancel {out}" in b_out
     history = json.loads((out / "reproduce.json").read_text())["history"]
     assert [h["status"] for h in history] == ["running", "detached"], history  # A was killed without a word
-    c = _client(out)
+    c = _client(out, *held)
     _read_until(c, "re-attached to 1 trial(s)", seen)
     subprocess.run(["scontrol", "release", job], check=True, capture_output=True, timeout=30)
     c_out, _ = c.communicate(timeout=240)
@@ -332,7 +358,7 @@ def test_cancel_cancels_the_recorded_jobs_of_an_output_folder_through_submitit(s
     from harness.__main__ import main
 
     out = tmp_path / "out"
-    job, jobs_file = _submitted_held_and_client_killed(out)
+    job, jobs_file = _submitted_held_and_client_killed(out, _held(tmp_path))
     assert main(["cancel", str(out)]) == 0
     _wait(f"{job} cancelled", lambda: _job_state(job) in ("CANCELLED", ""))
     assert main(["cancel", str(out)]) == 0  # nothing left to cancel: says so, exit 0
@@ -433,6 +459,19 @@ def test_importing_submitit_leaves_every_logging_handler_and_its_stream_open(tmp
     # absl's stream closed; the user's log file silent from then on; submitit's records to a stream bound at its import
     assert run("plain") == ["True", "False", "False"]
     assert run("harness") == ["False", "True", "True"]
+
+
+def test_a_submitit_log_level_that_is_no_level_is_one_line_before_any_work(tmp_path):
+    """submitit reads SUBMITIT_LOG_LEVEL at its import; a value logging does not know was a ValueError's traceback."""
+    from tests.conftest import clean_env
+
+    submitit_or_skip()
+    out = tmp_path / "out"
+    done = subprocess.run([sys.executable, "-m", "harness", "reproduce", "fig2", "--budget", "smoke", "--backend", "slurm", "--out", str(out)],
+                          cwd=REPO, env=clean_env(SUBMITIT_LOG_LEVEL="LOUD"), capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
+    assert done.stderr.startswith("error: SUBMITIT_LOG_LEVEL='LOUD': not a logging level; allowed are DEBUG"), done.stderr
+    assert not out.exists()
 
 
 def test_quiet_stdout_gives_the_fds_back_even_when_a_stream_is_closed_inside(tmp_path):

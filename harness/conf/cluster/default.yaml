@@ -12,3 +12,5 @@ constraint: null       # --constraint (a node feature, e.g. "intel")
 array_parallelism: 64  # array tasks running at once (Slurm's %N of --array)
 signal_delay_s: 120    # USR2 this long before the time limit: the job is requeued, its trial resumes from its last checkpoint
 setup: []              # shell lines run before the trial in each job, e.g. ["module load python/3.11", "source ~/venv/bin/activate"]
+sbatch: {}             # further sbatch options, e.g. {exclude: "node[3-4]", mail-type: END, mail-user: me@lab.org, hold: true}; each
+                       # becomes `#SBATCH --name=value` (true: `--name`); one that the harness or submitit sets (time, mem, array, ...) is refused
