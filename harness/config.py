@@ -245,10 +245,17 @@ def _check_keys(base: DictConfig, values: list[str]) -> None:
 
 
 def load(overrides: list[str]) -> DictConfig:
-    """Compose `conf/config.yaml` with command-line overrides and check every value. No side effects."""
+    """Compose `conf/config.yaml` with command-line overrides and check every value. No side effects.
+
+    Composed once; only where Hydra refuses it are the groups composed alone, to name an unknown key's nearest real one
+    (Hydra's own message is a paragraph). A key Hydra takes is a key of the composed groups, so nothing is missed."""
     groups, values = _split(overrides)
-    _check_keys(_compose(groups), values)
-    cfg = _compose(groups + values)
+    try:
+        cfg = _compose(groups + values)
+    except ConfigError:
+        if values:
+            _check_keys(_compose(groups), values)
+        raise
     validate(cfg)
     return cfg
 
