@@ -822,9 +822,10 @@ def _counts(states: dict, waiting: dict, done: int, followed: int = 0) -> str:
 def _plan_header(settings: Cluster, jobs: int) -> str:
     gpus = f", {settings.gpus_per_node} GPU(s) each" if settings.gpus_per_node else ""
     where = f"partition {settings.partition}" if settings.partition else "Slurm's default partition"
+    extra = "; sbatch " + " ".join(f"--{k}" if v is True else f"--{k}={v}" for k, v in settings.sbatch) if settings.sbatch else ""
     return (f"slurm plan ({settings.source}): {jobs} jobs, one job array of {jobs} tasks, at most {settings.array_parallelism} "
             f"running at once; time limit {settings.time_limit_min} min per job, {settings.cpus_per_task} CPU(s) and "
-            f"{settings.mem_gb:g} GB each{gpus}; {where}")
+            f"{settings.mem_gb:g} GB each{gpus}; {where}{extra}")
 
 
 def _hours(seconds: float) -> str:

@@ -385,6 +385,8 @@ def test_the_cost_plan_counts_jobs_core_hours_gpu_hours_and_wall_time_at_k_jobs(
     assert lines[3].startswith("  wall time at 1 concurrent job(s): ~12.0 h (~24.0 h at 2x)")
     assert lines[4].startswith("  wall time at 3 concurrent job(s): ~8.0 h (~16.0 h at 2x)")
     assert len(lines) == 5  # k = 1, min(10, 3) and min(100, 3): two distinct
+    held = _write(tmp_path / "held.yaml", "sbatch: {hold: true, mail-type: END}\n")
+    assert backends.get("slurm").plan_lines(rows, str(held))[0].endswith("; Slurm's default partition; sbatch --hold --mail-type=END")
 
 
 def test_a_trial_whose_checkpoint_interval_does_not_fit_in_a_job_is_refused_in_one_line(tmp_path):
