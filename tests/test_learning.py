@@ -6,9 +6,10 @@ steps, so that it stops soon after it gets there.
 
 The networks are 64 x 64 instead of the shipped 256 x 256: what this checks is the update rules (a wrong target, sign,
 delay or head mixing learns nothing at any width), and an update of the narrow networks costs a fifth as much (the test
-took 141-183 s on two quiet cores with the shipped widths, ~35 s with these). Every other key is the shipped config.
-Measured here with these widths (seed: steps to the bar, TD3 / Multi-TD3): 0: 8,500 / 10,000; 1: 7,500 / 9,500;
-2: 5,000 / 5,500."""
+took 141-183 s on two quiet cores with the shipped widths, ~35 s with these at seed 0). Every other key is the shipped
+config. Measured here with these widths (seed: steps to the bar, TD3 / Multi-TD3): 0: 8,500 / 10,000; 1: 7,500 / 9,500;
+2: 5,000 / 5,500. Seed 2 is the one run: every seed tried got there within two thirds of the 15,000 steps, and a broken
+update at any seed trains all 15,000 and fails, so the seed changes the test's time, not what it can catch."""
 
 from __future__ import annotations
 
@@ -28,7 +29,7 @@ def _solved(step: int, evaluations: list[dict]) -> bool:
 
 
 def _train(tmp_path, algo: str, *extra: str):
-    cfg = harness_config.load([f"algo={algo}", "env=pendulum", "seed=0", "total_steps=15000", "eval_every=500", "algo.hidden=[64,64]",
+    cfg = harness_config.load([f"algo={algo}", "env=pendulum", "seed=2", "total_steps=15000", "eval_every=500", "algo.hidden=[64,64]",
                                "eval_episodes=5", "checkpoint_every=0", "progress=false", f"run_dir={tmp_path / algo}", *extra])
     try:
         run_trial(harness_config.to_container(cfg), progress=False, on_evaluation=_solved)
