@@ -212,7 +212,7 @@ def _optional_text(v) -> bool:
 def _sbatch_ok(item) -> bool:
     name, value = item
     named = isinstance(name, str) and bool(name) and all(c.isalnum() or c in "-_" for c in name)
-    return named and (value is True or (isinstance(value, int | float) and not isinstance(value, bool))
+    return named and (value is True or (isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value))
                       or (isinstance(value, str) and bool(value) and "\n" not in value))
 
 

@@ -247,8 +247,9 @@ def _check_keys(base: DictConfig, values: list[str]) -> None:
 def load(overrides: list[str]) -> DictConfig:
     """Compose `conf/config.yaml` with command-line overrides and check every value. No side effects.
 
-    Composed once; only where Hydra refuses it are the groups composed alone, to name an unknown key's nearest real one
-    (Hydra's own message is a paragraph). A key Hydra takes is a key of the composed groups, so nothing is missed."""
+    Composed once, and every key checked against what was composed: Hydra itself takes keys the config does not have
+    (`hydra.run.dir=...`, then ignored) and list items (`algo.hidden.0=5`), both refused here. Only where Hydra refuses
+    the overrides are the groups composed alone, to name an unknown key's nearest real one (Hydra's message is a paragraph)."""
     groups, values = _split(overrides)
     try:
         cfg = _compose(groups + values)
@@ -256,6 +257,7 @@ def load(overrides: list[str]) -> DictConfig:
         if values:
             _check_keys(_compose(groups), values)
         raise
+    _check_keys(cfg, values)
     validate(cfg)
     return cfg
 

@@ -73,6 +73,8 @@ BAD = [
     (["algo=multi_td3", "algo.beta=abc"], "algo.beta='abc': expected a finite number"),
     (["algo=multi_td3", "algo.betta=1"], "algo.betta: unknown key; did you mean algo.beta?"),
     (["total_stpes=10"], "total_stpes: unknown key; did you mean total_steps?"),
+    (["hydra.run.dir=/tmp/elsewhere"], "hydra.run.dir: unknown key"),  # Hydra takes it, and the harness would ignore it
+    (["algo=td3", "algo.hidden.0=5"], "algo.hidden.0: unknown key"),  # Hydra takes a list item; a width is set whole
     (["total_steps=ten"], "total_steps='ten': expected a whole number"),
     (["algo=td4"], f"algo='td4': unknown algo; known are {', '.join(harness_config.group_options('algo'))}"),
     (["env=NoSuchEnv-v9"], "env='NoSuchEnv-v9': not a registered Gymnasium id"),

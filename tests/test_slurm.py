@@ -10,6 +10,7 @@ Measured on 2 shared cores under load: the whole module in about 2 minutes (the 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -66,6 +67,7 @@ def test_the_shipped_default_names_no_partition_and_passes_its_own_checks():
     ("sbatch: {hold: false}\n", ["sbatch={'hold': False}", "allowed is a mapping of further sbatch options"]),
     ("sbatch: {exclude: [node3]}\n", ["sbatch={'exclude': ['node3']}", "true for a bare flag"]),
     ("sbatch: [hold]\n", ["sbatch=['hold']", "allowed is a mapping"]),
+    ("sbatch: {nice: .inf}\n", ["sbatch={'nice': inf}", "allowed is a mapping"]),
 ])
 def test_a_bad_cluster_file_is_one_line_naming_key_value_and_what_is_allowed(tmp_path, text, words):
     path = _write(tmp_path / "mine.yaml", text)
@@ -283,9 +285,14 @@ def _client(out: Path, *extra: str) -> subprocess.Popen:
 
     cmd = [sys.executable, "-m", "harness", "reproduce", "fig2", "--budget", "smoke", "--out", str(out), "--backend", "slurm",
            "--only", "fig2/hopper/td3/seed0", "algo.hidden=[32,32]", "algo.buffer_size=5000", "eval_episodes=1", *extra]
-    return subprocess.Popen(cmd, cwd=REPO, env=clean_env(PYTHONUNBUFFERED="1"), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, start_new_session=True, preexec_fn=default_sigint)  # Ctrl-C as a terminal sends it, also
-                                                                                            # when the suite runs in the background
+    # default_sigint: Ctrl-C as a terminal sends it, also when the suite runs in the background
+    proc = subprocess.Popen(cmd, cwd=REPO, env=clean_env(PYTHONUNBUFFERED="1"), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, start_new_session=True, preexec_fn=default_sigint)
+    _CLIENTS.append(proc)
+    return proc
+
+
+_CLIENTS: list[subprocess.Popen] = []  # every client started, for `held` to kill what a failed test left running
 
 
 def _read_until(proc: subprocess.Popen, words: str, seen: list[str], timeout_s: float = 180.0) -> None:
@@ -305,11 +312,23 @@ def _read_until(proc: subprocess.Popen, words: str, seen: list[str], timeout_s: 
     assert result, f"no line with {words!r} within {timeout_s:g} s; the client said:\n{''.join(seen)}"
 
 
-def _held(tmp_path: Path) -> list[str]:
+@pytest.fixture
+def held(tmp_path):
     """`--cluster` of a file whose jobs are submitted held (`sbatch --hold`, through the `sbatch` key) until `scontrol
     release`. A `scontrol hold` after the submission came too late once: the idle local Slurm had started the trial, and
-    it had finished before the next client looked (a quiet run, seed 1795723865)."""
-    return ["--cluster", str(_write(tmp_path / "held.yaml", "sbatch: {hold: true}\n"))]
+    it had finished before the next client looked (a quiet run, seed 1795723865). On the way out, failed or not, every
+    client still running is killed and every job recorded under tmp_path cancelled: a held job would wait forever."""
+    started = len(_CLIENTS)
+    yield ["--cluster", str(_write(tmp_path / "held.yaml", "sbatch: {hold: true}\n"))]
+    for proc in _CLIENTS[started:]:
+        if proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=30)
+    del _CLIENTS[started:]
+    jobs = sorted({v["job_id"] for f in tmp_path.glob("**/slurm/jobs.json") for v in backends.read_jobs(f.parent).values()})
+    if jobs:
+        subprocess.run(["scancel", *jobs], capture_output=True, timeout=30)
 
 
 def _submitted_held_and_client_killed(out: Path, cluster: list[str]) -> tuple[str, Path]:
@@ -325,11 +344,11 @@ def _submitted_held_and_client_killed(out: Path, cluster: list[str]) -> tuple[st
 
 
 @pytest.mark.slow  # > 10 s: starts Slurm (installing it the first time) or trains
-def test_a_killed_client_rerun_reattaches_to_its_job_and_never_starts_a_second_process(slurm, tmp_path):
+def test_a_killed_client_rerun_reattaches_to_its_job_and_never_starts_a_second_process(slurm, held, tmp_path):
     """Client A submits the trial and is SIGKILLed while its job is held pending; client B, the same command, re-attaches
     to that job (no second submission) and Ctrl-C detaches it (its entry in reproduce.json: detached); client C re-attaches
     again and, once the job is released, finishes: one job, one attempt, the report written."""
-    out, seen, held = tmp_path / "out", [], _held(tmp_path)
+    out, seen = tmp_path / "out", []
     job, jobs_file = _submitted_held_and_client_killed(out, held)
     b = _client(out, *held)
     _read_until(b, "re-attached to 1 trial(s)", seen)
@@ -354,11 +373,11 @@ def test_a_killed_client_rerun_reattaches_to_its_job_and_never_starts_a_second_p
 
 
 @pytest.mark.slow  # > 10 s: starts Slurm (installing it the first time) or trains
-def test_cancel_cancels_the_recorded_jobs_of_an_output_folder_through_submitit(slurm, tmp_path):
+def test_cancel_cancels_the_recorded_jobs_of_an_output_folder_through_submitit(slurm, held, tmp_path):
     from harness.__main__ import main
 
     out = tmp_path / "out"
-    job, jobs_file = _submitted_held_and_client_killed(out, _held(tmp_path))
+    job, jobs_file = _submitted_held_and_client_killed(out, held)
     assert main(["cancel", str(out)]) == 0
     _wait(f"{job} cancelled", lambda: _job_state(job) in ("CANCELLED", ""))
     assert main(["cancel", str(out)]) == 0  # nothing left to cancel: says so, exit 0
